@@ -7,15 +7,14 @@ import typer
 COMMAND_MODULES = [
     # one line per package that adds commands; keep this list sorted
     "app.api.cli",
-    "app.cascade.cli",
+    "app.composition.cli",
     "app.controller.cli",
     "app.evaluation.cli",
     "app.llm.cli",
     "app.scenarios.cli",
-    "app.stl.cli",
     "app.storage.cli",
+    "app.verification.cli",
     "app.viewer.cli",
-    "workers.cli",
 ]
 
 cli = typer.Typer(

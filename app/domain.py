@@ -101,6 +101,9 @@ class LlmCallRecord(BaseModel):
     error: str | None = None
 
 
+Check = Literal["logical_relaxed", "logical_untimed", "temporal", "trajectory"]
+
+
 class Attempt(BaseModel):
     """One try of one stage, emitted to an `AttemptSink` as soon as it is verified.
 
@@ -123,6 +126,11 @@ class Attempt(BaseModel):
     verdict: Verdict
     rho: float | None = None
     explanation: str | None = None
+    check: Check | None = Field(
+        None,
+        description="the STL check that judged this attempt: logical_relaxed or logical_untimed (waypoints), "
+        "temporal (timed waypoints), trajectory (the final trajectory); null for translation and controller tries",
+    )
     latency_s: float = 0.0
     prompt_tokens: int = 0
     completion_tokens: int = 0

@@ -44,22 +44,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.cascade import (  # noqa: E402
-    AttemptRecorder,
-    MemorySink,
-    PlanContext,
-    TrajectoryResult,
-    logical_spec,
-    logical_verification,
-    run_plan,
-)
+from app.cascade import run_plan  # noqa: E402
 from app.cascade._llm_planners import WaypointsAnswer  # noqa: E402
-from app.cascade._verification import path_points  # noqa: E402
+from app.composition import make_planners  # noqa: E402
+from app.contracts import AttemptRecorder, MemorySink, PlanContext, TrajectoryResult  # noqa: E402
 from app.core.paths import REPO_ROOT, SHARED_DIR  # noqa: E402
 from app.domain import Attempt, Budgets, PlanRequest, TrajectorySample, Waypoint  # noqa: E402
-from app.llm import LlmClient, ModelSettings, ScriptedLlmServer, ScriptedReply  # noqa: E402
+from app.llm import LlmClient, ModelSettings  # noqa: E402
+from app.llm.testing import ScriptedLlmServer, ScriptedReply  # noqa: E402
 from app.scenarios import load_scenario  # noqa: E402
 from app.stl import Signal, explain, robustness  # noqa: E402
+from app.verification import logical_spec, logical_verification, path_points  # noqa: E402
 
 DEV_SET = SHARED_DIR / "data" / "household_dev.jsonl"
 RESULTS = REPO_ROOT / "bench" / "results" / "cascade_bench.json"
@@ -206,7 +201,8 @@ async def one_plan(client, settings, scenario, stl: str, stage) -> dict[str, Any
     started = time.perf_counter()
     outcome = await run_plan(
         PlanRequest(scenario="household", stl=stl, backend="llm", budgets=Budgets(restarts=0)),
-        scenario=scenario, llm_client=client, llm_settings=settings, trajectory_stage=stage, sink=sink,
+        scenario=scenario, planners=make_planners("llm"), trajectory_stage=stage, sink=sink, llm_client=client,
+        llm_settings=settings,
     )
     wall = time.perf_counter() - started
     llm = sum(call.latency_s for attempt in sink.attempts for call in attempt.calls)

@@ -22,17 +22,16 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from app.controller import (  # noqa: E402
-    RobotLimits,
     SandboxCase,
     SandboxSettings,
     bubblewrap_available,
+    drive_plan,
     load_case_library,
     motional_verification,
-    reference_code,
     run_in_sandbox,
     simulate,
-    trajectory_verification,
 )
+from app.robot import reference_code  # noqa: E402
 from app.domain import Pose, TimedWaypoint  # noqa: E402
 from app.scenarios import load_scenario  # noqa: E402
 
@@ -64,7 +63,7 @@ def main() -> None:
     household = load_scenario("household")
     library = load_case_library(household.robot)
     robot = library.robot
-    limits = RobotLimits(robot.dt, robot.v_max, robot.w_max)
+    limits = robot
     steps = sum(round(case.duration / robot.dt) for case in library.cases)
     controllers = {
         "reference": reference_code(),
@@ -90,7 +89,7 @@ def main() -> None:
         waypoints = [TimedWaypoint(x=x, y=y, t=t) for x, y, t in PLAN]
         spec = household.spec(PLAN_STL)
         median, best, check = timed(
-            lambda: trajectory_verification(controllers["reference"], robot, start, waypoints, spec, settings), args.repeat
+            lambda: drive_plan(controllers["reference"], robot, start, waypoints, spec, settings), args.repeat
         )
         rows.append({
             "what": "final trajectory of one plan", "controller": "reference", "bubblewrap": mode, "cases": 1,

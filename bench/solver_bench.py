@@ -2,7 +2,7 @@
 
 For every row: parse the spec (instruction STL and the scenario's standing rules), `solve` it with the
 acceptance the solver's task stage uses (logical verification + tracking by the reference controller),
-then run the *final trajectory check* the cascade runs: app.controller's `trajectory_verification` of
+then run the *final trajectory check* the cascade runs: app.controller's `drive_plan` of
 the reference controller in the sandbox (dt 0.1, v_max 3, w_max 5, from the scenario's start). A row
 succeeds only when that final trajectory has rho >= 0. Time per row is the solver's wall time (the
 final check is timed apart). Failures are listed by cause.
@@ -26,11 +26,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.controller import RobotKinematics, reference_code, trajectory_verification  # noqa: E402
+from app.controller import drive_plan  # noqa: E402
 from app.core.paths import REPO_ROOT, SHARED_DIR  # noqa: E402
 from app.scenarios import load_instructions, load_scenario  # noqa: E402
 from app.solver import solve, stage_acceptance  # noqa: E402
-from app.stl import DEFAULT_MAX_STEP, StlError  # noqa: E402
+from app.robot import reference_code  # noqa: E402
+from app.stl import StlError  # noqa: E402
+from app.verification import trajectory_step  # noqa: E402
 
 DEV_SET = SHARED_DIR / "data" / "household_dev.jsonl"
 RESULTS = REPO_ROOT / "bench" / "results" / "solver_bench.json"
@@ -65,9 +67,9 @@ def run_row(scenario, stl: str, budget: float) -> dict:
         row["cause"] = "proved unsatisfiable" if result.status == "unsatisfiable" else "gave up at the budget"
         return row
     check_started = time.perf_counter()
-    check = trajectory_verification(
-        reference_code(), RobotKinematics.of(scenario.robot), start, result.timed_waypoints, spec,
-        max_step=min(DEFAULT_MAX_STEP, float(scenario.min_feature_size) / 4),
+    check = drive_plan(
+        reference_code(), scenario.robot.kinematics(), start, result.timed_waypoints, spec,
+        max_step=trajectory_step(scenario),
     )
     row["final_check_s"] = round(time.perf_counter() - check_started, 4)
     row["rho_final"] = check.rho

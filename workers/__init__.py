@@ -1,14 +1,13 @@
-"""The worker process: claim plans, hold their leases, run the cascade, persist every attempt."""
+"""The worker process: claim plans, hold their leases, run them with a `PlanRunner`, persist every attempt.
 
-from workers.runner import DEFAULT_RUNNER, PlanRunner, RunnerFactory, RunnerNotFound, load_runner_factory
+`t3 worker` (in `app.composition`) builds the runner and starts a `Worker`.
+"""
+
+from workers.runner import PlanRunner
 from workers.worker import Worker, default_worker_id
 
 __all__ = [
-    "DEFAULT_RUNNER",
     "PlanRunner",
-    "RunnerFactory",
-    "RunnerNotFound",
     "Worker",
     "default_worker_id",
-    "load_runner_factory",
 ]

@@ -1,6 +1,6 @@
 """Typed dependencies: settings, database units of work, the calling API key, scenarios."""
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 from app.api.catalog import ScenarioCatalog
 from app.api.problems import Problem
 from app.core.config import Settings
+from app.domain import Backend, PlanRequest
 from app.storage.db import Database
 from app.storage.plans import any_active_api_key, find_api_key
 
@@ -27,9 +28,14 @@ def get_scenarios(request: Request) -> ScenarioCatalog:
     return request.app.state.scenarios
 
 
+def get_backend_rule(request: Request) -> Callable[[PlanRequest], Backend]:
+    return request.app.state.choose_backend
+
+
 SettingsDep = Annotated[Settings, Depends(get_settings)]
 DatabaseDep = Annotated[Database, Depends(get_database)]
 ScenariosDep = Annotated[ScenarioCatalog, Depends(get_scenarios)]
+BackendRuleDep = Annotated[Callable[[PlanRequest], Backend], Depends(get_backend_rule)]
 
 
 def get_read_session(database: DatabaseDep) -> Iterator[Session]:

@@ -1,7 +1,7 @@
-"""Builds the FastAPI app. Settings, the database and the LLM settings are passed in, never global."""
+"""Builds the FastAPI app. Settings, the database and the backend rule are passed in, never global."""
 
 import logging
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
@@ -11,7 +11,7 @@ from app.api.limits import BodySizeLimit
 from app.api.problems import install_problem_handlers
 from app.api.router import api_router
 from app.core.config import Settings
-from app.llm import LlmSettings
+from app.domain import Backend, PlanRequest
 from app.storage.db import Database
 from app.storage.migrate import head_revision
 
@@ -27,14 +27,14 @@ Every error is `application/problem+json` (RFC 9457). When API keys exist, send 
 
 
 def create_app(
-    settings: Settings | None = None,
+    settings: Settings,
     *,
+    choose_backend: Callable[[PlanRequest], Backend],
     database: Database | None = None,
-    llm_settings: LlmSettings | None = None,
 ) -> FastAPI:
-    """The API app. `database` defaults to one built from `settings`, closed at shutdown;
-    `llm_settings` (an `app.llm.LlmSettings`) to one read from the `T3_LLM_*` environment."""
-    settings = settings or Settings()
+    """The API app. `choose_backend(request)` names the backend a submitted plan runs on or raises
+    `app.contracts.PlanRefused` (answered as its problem); the composition root passes its rule.
+    `database` defaults to one built from `settings`, closed at shutdown."""
     owns_database = database is None
     database = database or Database.from_settings(settings)
 
@@ -52,7 +52,7 @@ def create_app(
     )
     app.state.settings = settings
     app.state.database = database
-    app.state.llm_settings = llm_settings if llm_settings is not None else LlmSettings()
+    app.state.choose_backend = choose_backend
     app.state.migration_head = head_revision()
     app.state.scenarios = ScenarioCatalog(settings.scenarios_dir)
     install_problem_handlers(app)

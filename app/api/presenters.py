@@ -3,6 +3,7 @@
 from app.api.schemas import AttemptPublic, PlanLinks, PlanPublic
 from app.core.config import Settings
 from app.domain import Attempt, PlanOutcome, PlanRequest
+from app.resources import PlanState, plan_resource
 from app.storage.models import Plan, PlanAttempt
 
 _ATTEMPT_FIELDS = set(Attempt.model_fields)
@@ -21,21 +22,13 @@ def viewer_url(settings: Settings, plan_id: str) -> str | None:
 
 def plan_public(plan: Plan, settings: Settings, *, root_path: str = "", geometry: bool = True) -> PlanPublic:
     """The plan resource; `geometry=False` leaves out waypoints and trajectory (list pages)."""
-    request = PlanRequest.model_validate(plan.request)
     outcome = PlanOutcome.model_validate(plan.outcome) if plan.outcome else None
     path = plan_path(plan.id, root_path)
-    return PlanPublic(
+    state = PlanState(
         id=plan.id,
         status=plan.status,
         stage=plan.stage,
-        scenario=plan.scenario,
-        instruction=plan.instruction,
         stl=plan.stl,
-        backend=request.backend,
-        fallback=request.fallback,
-        model=request.model,
-        start=request.start,
-        budgets=request.budgets,
         cancel_requested=plan.cancel_requested,
         attempts=plan.attempts_count,
         best_attempt=_best_attempt_seq(plan, outcome),
@@ -44,18 +37,15 @@ def plan_public(plan: Plan, settings: Settings, *, root_path: str = "", geometry
         completion_tokens=plan.completion_tokens,
         rho=plan.rho,
         reason=plan.reason,
-        explanation=outcome.explanation if outcome else None,
-        waypoints=outcome.waypoints if outcome and geometry else None,
-        timed_waypoints=outcome.timed_waypoints if outcome and geometry else None,
-        trajectory=outcome.trajectory if outcome and geometry else None,
         created_at=plan.created_at,
         updated_at=plan.updated_at,
         started_at=plan.started_at,
         finished_at=plan.finished_at,
         viewer_url=viewer_url(settings, plan.id),
-        links=PlanLinks(
-            self=path, attempts=f"{path}/attempts", events=f"{path}/events", cancel=f"{path}/cancel"
-        ),
+        links=PlanLinks(self=path, attempts=f"{path}/attempts", events=f"{path}/events", cancel=f"{path}/cancel"),
+    )
+    return plan_resource(
+        PlanRequest.model_validate(plan.request), outcome, state, geometry=geometry, resource_type=PlanPublic
     )
 
 

@@ -4,7 +4,7 @@ from typing import Any, Generic, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from app.cascade.resource import AttemptResource, PlanLinks, PlanResource
+from app.resources import AttemptResource, PlanLinks, PlanResource
 from app.domain import PlanRequest
 from app.scenarios import Box, Region, RobotModel, Rule
 

@@ -5,10 +5,12 @@ the client could have been told at once: the scenario exists, the STL parses ove
 is something to plan from, and a backend that can run it is configured.
 """
 
+from collections.abc import Callable
+
 from app.api.catalog import ScenarioCatalog
 from app.api.problems import Problem
+from app.contracts import PlanRefused
 from app.domain import Backend, PlanRequest
-from app.llm import LlmConfigError, LlmSettings, LlmStage
 from app.scenarios import UnknownScenario
 from app.stl import StlSyntaxError
 
@@ -48,38 +50,14 @@ def caret_text(text: str, column: int) -> str:
     return f"{line}\n{' ' * (column - 1)}^"
 
 
-def resolve_backend(request: PlanRequest, *, llm_settings: LlmSettings) -> Backend:
-    """The backend the plan will run on, or a `Problem` saying what to configure or change.
+def resolve_backend(request: PlanRequest, choose_backend: Callable[[PlanRequest], Backend]) -> Backend:
+    """The backend the plan will run on (the composition root's rule), its refusal as a `Problem`."""
+    try:
+        return choose_backend(request)
+    except PlanRefused as refused:
+        extra = {"stage": refused.stage} if refused.stage else {}
+        field = {"field": "stl"} if refused.code == "stl-required" else {}
+        raise Problem(refused.status, refused.code, refused.message, title=_REFUSAL_TITLES.get(refused.code), **field, **extra) from None
 
-    No backend asked for: `llm` when an LLM is configured, else the LLM-free `solver` (which needs an
-    LLM only to translate an instruction given without `stl`). A plan needing an LLM stage that the
-    settings cannot serve is a 409 naming the variables to set (T3_LLM_BASE_URL, T3_LLM_MODEL).
-    """
-    has_stl = bool((request.stl or "").strip())
-    backend = request.backend
-    if backend is None:
-        backend = "llm" if llm_settings.configured else ("solver" if has_stl else "translate+solver")
-    if backend == "solver" and not has_stl:
-        raise Problem(
-            422,
-            "stl-required",
-            "The solver backend plans from an STL formula: give `stl`, or choose backend 'translate+solver' "
-            "or 'llm' to have an LLM translate the instruction.",
-            title="STL formula required",
-            field="stl",
-        )
-    stages: list[LlmStage] = [] if has_stl else ["translation"]
-    if backend == "llm":
-        stages += ["task", "time", "controller"]
-    for stage in stages:
-        try:
-            llm_settings.for_stage(stage, model_override=request.model)
-        except LlmConfigError as exc:
-            raise Problem(
-                409,
-                "llm-not-configured",
-                f"This plan needs an LLM for its {stage} stage: {exc}.",
-                title="LLM not configured",
-                stage=stage,
-            ) from None
-    return backend
+
+_REFUSAL_TITLES = {"stl-required": "STL formula required", "llm-not-configured": "LLM not configured"}

@@ -13,7 +13,7 @@ from typing import Any
 from pydantic import BaseModel, Field, FiniteFloat
 
 from app.cascade import _prompts
-from app.cascade._stages import BudgetExhausted, Feedback, PlanContext, Proposal
+from app.contracts import BudgetExhausted, Feedback, PlanContext, Proposal
 from app.domain import TimedWaypoint, Waypoint
 from app.llm import LlmError, extract_points
 

@@ -15,7 +15,7 @@ from pathlib import Path
 from string import Template
 from typing import Any
 
-from app.cascade._stages import Feedback, PlanContext
+from app.contracts import Feedback, PlanContext
 from app.core.paths import PROMPTS_DIR
 from app.domain import Waypoint
 

@@ -20,30 +20,26 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from app.cascade._attempts import AttemptRecorder
-from app.cascade._backends import Planners, make_planners, needed_llm_stages
-from app.cascade._stages import BudgetExhausted, Feedback, PlanContext, Proposal, TrajectoryStage
-from app.cascade._verification import (
+from app.contracts import AttemptRecorder, BudgetExhausted, Feedback, PlanContext, Planners, Proposal, TrajectoryStage
+from app.domain import Attempt, AttemptSink, PlanOutcome, PlanRequest, TimedWaypoint, TrajectorySample, Waypoint
+from app.llm import LlmClient, LlmSettings
+from app.scenarios import Scenario
+from app.stl import Formula, StlError
+from app.verification import (
+    Check,
     LogicalMode,
+    logical_check,
     logical_spec,
     logical_verification,
     path_points,
     temporal_verification,
 )
-from app.domain import Attempt, AttemptSink, PlanOutcome, PlanRequest, TimedWaypoint, Waypoint
-from app.llm import LlmConfigError
-from app.stl import StlError
 
 logger = logging.getLogger("app.cascade")
 
 # How long a cancelled cascade may take to unwind (a trajectory stage killing its sandbox) before
 # run_plan reports anyway.
 _UNWIND_S = 5.0
-_SET_LLM = "set T3_LLM_BASE_URL and T3_LLM_MODEL (and T3_LLM_API_KEY if the endpoint needs one)"
-
-
-class PlanRefused(Exception):
-    """A request this process cannot run as asked (no LLM configured, unknown backend, no STL for the solver)."""
 
 
 class _StageFailed(Exception):
@@ -59,26 +55,26 @@ class _Progress:
     stage: str = "translation"
     waypoints: list[Waypoint] | None = None
     timed_waypoints: list[TimedWaypoint] | None = None
-    trajectory: Any = None
+    trajectory: list[TrajectorySample] | None = None
 
 
 async def run_plan(
     request: PlanRequest,
     *,
-    scenario: Any,
-    llm_client: Any,
-    llm_settings: Any,
+    scenario: Scenario,
+    planners: Planners,
     trajectory_stage: TrajectoryStage,
     sink: AttemptSink,
+    llm_client: LlmClient | None = None,
+    llm_settings: LlmSettings | None = None,
     cancel_event: asyncio.Event | None = None,
-    planners: Planners | None = None,
     logical_mode: LogicalMode = "relaxed",
 ) -> PlanOutcome:
-    """Run the cascade for `request` on `scenario` and say how it ended; never raises for a plan's failure.
+    """Run the cascade for `request` on `scenario` with `planners` and say how it ended; never raises for a
+    plan's failure.
 
-    `planners` overrides the backend `request.backend` names (default: `llm` when `llm_settings` is
-    configured, else `solver`). `logical_mode="untimed"` checks waypoints against the authors'
-    bound-dropped spec instead of the sound relaxation.
+    The composition root chooses the planners (`app.composition.planners_for`). `logical_mode="untimed"`
+    checks waypoints against the authors' bound-dropped spec instead of the sound relaxation.
     """
     recorder = AttemptRecorder(sink)
     loop = asyncio.get_running_loop()
@@ -114,13 +110,8 @@ async def run_plan(
             prompt_tokens=recorder.prompt_tokens, completion_tokens=recorder.completion_tokens, **values,
         )
 
-    try:
-        chosen = resolve_planners(request, llm_client=llm_client, llm_settings=llm_settings, planners=planners)
-    except PlanRefused as refused:
-        return outcome("failed", str(refused))
-    context.backend = chosen.name
-
-    cascade = _Cascade(context, chosen, trajectory_stage, logical_mode, progress)
+    context.backend = planners.name
+    cascade = _Cascade(context, planners, trajectory_stage, logical_mode, progress)
     work = asyncio.ensure_future(cascade.run())
     cancelled = asyncio.ensure_future(cancel_event.wait()) if cancel_event is not None else None
     try:
@@ -144,42 +135,6 @@ async def run_plan(
     return outcome("failed", f"deadline of {budgets.deadline_s:g} s reached during the {progress.stage} stage")
 
 
-def _backend_name(request: PlanRequest, llm_settings: Any) -> str:
-    if request.backend is not None:
-        return request.backend
-    return "llm" if llm_settings is not None and llm_settings.configured else "solver"
-
-
-def resolve_planners(
-    request: PlanRequest, *, llm_client: Any, llm_settings: Any, planners: Planners | None = None
-) -> Planners:
-    """The planners a request runs on (`planners`, else those its backend names), or a `PlanRefused`
-    saying what to configure or change. Run before any work (the CLI and the API call it to refuse at
-    once); `run_plan` calls it too.
-    """
-    if planners is None:
-        try:
-            planners = make_planners(_backend_name(request, llm_settings), fallback=request.fallback)
-        except ValueError as exc:
-            raise PlanRefused(str(exc)) from None
-    if request.stl is None and planners.translator is None:
-        raise PlanRefused(
-            f"the {planners.name} backend needs an STL formula: give `stl`, or choose a backend that "
-            "translates instructions (llm, translate+solver)"
-        )
-    stages = needed_llm_stages(planners, translate=request.stl is None)
-    if stages and (llm_settings is None or llm_client is None):
-        raise PlanRefused(
-            f"the {planners.name} backend needs an LLM and none is configured: {_SET_LLM}, or choose the solver backend"
-        )
-    for stage in stages:
-        try:
-            llm_settings.for_stage(stage, request.model)
-        except LlmConfigError as exc:
-            raise PlanRefused(str(exc)) from None
-    return planners
-
-
 class _Cascade:
     def __init__(
         self, context: PlanContext, planners: Planners, trajectory_stage: TrajectoryStage,
@@ -189,6 +144,7 @@ class _Cascade:
         self.planners = planners
         self.trajectory_stage = trajectory_stage
         self.logical_mode = logical_mode
+        self.logical_check: Check = logical_check(logical_mode)
         self.progress = progress
 
     async def run(self) -> tuple[str, str | None, dict[str, Any]]:
@@ -240,6 +196,11 @@ class _Cascade:
             except StlError as exc:
                 raise _StageFailed(f"the STL formula does not parse:\n{exc}") from None
             return
+        if self.planners.translator is None:
+            raise _StageFailed(
+                f"the {self.planners.name} backend needs an STL formula: give `stl`, or choose a backend that "
+                "translates instructions (llm, translate+solver)"
+            )
         feedback: list[Feedback] = []
         tries = context.budgets.translation_tries
         for _ in range(tries):
@@ -265,7 +226,7 @@ class _Cascade:
         )
 
     async def _task_and_time(
-        self, planners: Planners, logical: Any, feedback: list[Feedback]
+        self, planners: Planners, logical: Formula, feedback: list[Feedback]
     ) -> list[TimedWaypoint]:
         context = self.context
         tries = context.budgets.task_tries
@@ -282,10 +243,10 @@ class _Cascade:
                 )
                 continue
             points = [[p.x, p.y] for p in waypoints]
-            verdict = logical_verification(logical, context.scenario, context.start, waypoints)
+            verdict = logical_verification(logical, context.scenario, context.start, waypoints, self.logical_check)
             await self._record(
                 "task", proposal, started, points, "pass" if verdict.passed else "fail",
-                rho=verdict.rho, explanation=verdict.explanation or None,
+                rho=verdict.rho, explanation=verdict.explanation or None, check=verdict.check,
             )
             if not verdict.passed:
                 feedback.append(Feedback("task", points, verdict.explanation, verdict.rho))
@@ -323,7 +284,7 @@ class _Cascade:
             verdict = temporal_verification(context.spec, context.scenario, context.start, timed)
             await self._record(
                 "time", proposal, started, _timed_json(timed), "pass" if verdict.passed else "fail",
-                rho=verdict.rho, explanation=verdict.explanation or None,
+                rho=verdict.rho, explanation=verdict.explanation or None, check=verdict.check,
             )
             if verdict.passed:
                 self.progress.timed_waypoints = timed
@@ -346,7 +307,7 @@ class _Cascade:
 
     async def _record(
         self, stage: str, proposal: Proposal[Any], started: float, parsed: Any, verdict: str,
-        *, rho: float | None = None, explanation: str | None = None,
+        *, rho: float | None = None, explanation: str | None = None, check: Check | None = None,
     ) -> None:
         elapsed = time.perf_counter() - started
         latency = proposal.latency_s if proposal.calls or proposal.latency_s else elapsed
@@ -354,7 +315,7 @@ class _Cascade:
             stage=stage, index=0, backend=proposal.backend, model=proposal.model, messages=proposal.messages,
             raw_reply=proposal.raw_reply, reasoning=proposal.reasoning, parsed=parsed,
             parse_error=proposal.parse_error if proposal.output is None else None, verdict=verdict, rho=rho,
-            explanation=explanation, latency_s=latency, prompt_tokens=proposal.prompt_tokens,
+            explanation=explanation, check=check, latency_s=latency, prompt_tokens=proposal.prompt_tokens,
             completion_tokens=proposal.completion_tokens, calls=proposal.calls, solver_stats=proposal.solver_stats,
             started_at=datetime.now(timezone.utc) - timedelta(seconds=elapsed),
         ))

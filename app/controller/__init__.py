@@ -7,7 +7,7 @@
 Modules: `unicycle` (the model, standard library only), `simulation` (controls -> clipped, flagged
 trajectory), `sandbox` (the isolated child process and its driver `_driver.py`), `syntax` (the contract
 check), `cases` (the library in scenarios/controller_cases/), `verification`, `cache`, `prompting`,
-`stage`, and `reference_controller.py` (ours; used when no LLM is configured).
+and `stage`; the unicycle model and the reference controller are in `app.robot`.
 
 Kinematic constraints: the trajectory always comes from our simulator with the controls clipped to
 v_max / w_max, so it is feasible by construction; requests beyond the limits are reported as
@@ -17,13 +17,13 @@ Errors: `SandboxUnavailable` (the requested isolation cannot be provided here), 
 (a case file is invalid or no library matches a robot). A controller that fails is a verdict, not an error.
 """
 
-from app.controller.cache import CachedController, ControllerCache, FileControllerCache, default_cache_dir, robot_model_key
+from app.contracts import CachedController, ControllerCache
+from app.controller.cache import FileControllerCache, default_cache_dir, robot_model_key
 from app.controller.cases import (
     COVERAGE,
     CaseLibrary,
     CaseLibraryError,
     ControllerCase,
-    RobotKinematics,
     list_case_libraries,
     load_case_file,
     load_case_library,
@@ -31,7 +31,6 @@ from app.controller.cases import (
 from app.controller.sandbox import (
     CaseRun,
     ControllerError,
-    RobotLimits,
     SandboxCase,
     SandboxRun,
     SandboxSettings,
@@ -39,18 +38,16 @@ from app.controller.sandbox import (
     bubblewrap_available,
     run_in_sandbox,
 )
-from app.controller.simulation import densified, simulate
-from app.controller.stage import REFERENCE_CONTROLLER, ControllerStage, ControllerStageSettings, reference_code
+from app.controller.simulation import simulate
+from app.controller.stage import ControllerStage, ControllerStageSettings
 from app.controller.syntax import ALLOWED_IMPORTS, SyntaxIssue, syntax_verification
 from app.controller.verification import (
     CaseVerdict,
-    TRAJECTORY_TAIL_S,
     MotionalReport,
     TrajectoryCheck,
     case_formula,
+    drive_plan,
     motional_verification,
-    trajectory_step,
-    trajectory_verification,
 )
 from app.domain import KinematicFlags
 
@@ -70,29 +67,22 @@ __all__ = [
     "FileControllerCache",
     "KinematicFlags",
     "MotionalReport",
-    "REFERENCE_CONTROLLER",
-    "RobotKinematics",
-    "RobotLimits",
     "SandboxCase",
     "SandboxRun",
     "SandboxSettings",
     "SandboxUnavailable",
     "SyntaxIssue",
-    "TRAJECTORY_TAIL_S",
     "TrajectoryCheck",
     "bubblewrap_available",
     "case_formula",
     "default_cache_dir",
-    "densified",
+    "drive_plan",
     "list_case_libraries",
     "load_case_file",
     "load_case_library",
     "motional_verification",
-    "reference_code",
     "robot_model_key",
     "run_in_sandbox",
     "simulate",
     "syntax_verification",
-    "trajectory_step",
-    "trajectory_verification",
 ]

@@ -1,7 +1,7 @@
 """Reuse of verified controllers: one per robot model, surviving restarts.
 
-`ControllerCache` is the seam: `FileControllerCache` keeps one JSON file per model key under the data
-directory now; a database-backed cache (app/storage) implements the same two methods later.
+`ControllerCache` (in app.contracts) is the seam: `FileControllerCache` keeps one JSON file per model key
+under the data directory; `app.storage.DatabaseControllerCache` keeps them in the database.
 The key hashes the robot's kinematics and limits together with the case library's content, so a
 controller verified against an older library is not reused once the library changes.
 """
@@ -12,39 +12,16 @@ import hashlib
 import json
 import os
 import tempfile
-from datetime import datetime, timezone
 from pathlib import Path
-from typing import Protocol
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import ValidationError
 
-from app.controller.cases import CaseLibrary, RobotKinematics
+from app.contracts.controllers import CachedController
+from app.controller.cases import CaseLibrary
+from app.robot import RobotKinematics
 
 DATA_DIR_SETTING = "T3_DATA_DIR"
 _SIMULATOR_VERSION = "unicycle-euler-1"  # bump when the simulator's semantics change
-
-
-class CachedController(BaseModel):
-    """A controller that passed motional verification for one robot model."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    key: str
-    code: str
-    robot: RobotKinematics
-    source: str = Field(description='"llm", "reference" or "user"')
-    model: str | None = None
-    cases_passed: int = 0
-    min_rho: float | None = None
-    verified_at: datetime = Field(default_factory=lambda: datetime.now(timezone.utc))
-
-
-class ControllerCache(Protocol):
-    """Where verified controllers are kept between plans (and restarts)."""
-
-    def get(self, key: str) -> CachedController | None: ...
-
-    def put(self, entry: CachedController) -> None: ...
 
 
 def robot_model_key(robot: RobotKinematics, library: CaseLibrary) -> str:

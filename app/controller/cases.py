@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, ValidationError,
 
 from app.core.paths import SCENARIOS_DIR
 from app.domain import Pose, TimedWaypoint
+from app.robot import RobotKinematics
 
 CASES_FOLDER = SCENARIOS_DIR / "controller_cases"
 COVERAGE = ("sharp_turn", "reversal", "dwell", "tight_deadline", "long_leg", "facing_away", "obstacle")
@@ -23,31 +24,6 @@ COVERAGE = ("sharp_turn", "reversal", "dwell", "tight_deadline", "long_leg", "fa
 
 class CaseLibraryError(ValueError):
     """A case file is missing or invalid, or no file matches a robot model; the message names which."""
-
-
-class RobotKinematics(BaseModel):
-    """The part of a robot model a controller depends on (what a case library and the cache key on)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    kind: Literal["unicycle"] = "unicycle"
-    dt: float = Field(gt=0, le=1)
-    v_max: float = Field(gt=0)
-    w_max: float = Field(gt=0)
-
-    @classmethod
-    def of(cls, robot: Any) -> RobotKinematics:
-        """From anything with kind (optional), dt, v_max and w_max (e.g. `app.scenarios.RobotModel`)."""
-        return cls(kind=getattr(robot, "kind", "unicycle"), dt=robot.dt, v_max=robot.v_max, w_max=robot.w_max)
-
-    def describe(self) -> str:
-        return f"{self.kind}(dt={self.dt:g} s, v_max={self.v_max:g} m/s, w_max={self.w_max:g} rad/s)"
-
-    def matches(self, other: RobotKinematics, tolerance: float = 1e-9) -> bool:
-        return self.kind == other.kind and all(
-            abs(getattr(self, name) - getattr(other, name)) <= tolerance * max(1.0, abs(getattr(self, name)))
-            for name in ("dt", "v_max", "w_max")
-        )
 
 
 class ControllerCase(BaseModel):
@@ -131,9 +107,9 @@ def list_case_libraries(folder: Path | str | None = None) -> list[CaseLibrary]:
     return [load_case_file(path) for path in sorted(directory.glob("*.yaml"))]
 
 
-def load_case_library(robot: Any, folder: Path | str | None = None) -> CaseLibrary:
+def load_case_library(robot: RobotKinematics, folder: Path | str | None = None) -> CaseLibrary:
     """The case library for `robot`'s kinematics (exact dt, v_max and w_max); `CaseLibraryError` if none."""
-    kinematics = RobotKinematics.of(robot)
+    kinematics = robot.kinematics()
     return _library_for(kinematics, str(Path(folder)) if folder is not None else None)
 
 

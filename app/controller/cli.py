@@ -32,8 +32,8 @@ def verify(
         SandboxUnavailable,
         load_case_library,
         motional_verification,
-        reference_code,
     )
+    from app.robot import reference_code
     from app.scenarios import ScenarioError, load_scenario
 
     if reference == (file is not None):

@@ -48,11 +48,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from app.controller import unicycle
+from app.robot import UNICYCLE_MODULE, RobotKinematics, unicycle
 
 _PACKAGE_DIR = Path(__file__).resolve().parent
 _DRIVER = _PACKAGE_DIR / "_driver.py"
-_UNICYCLE = _PACKAGE_DIR / "unicycle.py"
 _STDOUT_CAP = 32 * 1024 * 1024
 _STDERR_CAP = 64 * 1024
 
@@ -73,13 +72,6 @@ class SandboxSettings:
     open_files: int = 32
     wall_s: float = 20.0
     bubblewrap: BubblewrapMode = "auto"
-
-
-@dataclass(frozen=True)
-class RobotLimits:
-    dt: float
-    v_max: float
-    w_max: float
 
 
 @dataclass(frozen=True)
@@ -132,7 +124,7 @@ class SandboxRun:
 
 def run_in_sandbox(
     code: str,
-    robot: RobotLimits,
+    robot: RobotKinematics,
     cases: Sequence[SandboxCase],
     settings: SandboxSettings = SandboxSettings(),
     class_name: str = "Controller",
@@ -243,7 +235,7 @@ def _bwrap_prefix(workdir: Path) -> list[str]:
 
 
 def _command(workdir: Path, use_bwrap: bool) -> tuple[list[str], dict[str, str]]:
-    files = {"driver": _DRIVER, "unicycle_path": _UNICYCLE, "pyseccomp_path": _pyseccomp_path()}
+    files = {"driver": _DRIVER, "unicycle_path": UNICYCLE_MODULE, "pyseccomp_path": _pyseccomp_path()}
     if not use_bwrap:
         paths = {name: str(path) for name, path in files.items()}
         return [_interpreter(), "-I", "-S", paths.pop("driver")], paths

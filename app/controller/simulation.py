@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
-from app.controller import unicycle
-from app.controller.sandbox import RobotLimits
+from app.robot import RobotKinematics, unicycle
 from app.domain import KinematicFlags, Pose, TrajectorySample
 
 _SLACK = 1e-9  # a request equal to the limit up to float noise is not a violation
 
 
-def simulate(start: Pose, controls: Sequence[tuple[float, float]], robot: RobotLimits) -> tuple[list[TrajectorySample], KinematicFlags]:
+def simulate(start: Pose, controls: Sequence[tuple[float, float]], robot: RobotKinematics) -> tuple[list[TrajectorySample], KinematicFlags]:
     """Integrate `controls` (one pair per dt, as requested) from `start`, clipping to the limits.
 
     Sample k is the state at t = k dt with the clipped controls applied from then; the last sample
@@ -35,27 +33,3 @@ def simulate(start: Pose, controls: Sequence[tuple[float, float]], robot: RobotL
         steps=len(controls), v_exceeded=v_exceeded, w_exceeded=w_exceeded, worst_v=worst_v, worst_w=worst_w
     )
     return samples, flags
-
-
-def densified(samples: Sequence[TrajectorySample], max_step: float) -> tuple[list[float], list[float], list[float]]:
-    """(t, x, y) on a uniform grid fine enough that consecutive points are at most `max_step` apart.
-
-    Between two samples the Euler model moves on a straight line at constant speed, so linear
-    interpolation is exactly the path the model drives; this keeps thin regions (a 0.2 m door) from
-    being stepped over between two 0.1 s samples.
-    """
-    if len(samples) < 2:
-        return [s.t for s in samples], [s.x for s in samples], [s.y for s in samples]
-    longest = max(math.hypot(b.x - a.x, b.y - a.y) for a, b in zip(samples, samples[1:]))
-    parts = max(1, math.ceil(longest / max_step - 1e-9))
-    period = (samples[1].t - samples[0].t) / parts
-    xs, ys = [], []
-    for a, b in zip(samples, samples[1:]):
-        for j in range(parts):
-            f = j / parts
-            xs.append(a.x + f * (b.x - a.x))
-            ys.append(a.y + f * (b.y - a.y))
-    xs.append(samples[-1].x)
-    ys.append(samples[-1].y)
-    start = samples[0].t
-    return [start + i * period for i in range(len(xs))], xs, ys

@@ -1,4 +1,4 @@
-"""`ControllerStage`: the cascade's trajectory stage (the `TrajectoryStage` protocol of app.cascade).
+"""`ControllerStage`: the cascade's trajectory stage (the `TrajectoryStage` protocol of app.contracts).
 
 For a plan's timed waypoints it
 1. finds a controller for the robot model: the cache, else the LLM (only on the `llm` backend, bounded
@@ -32,30 +32,18 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from app.cascade import BudgetExhausted, PlanContext, TrajectoryResult
-from app.controller.cache import CachedController, ControllerCache, FileControllerCache, robot_model_key
-from app.controller.cases import CaseLibrary, CaseLibraryError, RobotKinematics, load_case_library
+from app.contracts import BudgetExhausted, CachedController, ControllerCache, PlanContext, TrajectoryResult
+from app.controller.cache import FileControllerCache, robot_model_key
+from app.controller.cases import CaseLibrary, CaseLibraryError, load_case_library
 from app.controller.prompting import controller_messages, extract_code
 from app.controller.sandbox import SandboxSettings, SandboxUnavailable
-from app.controller.verification import (
-    TRAJECTORY_TAIL_S,
-    MotionalReport,
-    motional_verification,
-    trajectory_step,
-    trajectory_verification,
-)
+from app.controller.verification import MotionalReport, drive_plan, motional_verification
 from app.domain import Attempt, TimedWaypoint
 from app.llm import LlmError
+from app.robot import RobotKinematics, reference_code
+from app.verification import TRAJECTORY_TAIL_S, trajectory_step
 
 logger = logging.getLogger("app.controller")
-
-REFERENCE_CONTROLLER = Path(__file__).resolve().parent / "reference_controller.py"
-
-
-def reference_code() -> str:
-    """The source of the bundled reference controller."""
-    return REFERENCE_CONTROLLER.read_text()
-
 
 @dataclass(frozen=True)
 class ControllerStageSettings:
@@ -83,7 +71,7 @@ class ControllerStage:
         self._reference_reports: dict[str, MotionalReport] = {}
 
     async def run(self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint]) -> TrajectoryResult:
-        robot = RobotKinematics.of(context.scenario.robot)
+        robot = context.scenario.robot.kinematics()
         try:
             library = load_case_library(robot, self.settings.cases_folder)
         except CaseLibraryError as exc:
@@ -221,7 +209,7 @@ class ControllerStage:
         started = time.perf_counter()
         max_step = trajectory_step(context.scenario)
         check = await asyncio.to_thread(
-            trajectory_verification, chosen.code, robot, context.start, timed_waypoints, context.spec,
+            drive_plan, chosen.code, robot, context.start, timed_waypoints, context.spec,
             self._sandbox(context), max_step, self.settings.trajectory_tail_s,
         )
         if check.verdict == "error":
@@ -238,7 +226,7 @@ class ControllerStage:
                 stage="trajectory", index=0, backend=chosen.source,
                 parsed=[sample.model_dump() for sample in check.trajectory], verdict=check.verdict,
                 rho=check.rho, explanation=result.describe(), latency_s=time.perf_counter() - started,
-                kinematic_flags=check.flags,
+                kinematic_flags=check.flags, check="trajectory" if check.verdict != "error" else None,
             )
         )
         return result

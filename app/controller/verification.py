@@ -1,8 +1,8 @@
 """Motional verification: syntax check, then every library case simulated by OUR model and checked in STL.
 
 `motional_verification(code, library)` is the gate a controller must pass (rho >= 0 on every case);
-`trajectory_verification(code, ...)` drives an accepted controller along a plan's timed waypoints and
-checks the plan's full timed spec on the trajectory. Both return reports whose `feedback()` /
+`drive_plan(code, ...)` drives an accepted controller along a plan's timed waypoints and checks the
+plan's full timed spec on the trajectory. The trajectories are judged by `app.verification`. Both return reports whose `feedback()` /
 `explanation` are written for the LLM: which case, which clause, when and where, which code line.
 """
 
@@ -20,35 +20,23 @@ from app.controller.cases import CaseLibrary, ControllerCase, RobotKinematics
 from app.controller.sandbox import (
     CaseRun,
     ControllerError,
-    RobotLimits,
     SandboxCase,
     SandboxRun,
     SandboxSettings,
     run_in_sandbox,
 )
-from app.controller.simulation import KinematicFlags, densified, simulate
+from app.controller.simulation import KinematicFlags, simulate
 from app.controller.syntax import SyntaxIssue, format_issues, syntax_verification
 from app.core.paths import SCENARIOS_DIR
 from app.domain import Pose, TimedWaypoint, TrajectorySample
 from app.scenarios import load_scenario
-from app.stl import DEFAULT_MAX_STEP, Formula, Signal, StlError, explain, parse, robustness
+from app.stl import DEFAULT_MAX_STEP, Formula, parse
+from app.verification import TRAJECTORY_TAIL_S, trajectory_verification
 
 Verdict = Literal["pass", "fail", "error"]
 _FAILED_CASES_SHOWN = 4
 _TIME = re.compile(r" at t = [-0-9.e+]+ s")
 _EXPLAINED_CLAUSES = 2
-
-TRAJECTORY_TAIL_S = 1.0  # the final trajectory is driven for the last waypoint's time plus this
-
-
-def trajectory_step(scenario: Any) -> float:
-    """The largest distance between consecutive samples of a simulated trajectory the final check reads:
-    a quarter of the scenario's thinnest region (the solver's acceptance check uses the same)."""
-    try:
-        feature = float(scenario.min_feature_size)
-    except (AttributeError, TypeError, ValueError):
-        feature = math.inf
-    return min(DEFAULT_MAX_STEP, feature / 4)
 
 
 @dataclass
@@ -185,7 +173,7 @@ def motional_verification(
     if report.syntax_issues:
         report.wall_s = time.perf_counter() - started
         return report
-    limits = RobotLimits(robot.dt, robot.v_max, robot.w_max)
+    limits = robot
     run = run_in_sandbox(code, limits, [_sandbox_case(case) for case in library.cases], settings)
     report.isolation = run.isolation
     report.load_error = run.load_error
@@ -196,7 +184,7 @@ def motional_verification(
     return report
 
 
-def trajectory_verification(
+def drive_plan(
     code: str,
     robot: RobotKinematics,
     start: Pose,
@@ -208,7 +196,7 @@ def trajectory_verification(
 ) -> TrajectoryCheck:
     """Drive `code` along the waypoints from `start` for their last time plus `tail_s`; check `spec`."""
     started = time.perf_counter()
-    limits = RobotLimits(robot.dt, robot.v_max, robot.w_max)
+    limits = robot
     waypoints = tuple((p.x, p.y, p.t) for p in timed_waypoints)
     duration = (waypoints[-1][2] if waypoints else 0.0) + tail_s
     case = SandboxCase("plan", (start.x, start.y, start.theta), waypoints, duration)
@@ -244,7 +232,7 @@ def _sandbox_case(case: ControllerCase) -> SandboxCase:
     return SandboxCase(case.name, tuple(case.start), tuple(tuple(p) for p in case.waypoints), case.duration)
 
 
-def _case_verdicts(run: SandboxRun, cases: Sequence[ControllerCase], robot: RobotLimits, max_step: float) -> list[CaseVerdict]:
+def _case_verdicts(run: SandboxRun, cases: Sequence[ControllerCase], robot: RobotKinematics, max_step: float) -> list[CaseVerdict]:
     verdicts = []
     runs = {case_run.name: case_run for case_run in run.cases}
     stopped_reported = False
@@ -261,7 +249,7 @@ def _case_verdicts(run: SandboxRun, cases: Sequence[ControllerCase], robot: Robo
     return verdicts
 
 
-def _case_verdict(case: ControllerCase, case_run: CaseRun, robot: RobotLimits, max_step: float) -> CaseVerdict:
+def _case_verdict(case: ControllerCase, case_run: CaseRun, robot: RobotKinematics, max_step: float) -> CaseVerdict:
     samples, flags = simulate(case.start_pose, case_run.controls, robot)
     header = f"Case {case.name} ({case.description}; start {_pose_text(case.start)}, waypoints {_points_text(case.waypoints)})"
     if case_run.error is not None:
@@ -281,15 +269,8 @@ def _case_verdict(case: ControllerCase, case_run: CaseRun, robot: RobotLimits, m
 
 def _check(formula: Formula, samples: Sequence[TrajectorySample], max_step: float) -> tuple[float, str]:
     """(rho, explanation when rho < 0) of `formula` on the trajectory, densified to `max_step`."""
-    t, x, y = densified(samples, max_step)
-    try:
-        signal = Signal.from_samples(t, x, y)
-        rho = float(robustness(formula, signal))
-    except StlError as exc:
-        return -math.inf, f"the trajectory could not be checked: {exc}"
-    if rho >= 0:
-        return rho, ""
-    return rho, explain(formula, signal, limit=_EXPLAINED_CLAUSES).text
+    verdict = trajectory_verification(formula, samples, max_step, limit=_EXPLAINED_CLAUSES)
+    return verdict.rho, verdict.explanation
 
 
 def _error_key(case: CaseVerdict) -> str | None:

@@ -25,6 +25,7 @@ from app.evaluation._dataset import EvalRow
 from app.evaluation._metrics import PlanRecord
 from app.storage import FINAL_STATUSES, Database, Plan, PlanAttempt, PlanEvent
 from app.storage.plans import IdempotencyConflict, create_plan
+from workers import PlanRunner, Worker
 
 EVAL_KEY_PREFIX = "eval:"
 _RUN_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._+\-]{0,99}$")
@@ -150,17 +151,12 @@ async def run_eval(
     rows: Sequence[EvalRow],
     config: EvalConfig,
     *,
+    runner: PlanRunner,
     on_progress: Callable[[Progress], None] | None = None,
     stop: asyncio.Event | None = None,
-    runner_factory: Callable | None = None,
 ) -> EvalOutcome:
-    """Queue the rows' plans and work them with an in-process worker until all have finished or `stop`.
-
-    `runner_factory(settings, db)` defaults to the cascade runner `t3 worker` uses.
-    """
-    from workers import Worker
-    from workers.cascade_runner import cascade_runner
-
+    """Queue the rows' plans and work them with an in-process worker running `runner` until all have
+    finished or `stop`."""
     loop = asyncio.get_running_loop()
     started_at, started = datetime.now(timezone.utc), loop.time()
     plan_ids = await asyncio.to_thread(enqueue_rows, db, rows, config)
@@ -171,7 +167,6 @@ async def run_eval(
     if progress.finished == progress.total:
         return EvalOutcome(plan_ids, True, started_at, loop.time() - started)
 
-    runner = (runner_factory or cascade_runner)(settings, db)
     worker = Worker(db, settings, runner, concurrency=config.concurrency, worker_id=f"t3-eval:{config.run}")
     worker_task = asyncio.create_task(worker.run())
     stop = stop or asyncio.Event()

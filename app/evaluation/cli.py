@@ -7,9 +7,16 @@ import os
 import shlex
 import signal
 from pathlib import Path
-from typing import Optional
+from collections.abc import Callable
+from typing import Optional, Protocol
 
 import typer
+
+from app.core.config import Settings
+from app.domain import PlanRequest
+from app.llm import LlmSettings
+from app.storage import Database
+from workers import PlanRunner
 
 
 BACKENDS = ("llm", "solver", "translate+solver")
@@ -17,7 +24,7 @@ EVAL_DATA_SUBDIR = "eval"
 
 
 def register(cli: typer.Typer) -> None:
-    cli.command("eval")(eval_command)
+    """`t3 export-sft`; `t3 eval` is registered by the composition root (`eval_command_for`)."""
     cli.command("export-sft")(export_sft_command)
 
 
@@ -26,123 +33,145 @@ def _fail(message: str) -> None:
     raise typer.Exit(2)
 
 
-def eval_command(
-    dataset: Optional[Path] = typer.Argument(
-        None, help="JSON-lines dataset (ours: id/instruction/stl/difficulty; the authors': id/instruction/STL), "
-        "or a scenario name for its instruction set in scenarios/instructions/"
-    ),
-    scenario: Optional[str] = typer.Option(
-        None, "--scenario", help="scenario of every row (default: the dataset file's name when it is one)"
-    ),
-    backend: Optional[str] = typer.Option(
-        None, "--backend", help="llm | solver | translate+solver (default: llm when an LLM is configured, else solver)"
-    ),
-    model: Optional[str] = typer.Option(None, "--model", help="LLM model for every stage (overrides T3_LLM_MODEL)"),
-    concurrency: int = typer.Option(4, "--concurrency", min=1, max=256, help="plans run at once"),
-    limit: Optional[int] = typer.Option(None, "--limit", min=1, help="only the first K rows"),
-    out: Optional[Path] = typer.Option(
-        None, "--out", help="report folder (default: <data dir>/eval/reports/<run>)"
-    ),
-    data_dir: Optional[Path] = typer.Option(
-        None, "--data-dir", help="data folder; the evaluation database is <data dir>/eval/t3.sqlite "
-        "(T3_DATABASE_URL overrides); default T3_DATA_DIR or ./data"
-    ),
-    run: Optional[str] = typer.Option(
-        None, "--run", help="run name: the same name resumes (finished rows are not re-run); default "
-        "<dataset>-<scenario>-<backend>[-<model>]"
-    ),
-    compare: Optional[tuple[Path, Path]] = typer.Option(
-        None, "--compare", help="print what changed from report A.json to report B.json (no run)"
-    ),
-    progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
-    redact: Optional[bool] = typer.Option(
-        None, "--redact/--no-redact", help="leave the rows' text (instructions, STL, failure reasons) out of the "
-        "report, naming rows by id; default: redact a dataset outside the repository (such as ../shared)"
-    ),
-) -> None:
-    """Evaluate a dataset: every row a plan in the database, run by an in-process worker; write the report."""
-    from rich.console import Console
+class EvalWiring(Protocol):
+    """What `t3 eval` needs from the composition root: the process's settings, the backend rule and the runner.
 
-    console = Console(stderr=True)
-    if compare is not None and compare[0] is not None:
-        _compare(compare, Console())
-        return
-    if dataset is None:
-        _fail("give a DATASET (a .jsonl file or a scenario name), or --compare A.json B.json")
-    if backend is not None and backend not in BACKENDS:
-        _fail(f"--backend must be one of {', '.join(BACKENDS)}, not {backend!r}")
-    if out is not None and out.exists() and not out.is_dir():
-        _fail(f"--out {out}: exists and is not a folder")
-    from app.core.config import Settings
-    from app.evaluation import (
-        DatasetError,
-        EvalConfig,
-        EvalError,
-        build_report,
-        collect_records,
-        default_run_name,
-        derived_difficulty_note,
-        eval_settings,
-        load_dataset,
-        write_report,
-    )
-    from app.llm import LlmSettings
-    from app.scenarios import ScenarioError, load_scenario, scenario_names
+    `choose_backend(request)` raises `app.contracts.PlanRefused` for a request that cannot run here;
+    `runner_factory(settings, db)` builds the runner for the evaluation's own settings and database.
+    """
 
-    path = _dataset_path(dataset, scenario_names())
-    try:
-        loaded = load_dataset(path)
-    except DatasetError as exc:
-        _fail(str(exc))
-    scenario = scenario or (path.stem if path.stem in scenario_names() else None)
-    if scenario is None:
-        _fail(f"give --scenario: {path.name} does not name a scenario ({', '.join(scenario_names())})")
-    try:
-        load_scenario(scenario)
-    except ScenarioError as exc:
-        _fail(str(exc))
-    rows = loaded.rows[:limit] if limit else loaded.rows
-    backend = backend or ("llm" if LlmSettings().configured else "solver")
-    try:
-        run = run or default_run_name(path.stem, scenario, backend, model)
-        config = EvalConfig(run=run, scenario=scenario, backend=backend, model=model, concurrency=concurrency)
-    except EvalError as exc:
-        _fail(str(exc))
-    _refuse_unrunnable(rows, config)
+    @property
+    def service(self) -> Settings: ...
 
-    base = Settings(data_dir=data_dir) if data_dir is not None else Settings()
-    settings = eval_settings(base.model_copy(update={"data_dir": base.data_dir / EVAL_DATA_SUBDIR}))
-    db = _open_database(settings)
-    try:
-        console.print(f"run [bold]{run}[/bold]: {len(rows)} rows of {path} on {scenario}, backend {backend}"
-                      f"{', model ' + model if model else ''}, concurrency {concurrency}", highlight=False)
+    @property
+    def llm(self) -> LlmSettings: ...
+
+    def choose_backend(self, request: PlanRequest) -> str: ...
+
+    def runner_factory(self, settings: Settings, db: Database) -> PlanRunner: ...
+
+
+def eval_command_for(wiring: EvalWiring) -> Callable[..., None]:
+    """The `t3 eval` command, running plans the way `wiring` says."""
+
+    def eval_command(
+        dataset: Optional[Path] = typer.Argument(
+            None, help="JSON-lines dataset (ours: id/instruction/stl/difficulty; the authors': id/instruction/STL), "
+            "or a scenario name for its instruction set in scenarios/instructions/"
+        ),
+        scenario: Optional[str] = typer.Option(
+            None, "--scenario", help="scenario of every row (default: the dataset file's name when it is one)"
+        ),
+        backend: Optional[str] = typer.Option(
+            None, "--backend", help="llm | solver | translate+solver (default: llm when an LLM is configured, else solver)"
+        ),
+        model: Optional[str] = typer.Option(None, "--model", help="LLM model for every stage (overrides T3_LLM_MODEL)"),
+        concurrency: int = typer.Option(4, "--concurrency", min=1, max=256, help="plans run at once"),
+        limit: Optional[int] = typer.Option(None, "--limit", min=1, help="only the first K rows"),
+        out: Optional[Path] = typer.Option(
+            None, "--out", help="report folder (default: <data dir>/eval/reports/<run>)"
+        ),
+        data_dir: Optional[Path] = typer.Option(
+            None, "--data-dir", help="data folder; the evaluation database is <data dir>/eval/t3.sqlite "
+            "(T3_DATABASE_URL overrides); default T3_DATA_DIR or ./data"
+        ),
+        run: Optional[str] = typer.Option(
+            None, "--run", help="run name: the same name resumes (finished rows are not re-run); default "
+            "<dataset>-<scenario>-<backend>[-<model>]"
+        ),
+        compare: Optional[tuple[Path, Path]] = typer.Option(
+            None, "--compare", help="print what changed from report A.json to report B.json (no run)"
+        ),
+        progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
+        redact: Optional[bool] = typer.Option(
+            None, "--redact/--no-redact", help="leave the rows' text (instructions, STL, failure reasons) out of the "
+            "report, naming rows by id; default: redact a dataset outside the repository (such as ../shared)"
+        ),
+    ) -> None:
+        """Evaluate a dataset: every row a plan in the database, run by an in-process worker; write the report."""
+        from rich.console import Console
+
+        console = Console(stderr=True)
+        if compare is not None and compare[0] is not None:
+            _compare(compare, Console())
+            return
+        if dataset is None:
+            _fail("give a DATASET (a .jsonl file or a scenario name), or --compare A.json B.json")
+        if backend is not None and backend not in BACKENDS:
+            _fail(f"--backend must be one of {', '.join(BACKENDS)}, not {backend!r}")
+        if out is not None and out.exists() and not out.is_dir():
+            _fail(f"--out {out}: exists and is not a folder")
+        from app.evaluation import (
+            DatasetError,
+            EvalConfig,
+            EvalError,
+            build_report,
+            collect_records,
+            default_run_name,
+            derived_difficulty_note,
+            eval_settings,
+            load_dataset,
+            write_report,
+        )
+        from app.scenarios import ScenarioError, load_scenario, scenario_names
+
+        path = _dataset_path(dataset, scenario_names())
         try:
-            outcome = asyncio.run(_run_with_progress(db, settings, rows, config, console, progress))
+            loaded = load_dataset(path)
+        except DatasetError as exc:
+            _fail(str(exc))
+        scenario = scenario or (path.stem if path.stem in scenario_names() else None)
+        if scenario is None:
+            _fail(f"give --scenario: {path.name} does not name a scenario ({', '.join(scenario_names())})")
+        try:
+            load_scenario(scenario)
+        except ScenarioError as exc:
+            _fail(str(exc))
+        rows = loaded.rows[:limit] if limit else loaded.rows
+        backend = backend or _default_backend(rows, config_scenario=scenario, wiring=wiring)
+        try:
+            run = run or default_run_name(path.stem, scenario, backend, model)
+            config = EvalConfig(run=run, scenario=scenario, backend=backend, model=model, concurrency=concurrency)
         except EvalError as exc:
             _fail(str(exc))
-        records, unfinished = collect_records(db, rows, outcome.plan_ids)
-    finally:
-        db.dispose()
-    derived = loaded.difficulty_source != "given"
-    folder = out or settings.data_dir / "reports" / run
-    report = build_report(
-        records, run=run, dataset=shown_path(path), dataset_sha256=loaded.sha256, scenario=scenario,
-        backend=backend, model=model or _configured_model(backend), concurrency=concurrency,
-        created_at=outcome.started_at, eval_wall_s=outcome.wall_s, difficulty_source=loaded.difficulty_source,
-        difficulty_note=derived_difficulty_note(scenario) if derived else None,
-        rows_in_dataset=len(loaded.rows), unfinished_rows=unfinished,
-        redacted=not loaded.in_repository if redact is None else redact,
-        command=reproduce_command(path, scenario, backend, model, concurrency, limit, run, out, redact),
-    )
-    files = write_report(report, records, folder)
-    overall = report.overall
-    rate = f"{100 * overall.success_rate:.1f} %" if overall.success_rate is not None else "n/a"
-    console.print(f"{overall.succeeded}/{overall.rows} succeeded ({rate}), {overall.avg_llm_calls or 0:.2f} LLM "
-                  f"calls per instruction; report: {files[0]}", highlight=False)
-    if not outcome.finished:
-        console.print(f"[yellow]interrupted: {len(unfinished)} rows unfinished; run the same command again to "
-                      "resume[/yellow]")
-        raise typer.Exit(130)
+        _refuse_unrunnable(rows, config, wiring)
+
+        base = wiring.service.model_copy(update={"data_dir": data_dir}) if data_dir is not None else wiring.service
+        settings = eval_settings(base.model_copy(update={"data_dir": base.data_dir / EVAL_DATA_SUBDIR}))
+        db = _open_database(settings)
+        try:
+            console.print(f"run [bold]{run}[/bold]: {len(rows)} rows of {path} on {scenario}, backend {backend}"
+                          f"{', model ' + model if model else ''}, concurrency {concurrency}", highlight=False)
+            try:
+                runner = wiring.runner_factory(settings, db)
+                outcome = asyncio.run(_run_with_progress(db, settings, rows, config, runner, console, progress))
+            except EvalError as exc:
+                _fail(str(exc))
+            records, unfinished = collect_records(db, rows, outcome.plan_ids)
+        finally:
+            db.dispose()
+        derived = loaded.difficulty_source != "given"
+        folder = out or settings.data_dir / "reports" / run
+        report = build_report(
+            records, run=run, dataset=shown_path(path), dataset_sha256=loaded.sha256, scenario=scenario,
+            backend=backend, model=model or _configured_model(backend, wiring.llm), concurrency=concurrency,
+            created_at=outcome.started_at, eval_wall_s=outcome.wall_s, difficulty_source=loaded.difficulty_source,
+            difficulty_note=derived_difficulty_note(scenario) if derived else None,
+            rows_in_dataset=len(loaded.rows), unfinished_rows=unfinished,
+            redacted=not loaded.in_repository if redact is None else redact,
+            command=reproduce_command(path, scenario, backend, model, concurrency, limit, run, out, redact),
+        )
+        files = write_report(report, records, folder)
+        overall = report.overall
+        rate = f"{100 * overall.success_rate:.1f} %" if overall.success_rate is not None else "n/a"
+        console.print(f"{overall.succeeded}/{overall.rows} succeeded ({rate}), {overall.avg_llm_calls or 0:.2f} LLM "
+                      f"calls per instruction; report: {files[0]}", highlight=False)
+        if not outcome.finished:
+            console.print(f"[yellow]interrupted: {len(unfinished)} rows unfinished; run the same command again to "
+                          "resume[/yellow]")
+            raise typer.Exit(130)
+
+    return eval_command
 
 
 def reproduce_command(
@@ -168,15 +197,15 @@ def shown_path(path: Path) -> str:
     return str(resolved)
 
 
-def _configured_model(backend: str) -> str | None:
+def _configured_model(backend: str, llm: LlmSettings) -> str | None:
     """The model the task planner uses when no --model is given (None for the solver backend)."""
-    from app.llm import LlmConfigError, LlmSettings
+    from app.llm import LlmConfigError
 
     if backend == "solver":
         return None
     stage = "translation" if backend == "translate+solver" else "task"
     try:
-        return LlmSettings().for_stage(stage).model
+        return llm.for_stage(stage).model
     except LlmConfigError:
         return None
 
@@ -189,26 +218,33 @@ def _dataset_path(dataset: Path, scenarios: list[str]) -> Path:
     return instructions_file(str(dataset))
 
 
-def _refuse_unrunnable(rows, config) -> None:
-    """Stop before any work when the rows cannot run on this backend here (e.g. no LLM configured)."""
-    from app.cascade import PlanRefused, resolve_planners
-    from app.evaluation._run import plan_request
-    from app.llm import LlmSettings
+def _default_backend(rows, *, config_scenario: str, wiring: EvalWiring) -> str:
+    """The backend the first row would run on when none is asked for (`llm` when an LLM is configured)."""
+    from app.contracts import PlanRefused
 
-    settings = LlmSettings()
+    first = rows[0] if rows else None
+    request = PlanRequest(scenario=config_scenario, stl=first.stl if first else None,
+                          instruction=first.instruction if first else None)
+    try:
+        return wiring.choose_backend(request)
+    except PlanRefused:
+        return "solver"
+
+
+def _refuse_unrunnable(rows, config, wiring: EvalWiring) -> None:
+    """Stop before any work when the rows cannot run on this backend here (e.g. no LLM configured)."""
+    from app.contracts import PlanRefused
+    from app.evaluation._run import plan_request
+
     checked: set[bool] = set()
     for row in rows:
         if (row.stl is None) in checked:
             continue
         checked.add(row.stl is None)
         try:
-            resolve_planners(plan_request(row, config), llm_client=_NoCalls(), llm_settings=settings)
+            wiring.choose_backend(plan_request(row, config))
         except PlanRefused as refused:
             _fail(f"row {row.id!r}: {refused}")
-
-
-class _NoCalls:
-    """Stands where resolve_planners wants an LLM client: it only checks one is there, never calls it."""
 
 
 def _open_database(settings):
@@ -223,7 +259,7 @@ def _open_database(settings):
     return Database.from_url(url)
 
 
-async def _run_with_progress(db, settings, rows, config, console, show: bool):
+async def _run_with_progress(db, settings, rows, config, runner, console, show: bool):
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from app.evaluation import run_eval
@@ -246,7 +282,7 @@ async def _run_with_progress(db, settings, rows, config, console, show: bool):
                        tokens=snapshot.tokens)
 
         try:
-            return await run_eval(db, settings, rows, config, on_progress=update, stop=stop)
+            return await run_eval(db, settings, rows, config, runner=runner, on_progress=update, stop=stop)
         finally:
             for signum in (signal.SIGINT, signal.SIGTERM):
                 loop.remove_signal_handler(signum)

@@ -6,12 +6,11 @@
         reply.parsed or reply.parse_error   # validated instance, or a message to send back
 
 Errors (see `app.llm._errors`): `LlmError` > `LlmConfigError`, `LlmUnavailable`, `LlmRequestError`.
-Tests and benchmarks talk to `ScriptedLlmServer`, a real HTTP server on loopback.
+Model doubles for tests and benchmarks are in `app.llm.testing` (imported explicitly: it loads a web server).
 """
 
 from app.llm._client import LlmClient, LlmReply
 from app.llm._errors import LlmConfigError, LlmError, LlmRequestError, LlmUnavailable, redact
-from app.llm._scripted import ReasoningShape, Responder, ScriptedLlmServer, ScriptedReply
 from app.llm._settings import LlmSettings, LlmStage, ModelSettings, StageOverrides, StructuredOutputMode
 from app.llm._structured import extract_points, parse_structured, split_reasoning
 
@@ -25,10 +24,6 @@ __all__ = [
     "LlmStage",
     "LlmUnavailable",
     "ModelSettings",
-    "ReasoningShape",
-    "Responder",
-    "ScriptedLlmServer",
-    "ScriptedReply",
     "StageOverrides",
     "StructuredOutputMode",
     "extract_points",

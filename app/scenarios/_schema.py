@@ -16,6 +16,7 @@ import shapely.ops
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
 
 from app.domain import Pose
+from app.robot import RobotKinematics
 
 RegionKind = Literal["room", "wall", "door", "key", "goal", "obstacle", "charger"]
 
@@ -162,15 +163,9 @@ class Region(BaseModel):
         return 2 * geometry.boundary.distance(shapely.ops.polylabel(geometry, tolerance=1e-3))
 
 
-class RobotModel(BaseModel):
-    """The robot the planners plan for: a unicycle with speed and turn-rate limits, Euler step dt."""
+class RobotModel(RobotKinematics):
+    """The robot the planners plan for: its kinematics and where it starts."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    kind: Literal["unicycle"] = "unicycle"
-    dt: float = Field(gt=0, le=1)
-    v_max: float = Field(gt=0)
-    w_max: float = Field(gt=0)
     start: Pose
 
 

@@ -14,7 +14,7 @@ import time
 from collections import OrderedDict
 from collections.abc import Sequence
 
-from app.cascade import Feedback, PlanContext, Proposal
+from app.contracts import Feedback, PlanContext, Proposal
 from app.domain import TimedWaypoint, Waypoint
 from app.solver._solve import DEFAULT_BUDGET_S, SolverResult, solve, solve_times
 from app.solver._tracking import reference_tracking, stage_acceptance

@@ -9,14 +9,14 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
-from app.cascade import verification_step
 from app.domain import Pose, TimedWaypoint, Waypoint
 from app.solver._analysis import SpecInfo, Target, analyse
 from app.solver._ir import Box, to_ir
 from app.solver._proofs import unsatisfiable_reason
 from app.solver._score import Objective
 from app.solver._search import Evaluation, Plan, Planner, Visit, local_search
-from app.stl import Formula, Signal, StlError, explain, robustness
+from app.stl import Formula, StlError, explain, robustness
+from app.verification import path_step, timed_path_signal
 
 if TYPE_CHECKING:
     from app.scenarios import Scenario
@@ -73,9 +73,7 @@ def timed_path(start: Pose, timed: Sequence[TimedWaypoint]) -> list[tuple[float,
 
 def path_rho(spec: Formula, scenario: Scenario, path: list[tuple[float, float, float]]) -> float:
     """The spec's robustness on the timed path as the cascade's temporal verification samples it."""
-    max_step = verification_step(scenario)
-    signal = Signal.from_timed_waypoints(path, period=float(scenario.robot.dt), max_step=max_step)
-    return float(robustness(spec, signal))
+    return float(robustness(spec, timed_path_signal(scenario, path)))
 
 
 def solve(
@@ -118,7 +116,7 @@ def solve(
     planner = Planner(
         info, Objective(spec), float(scenario.robot.v_max), float(scenario.robot.dt),
         w_max=float(scenario.robot.w_max), heading=start.theta,
-        max_step=verification_step(scenario),
+        max_step=path_step(scenario),
     )
     planner.margin = margin
     refused = {tuple((round(p.x, 6), round(p.y, 6), round(p.t, 6)) for p in answer) for answer in avoid}
@@ -153,8 +151,7 @@ def solve(
         path = timed_path(start, best_timed)
         best_rho = path_rho(spec, scenario, path)
         if best_rho < 0:
-            signal = Signal.from_timed_waypoints(path, float(scenario.robot.dt), verification_step(scenario))
-            clauses = explain(spec, signal, limit=1).clauses
+            clauses = explain(spec, timed_path_signal(scenario, path), limit=1).clauses
             if clauses:
                 closest = f"; worst: {clauses[0].message}"
     stats["best_rho"] = best_rho
@@ -193,7 +190,7 @@ def solve_times(
     planner = Planner(
         info, Objective(spec), float(scenario.robot.v_max), float(scenario.robot.dt), timing_only=True,
         w_max=float(scenario.robot.w_max), heading=start.theta,
-        max_step=verification_step(scenario),
+        max_step=path_step(scenario),
     )
     planner.margin = margin
     verdicts: dict[str, float | None] = {}

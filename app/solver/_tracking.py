@@ -9,21 +9,22 @@ trajectory, exactly as the final check does. A plan is only proposed when this p
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
-from app.domain import Pose
-from app.stl import Formula, Signal, robustness
+from app.domain import Pose, TrajectorySample, Waypoint
+from app.robot import Controller, advance, clip, step_count
+from app.scenarios import Scenario
+from app.stl import Formula, robustness
+from app.verification import (
+    TRAJECTORY_TAIL_S,
+    logical_spec,
+    logical_verification,
+    trajectory_signal,
+    trajectory_step,
+)
 
-if TYPE_CHECKING:
-    from app.scenarios import Scenario
 
 def reference_tracking(spec: Formula, scenario: Scenario, start: Pose) -> Callable[[list[tuple[float, float, float]]], float]:
     """`check(timed_path) -> rho` of `spec` on the reference controller's trajectory along `timed_path`."""
-    from app.controller import TRAJECTORY_TAIL_S, densified, trajectory_step
-    from app.controller.reference_controller import Controller
-    from app.controller.unicycle import advance, clip, step_count
-    from app.domain import TrajectorySample
-
     robot = scenario.robot
     max_step = trajectory_step(scenario)
     dt, v_max, w_max = float(robot.dt), float(robot.v_max), float(robot.w_max)
@@ -41,8 +42,7 @@ def reference_tracking(spec: Formula, scenario: Scenario, start: Pose) -> Callab
             samples.append(TrajectorySample.model_construct(t=k * dt, x=x, y=y, theta=theta, v=v, w=w))
             x, y, theta = advance(x, y, theta, v, w, dt)
         samples.append(TrajectorySample.model_construct(t=len(samples) * dt, x=x, y=y, theta=theta))
-        t, xs, ys = densified(samples, max_step)
-        return float(robustness(spec, Signal.from_samples(t, xs, ys)))
+        return float(robustness(spec, trajectory_signal(samples, max_step)))
 
     return check
 
@@ -53,9 +53,6 @@ def stage_acceptance(
     """What the cascade will check after the solver, as one `accept`: logical verification of the untimed
     path against `logical` (the plan's `PlanContext.logical_spec`; default: the relaxed untimed spec),
     then tracking by the reference controller. Returns the failing rho."""
-    from app.cascade import logical_spec, logical_verification
-    from app.domain import Waypoint
-
     tracking = reference_tracking(spec, scenario, start)
     if logical is None:
         logical = logical_spec(spec)

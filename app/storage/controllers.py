@@ -1,4 +1,4 @@
-"""The database controller cache: `app.controller.cache.ControllerCache` backed by the `controllers` table.
+"""The database controller cache: `app.contracts.ControllerCache` backed by the `controllers` table.
 
 One row per robot-model key (the key hashes kinematics, limits, simulator version and case library,
 so a controller verified against another library is never reused). `put` replaces the row of its key;
@@ -7,17 +7,13 @@ concurrent workers putting the same key leave one row (an upsert, on SQLite and 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from sqlalchemy import select
 from sqlalchemy.dialects import postgresql, sqlite
 
+from app.contracts.controllers import CachedController
 from app.storage.db import Database
 from app.storage.models import CachedController as ControllerRow
 from app.storage.models import new_id
-
-if TYPE_CHECKING:
-    from app.controller.cache import CachedController
 
 _REPLACED = ("code", "source", "model", "robot", "cases_passed", "min_rho", "created_at")
 
@@ -27,8 +23,6 @@ class DatabaseControllerCache:
         self._db = db
 
     def get(self, key: str) -> CachedController | None:
-        from app.controller.cache import CachedController  # app.controller loads the cascade: only when used
-
         with self._db.read() as session:
             row = session.scalars(select(ControllerRow).where(ControllerRow.robot_key == key)).first()
         if row is None:

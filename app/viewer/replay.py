@@ -3,8 +3,8 @@
 A task attempt's waypoints have no times: its track is paced at the robot's top speed so that it
 can be replayed like the others (the side panel says so). A time attempt moves in straight lines
 between its timed waypoints; a trajectory attempt is the simulator's own samples, headings included.
-The verifier's violation is recomputed here with `app.stl.explain` on the same signal the cascade
-verified, so the map can mark the place and the moment.
+The verifier's violation is recomputed here with `app.stl.explain` on the signal of the check that judged
+the attempt (`app.verification` builds it, as for the verifier), so the map can mark the place and the moment.
 """
 
 from __future__ import annotations
@@ -16,10 +16,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from app.cascade import verification_step
-from app.domain import Pose
+from app.domain import Check, Pose, TrajectorySample
 from app.scenarios import Scenario
-from app.stl import Signal, explain, relax_untimed
+from app.stl import Signal, explain
+from app.verification import checked_formula, path_signal, timed_path_signal, trajectory_signal, trajectory_step
 from app.viewer.source import AttemptRecord, PlanRecord
 
 TrackKind = Literal["waypoints", "timed", "trajectory"]
@@ -178,19 +178,10 @@ def violations_of(
     """Where the failing clauses fail (worst first), recomputed on the signal the cascade's verifier used."""
     if track is None or attempt.verdict == "pass" or not plan.spec_stl:
         return []
+    check = attempt.check or _CHECK_OF_TRACK[track.kind]
     try:
-        spec = scenario.spec(plan.spec_stl)
-        max_step = verification_step(scenario)
-        if track.kind == "waypoints":
-            signal = Signal.from_path([tuple(p) for p in track.xy], max_step=max_step)
-            result = explain(relax_untimed(spec), signal, limit=limit)
-        elif track.kind == "timed":
-            txy = [(float(t), float(x), float(y)) for t, (x, y) in zip(track.t, track.xy)]
-            signal = Signal.from_timed_waypoints(txy, period=float(scenario.robot.dt), max_step=max_step)
-            result = explain(spec, signal, limit=limit)
-        else:
-            signal = Signal.from_samples(track.t, track.xy[:, 0], track.xy[:, 1])
-            result = explain(spec, signal, limit=limit)
+        formula = checked_formula(check, scenario.spec(plan.spec_stl))
+        result = explain(formula, _judged_signal(track, scenario), limit=limit)
     except Exception:  # a spec or path the verifier refused: the stored explanation still says why
         return []
     violations = []
@@ -206,6 +197,20 @@ def violations_of(
             label = f"{clause.text}: t = {moment:.2f} s"
         violations.append(Violation(float(clause.x), float(clause.y), moment, label, clause.message))
     return violations
+
+
+# Attempts stored before each attempt named its check were judged by these.
+_CHECK_OF_TRACK: dict[TrackKind, Check] = {"waypoints": "logical_relaxed", "timed": "temporal", "trajectory": "trajectory"}
+
+
+def _judged_signal(track: Track, scenario: Scenario) -> Signal:
+    """The signal the verifier judged for this track."""
+    if track.kind == "waypoints":
+        return path_signal(scenario, [(float(x), float(y)) for x, y in track.xy])
+    if track.kind == "timed":
+        return timed_path_signal(scenario, [(float(t), float(x), float(y)) for t, (x, y) in zip(track.t, track.xy)])
+    samples = [TrajectorySample.model_construct(t=float(t), x=float(x), y=float(y)) for t, (x, y) in zip(track.t, track.xy)]
+    return trajectory_signal(samples, trajectory_step(scenario))
 
 
 def track_time_at(track: Track, x: float, y: float) -> float:

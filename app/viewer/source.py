@@ -14,7 +14,7 @@ from typing import Any, Protocol
 
 from sqlalchemy import func, select
 
-from app.domain import Pose
+from app.domain import Check, Pose
 from app.storage import Database, Plan, PlanAttempt, PlanEvent
 
 
@@ -82,6 +82,11 @@ class AttemptRecord:
     @property
     def explanation(self) -> str | None:
         return self.data.get("explanation") or self.data.get("parse_error")
+
+    @property
+    def check(self) -> Check | None:
+        """The STL check that judged the attempt (None for attempts stored before attempts named it)."""
+        return self.data.get("check")
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ import pytest
 import uvicorn
 import yaml
 
-from app.api import create_app
+from app.composition import Configuration, api_app
 from app.core.config import SQLITE_FILE_NAME, Settings
 from app.core.paths import SCENARIOS_DIR
 from app.llm import LlmSettings
@@ -47,7 +47,7 @@ def live_server(settings: Settings, *, llm_settings: LlmSettings = NO_LLM, migra
     if migrate:
         upgrade(settings.sqlalchemy_url)
     database = Database.from_settings(settings)
-    app = create_app(settings, database=database, llm_settings=llm_settings)
+    app = api_app(Configuration.of(settings, llm_settings), database)
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind(("127.0.0.1", 0))

@@ -10,9 +10,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from app.cascade import PlanContext, TrajectoryResult
+from app.contracts import PlanContext, TrajectoryResult
 from app.domain import Attempt, KinematicFlags, TimedWaypoint, TrajectorySample
-from app.llm import LlmClient, ModelSettings, ScriptedLlmServer, ScriptedReply
+from app.llm import LlmClient, ModelSettings
+from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from app.scenarios import load_scenario
 from app.stl import Signal, explain, robustness
 from tests.utils.scripted_llm import fast_settings

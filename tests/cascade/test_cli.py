@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from app.cli import cli
 from app.core.paths import REPO_ROOT
-from app.llm import ScriptedLlmServer
+from app.llm.testing import ScriptedLlmServer
 from tests.cascade.conftest import StageScript, times_reply, waypoints_reply
 
 SPEC = "eventually[0,10](in(LivingRoom)) and eventually[0,20](in(Kitchen))"
@@ -50,7 +50,7 @@ def test_plan_bad_logical_mode_is_refused():
 
 
 def test_plan_json_prints_the_plan_resource_with_every_attempt(tmp_path):
-    from app.controller import reference_code
+    from app.robot import reference_code
 
     script = StageScript(
         task=[waypoints_reply((3.5, 4.5)), waypoints_reply((3.5, 4.5), (0.5, 1.0))],

@@ -1,25 +1,34 @@
-"""The names other packages import from app.cascade (a change here is a contract change)."""
+"""The names other packages import from app.cascade, app.contracts, app.verification and app.composition
+(a change here is a contract change)."""
 
 import app.cascade as cascade
-from app.cascade import (
-    LlmTaskPlanner,
-    LlmTimePlanner,
-    LlmTranslator,
-    TaskPlanner,
-    TimePlanner,
-    Translator,
-)
+import app.composition as composition
+import app.contracts as contracts
+import app.verification as verification
+from app.cascade import LlmTaskPlanner, LlmTimePlanner, LlmTranslator
+from app.contracts import TaskPlanner, TimePlanner, Translator
 
 
 def test_cascade_exports_exactly_its_contract():
-    assert sorted(cascade.__all__) == sorted([
-        "BACKENDS", "AttemptRecorder", "BudgetExhausted", "Feedback", "LlmTaskPlanner", "LlmTimePlanner",
-        "LlmTranslator", "LogicalMode", "MemorySink", "PlanContext", "PlanRefused", "Planners", "Proposal",
-        "TaskPlanner", "TimePlanner", "TrajectoryResult", "TrajectoryStage", "Translator", "Verdict",
-        "logical_spec", "logical_verification", "make_planners", "resolve_planners", "run_plan",
-        "temporal_verification", "verification_step",
-    ])
+    assert sorted(cascade.__all__) == ["LlmTaskPlanner", "LlmTimePlanner", "LlmTranslator", "run_plan"]
     assert all(hasattr(cascade, name) for name in cascade.__all__)
+
+
+def test_contracts_export_the_stage_contracts():
+    assert sorted(contracts.__all__) == sorted([
+        "AttemptRecorder", "BudgetExhausted", "CachedController", "ControllerCache", "Feedback", "FeedbackStage",
+        "MemorySink", "PlanContext", "PlanRefused", "Planners", "Proposal", "TaskPlanner", "TimePlanner",
+        "TrajectoryResult", "TrajectoryStage", "Translator",
+    ])
+    assert all(hasattr(contracts, name) for name in contracts.__all__)
+
+
+def test_verification_and_composition_names_all_exist():
+    for package in (verification, composition):
+        assert all(hasattr(package, name) for name in package.__all__), package.__name__
+    assert {"logical_verification", "temporal_verification", "trajectory_verification", "path_signal",
+            "timed_path_signal", "trajectory_signal"} <= set(verification.__all__)
+    assert {"choose_backend", "planners_for", "load_configuration", "cascade_runner", "api_app"} <= set(composition.__all__)
 
 
 def test_llm_planners_implement_the_stage_protocols():

@@ -7,18 +7,12 @@ import time
 
 import pytest
 
-from app.cascade import (
-    LlmTaskPlanner,
-    LlmTimePlanner,
-    MemorySink,
-    Planners,
-    Proposal,
-    TrajectoryResult,
-    make_planners,
-    run_plan,
-)
+from app.cascade import LlmTaskPlanner, LlmTimePlanner, run_plan
+from app.composition import make_planners, planners_for
+from app.contracts import MemorySink, PlanRefused, Planners, Proposal, TrajectoryResult
 from app.domain import Budgets, KinematicFlags, PlanRequest, TimedWaypoint, Waypoint
-from app.llm import LlmSettings, ScriptedLlmServer, ScriptedReply
+from app.llm import LlmSettings
+from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from tests.cascade.conftest import (
     FastStageSettings,
     LinearTrajectoryStage,
@@ -27,6 +21,7 @@ from tests.cascade.conftest import (
     user_text,
     waypoints_reply,
 )
+from tests.utils.planning import run_request
 
 pytestmark = pytest.mark.anyio
 
@@ -40,7 +35,7 @@ TOO_FAST = times_reply(0.2, 0.4)
 async def plan(server, script, household, llm_client, *, stage=None, cancel_event=None, settings=None, **request):
     request.setdefault("stl", SPEC)
     sink = MemorySink()
-    outcome = await run_plan(
+    outcome = await run_request(
         PlanRequest(scenario="household", backend="llm", **request),
         scenario=household,
         llm_client=llm_client,
@@ -293,16 +288,13 @@ async def test_run_plan_cancel_event_cancels(household, llm_client):
     assert outcome.reason == "cancelled during the task stage"
 
 
-async def test_run_plan_without_llm_configured_fails_at_once(household, llm_client, monkeypatch):
+def test_llm_backend_without_llm_configured_is_refused_before_any_work(monkeypatch):
     for name in ("T3_LLM_BASE_URL", "T3_LLM_MODEL", "T3_LLM_TASK_BASE_URL", "T3_LLM_TASK_MODEL"):
         monkeypatch.delenv(name, raising=False)
-    sink = MemorySink()
-    outcome = await run_plan(
-        PlanRequest(scenario="household", stl=SPEC, backend="llm"), scenario=household, llm_client=llm_client,
-        llm_settings=LlmSettings(), trajectory_stage=LinearTrajectoryStage(), sink=sink,
-    )
-    assert outcome.status == "failed"
-    assert "T3_LLM_BASE_URL" in outcome.reason and outcome.attempts == 0 and sink.attempts == []
+    with pytest.raises(PlanRefused) as refused:
+        planners_for(PlanRequest(scenario="household", stl=SPEC, backend="llm"), LlmSettings())
+    assert refused.value.status == 409 and refused.value.code == "llm-not-configured"
+    assert "T3_LLM_BASE_URL" in refused.value.message
 
 
 async def test_run_plan_unparseable_stl_fails_with_the_caret(household, llm_client):
@@ -387,7 +379,7 @@ async def test_run_plan_solver_backend_without_stl_is_refused(household, llm_cli
 
 
 def test_make_planners_unknown_backend_names_the_known_ones():
-    with pytest.raises(ValueError, match="unknown backend 'gpt'; the backends are llm, solver, translate\\+solver"):
+    with pytest.raises(PlanRefused, match="unknown backend 'gpt'; the backends are llm, solver, translate\\+solver"):
         make_planners("gpt")
 
 
@@ -398,7 +390,7 @@ async def test_untimed_mode_reproduces_the_authors_rejection_of_a_dwell(househol
     for mode in ("relaxed", "untimed"):
         with ScriptedLlmServer(responder=script) as server:
             sink = MemorySink()
-            outcome = await run_plan(
+            outcome = await run_request(
                 PlanRequest(scenario="household", stl=dwell, backend="llm", budgets=Budgets(task_tries=1)),
                 scenario=household, llm_client=llm_client, llm_settings=FastStageSettings(server),
                 trajectory_stage=LinearTrajectoryStage(), sink=sink, logical_mode=mode,
@@ -418,7 +410,7 @@ async def test_run_plan_llm_call_budget_bounds_retries_too(household, llm_client
 
 async def test_run_plan_solver_backend_plans_without_an_llm(household):
     sink = MemorySink()
-    outcome = await run_plan(
+    outcome = await run_request(
         PlanRequest(scenario="household", stl=SPEC, backend="solver"), scenario=household, llm_client=None,
         llm_settings=None, trajectory_stage=LinearTrajectoryStage(), sink=sink,
     )
@@ -431,7 +423,7 @@ async def test_run_plan_llm_with_solver_fallback_repairs_after_the_llm_gives_up(
     script = StageScript(task=[SKIPS_KITCHEN])
     with ScriptedLlmServer(responder=script) as server:
         sink = MemorySink()
-        outcome = await run_plan(
+        outcome = await run_request(
             PlanRequest(scenario="household", stl=SPEC, backend="llm", fallback="solver", budgets=Budgets(task_tries=1)),
             scenario=household, llm_client=llm_client, llm_settings=FastStageSettings(server),
             trajectory_stage=LinearTrajectoryStage(), sink=sink,
@@ -480,7 +472,7 @@ async def test_run_plan_solver_backends_never_ask_the_llm_for_a_controller(house
         script = StageScript(task=[SKIPS_KITCHEN])
         with ScriptedLlmServer(responder=script) as server:
             sink = MemorySink()
-            outcome = await run_plan(
+            outcome = await run_request(
                 request, scenario=household, llm_client=llm_client, llm_settings=FastStageSettings(server),
                 trajectory_stage=stage, sink=sink,
             )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from app.cascade import logical_spec, logical_verification, temporal_verification
+from app.verification import logical_spec, logical_verification, temporal_verification
 from app.cascade._prompts import few_shot_examples
 from app.domain import TimedWaypoint, Waypoint
 from app.scenarios import ScenarioError, load_instructions, load_scenario

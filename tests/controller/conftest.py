@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from app.controller import RobotKinematics, SandboxSettings, load_case_library
+from app.robot import RobotKinematics
+from app.controller import SandboxSettings, load_case_library
 
 CONTROLLERS = Path(__file__).parent / "controllers"
 HOUSEHOLD_ROBOT = RobotKinematics(dt=0.1, v_max=3.0, w_max=5.0)

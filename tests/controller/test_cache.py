@@ -1,6 +1,7 @@
 import json
 
-from app.controller import CachedController, FileControllerCache, RobotKinematics, robot_model_key
+from app.controller import CachedController, FileControllerCache, robot_model_key
+from app.robot import RobotKinematics
 from app.controller.cases import CaseLibrary
 
 

@@ -1,14 +1,7 @@
 import pytest
 
-from app.controller import (
-    COVERAGE,
-    CaseLibraryError,
-    RobotKinematics,
-    case_formula,
-    list_case_libraries,
-    load_case_file,
-    load_case_library,
-)
+from app.controller import COVERAGE, CaseLibraryError, case_formula, list_case_libraries, load_case_file, load_case_library
+from app.robot import RobotKinematics
 from app.scenarios import list_scenarios
 from app.stl import Signal, robustness
 
@@ -32,7 +25,7 @@ def test_every_case_is_satisfied_by_its_own_timed_waypoint_path(library):
 
 def test_every_shipped_scenario_robot_has_a_case_library():
     for scenario in list_scenarios():
-        assert load_case_library(scenario.robot).robot.matches(RobotKinematics.of(scenario.robot))
+        assert load_case_library(scenario.robot).robot.matches(scenario.robot.kinematics())
 
 
 def test_a_robot_without_a_library_gets_an_error_naming_the_libraries():

@@ -11,11 +11,12 @@ import time
 
 import pytest
 
-from app.controller import RobotLimits, SandboxCase, SandboxSettings, SandboxUnavailable, bubblewrap_available, run_in_sandbox
+from app.robot import RobotKinematics
+from app.controller import SandboxCase, SandboxSettings, SandboxUnavailable, bubblewrap_available, run_in_sandbox
 from app.controller import simulate, syntax_verification
 from app.domain import Pose
 
-ROBOT = RobotLimits(dt=0.1, v_max=3.0, w_max=5.0)
+ROBOT = RobotKinematics(dt=0.1, v_max=3.0, w_max=5.0)
 CASE = SandboxCase("straight", (0.0, 0.0, 0.0), ((1.0, 0.0, 1.0),), 1.0)
 
 ESCAPE = '''

@@ -2,11 +2,13 @@ import math
 
 import pytest
 
-from app.controller import RobotLimits, densified, simulate
-from app.controller import unicycle
+from app.robot import RobotKinematics
+from app.verification import densified
+from app.controller import simulate
+from app.robot import unicycle
 from app.domain import Pose
 
-ROBOT = RobotLimits(dt=0.1, v_max=3.0, w_max=5.0)
+ROBOT = RobotKinematics(dt=0.1, v_max=3.0, w_max=5.0)
 
 
 def test_advance_integrates_the_unicycle_by_one_euler_step():

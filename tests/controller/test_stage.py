@@ -5,11 +5,14 @@ from pathlib import Path
 
 import pytest
 
-from app.cascade import AttemptRecorder, BudgetExhausted, MemorySink, PlanContext, TrajectoryStage
-from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings, reference_code
+from app.contracts import AttemptRecorder, BudgetExhausted, MemorySink, PlanContext, TrajectoryStage
+from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
+from app.robot import reference_code
 from app.domain import Budgets, Pose, TimedWaypoint
-from app.llm import LlmClient, LlmSettings, ScriptedLlmServer
+from app.llm import LlmClient, LlmSettings
+from app.llm.testing import ScriptedLlmServer
 from app.scenarios import load_scenario
+from tests.utils.planning import run_request
 
 pytestmark = pytest.mark.anyio
 
@@ -139,7 +142,7 @@ async def test_a_final_trajectory_that_violates_the_spec_goes_back_with_the_reas
 async def whole_plan(tmp_path, stl, controller, waypoints, times, **request):
     """One plan through the cascade on a scripted LLM: `controller(prompt)` writes the controller's code, the
     task and time planners answer `waypoints` and `times`. Returns the outcome and the sink."""
-    from app.cascade import run_plan
+    from tests.utils.planning import run_request
     from app.domain import PlanRequest
 
     def responder(body):
@@ -155,7 +158,7 @@ async def whole_plan(tmp_path, stl, controller, waypoints, times, **request):
     with ScriptedLlmServer(responder=responder) as server:
         async with LlmClient() as client:
             sink = MemorySink()
-            outcome = await run_plan(
+            outcome = await run_request(
                 PlanRequest(scenario="household", stl=stl, start=Pose(x=1, y=3, theta=1.0), **request),
                 scenario=load_scenario("household"), llm_client=client,
                 llm_settings=LlmSettings(base_url=server.base_url, model="scripted", max_retries=0),

@@ -4,13 +4,8 @@ import math
 
 import pytest
 
-from app.controller import (
-    RobotKinematics,
-    list_case_libraries,
-    motional_verification,
-    reference_code,
-    trajectory_verification,
-)
+from app.robot import RobotKinematics, reference_code
+from app.controller import list_case_libraries, motional_verification, drive_plan
 from app.domain import Pose, TimedWaypoint
 from app.stl import parse
 
@@ -122,14 +117,14 @@ def test_final_trajectory_checks_the_plan_spec_on_our_simulation(sandbox_setting
     robot = RobotKinematics(dt=0.1, v_max=3.0, w_max=5.0)
     waypoints = [TimedWaypoint(x=4, y=3, t=1.5), TimedWaypoint(x=4, y=3, t=3.0), TimedWaypoint(x=4, y=6, t=4.5)]
     spec = parse("always[1.5, 3] (x > 3.8 and x < 4.2 and y > 2.8 and y < 3.2) and eventually[4, 5] (y > 5.8)")
-    check = trajectory_verification(reference_code(), robot, Pose(x=1, y=3, theta=0), waypoints, spec, sandbox_settings)
+    check = drive_plan(reference_code(), robot, Pose(x=1, y=3, theta=0), waypoints, spec, sandbox_settings)
     assert check.verdict == "pass"
     assert check.rho > 0
     assert check.trajectory[0].t == 0 and check.trajectory[-1].t == pytest.approx(5.5)
     assert not check.flags.any
 
     too_early = parse("eventually[0, 1] (x > 3.8 and x < 4.2 and y > 2.8 and y < 3.2)")
-    check = trajectory_verification(reference_code(), robot, Pose(x=1, y=3, theta=0), waypoints, too_early, sandbox_settings)
+    check = drive_plan(reference_code(), robot, Pose(x=1, y=3, theta=0), waypoints, too_early, sandbox_settings)
     assert check.verdict == "fail"
     assert check.rho < 0
     assert check.explanation.startswith("violated")
@@ -160,7 +155,7 @@ def test_the_reference_lands_on_a_corner_it_reaches_askew_without_circling_it(sa
     robot = RobotKinematics(dt=0.1, v_max=3.0, w_max=5.0)
     waypoints = [TimedWaypoint(x=5, y=1, t=0.975), TimedWaypoint(x=5, y=1, t=2.6), TimedWaypoint(x=3, y=3, t=5.075)]
     at_corner = parse("eventually[0, 0.8] (x > 4.98 and x < 5.02 and y > 0.98 and y < 1.02)")
-    check = trajectory_verification(
+    check = drive_plan(
         reference_code(), robot, Pose(x=4.5, y=2, theta=0), waypoints, at_corner, sandbox_settings, tail_s=0.0
     )
     assert check.verdict == "pass", check.explanation
@@ -175,7 +170,7 @@ def test_the_reference_does_not_chase_back_a_due_waypoint_it_has_just_passed(san
     robot = RobotKinematics(dt=0.1, v_max=3.0, w_max=5.0)
     waypoints = [TimedWaypoint(x=0, y=0, t=0.0), TimedWaypoint(x=3, y=0, t=1.2)]  # the first is 5 cm behind
     there_in_time = parse("eventually[0, 1.2] (x > 2.9 and x < 3.1 and y > -0.1 and y < 0.1)")
-    check = trajectory_verification(
+    check = drive_plan(
         reference_code(), robot, Pose(x=0.05, y=0, theta=0), waypoints, there_in_time, sandbox_settings
     )
     assert check.verdict == "pass", check.explanation

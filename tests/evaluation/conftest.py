@@ -28,7 +28,7 @@ from pathlib import Path
 import pytest
 
 from app.core.paths import REPO_ROOT
-from app.llm import ScriptedLlmServer, ScriptedReply
+from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from app.scenarios import load_instructions
 
 API_KEY = "sk-evaltest-5f1e2d3c4b5a69788796a5b4c3d2e1f0"
@@ -116,7 +116,7 @@ class EvalResponder:
         raise AssertionError(f"a prompt of no known stage: {text[:300]!r}")
 
     def _controller(self, user: str) -> str:
-        from app.controller.stage import reference_code
+        from app.robot import reference_code
 
         if "Your previous controller was refused" in user:
             return f"```python\n{reference_code()}\n```"

@@ -8,7 +8,7 @@ import sys
 from typer.testing import CliRunner
 
 from app.core.paths import REPO_ROOT
-from app.llm import ScriptedLlmServer, ScriptedReply
+from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from app.llm.cli import llm_cli
 
 KEY = "sk-cli-SECRET-abcdefghijklmnop"

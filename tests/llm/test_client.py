@@ -6,13 +6,8 @@ import time
 import pytest
 from pydantic import BaseModel
 
-from app.llm import (
-    LlmClient,
-    LlmRequestError,
-    LlmUnavailable,
-    ScriptedLlmServer,
-    ScriptedReply,
-)
+from app.llm import LlmClient, LlmRequestError, LlmUnavailable
+from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from tests.utils.scripted_llm import fast_settings
 
 pytestmark = pytest.mark.anyio

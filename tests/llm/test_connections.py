@@ -6,7 +6,8 @@ import time
 import pytest
 from pydantic import BaseModel, ValidationError
 
-from app.llm import LlmClient, LlmConfigError, LlmSettings, ScriptedLlmServer, ScriptedReply
+from app.llm import LlmClient, LlmConfigError, LlmSettings
+from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from app.llm._pools import POOL_CONNECTIONS, ConnectionPools
 from app.llm._structured import json_schema, response_format, schema_instruction
 from tests.utils.scripted_llm import fast_settings

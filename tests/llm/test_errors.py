@@ -9,16 +9,8 @@ import httpx2
 import pytest
 
 import app.llm
-from app.llm import (
-    LlmClient,
-    LlmConfigError,
-    LlmError,
-    LlmRequestError,
-    LlmUnavailable,
-    ScriptedLlmServer,
-    ScriptedReply,
-    redact,
-)
+from app.llm import LlmClient, LlmConfigError, LlmError, LlmRequestError, LlmUnavailable, redact
+from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from app.llm._errors import REDACTED
 from tests.utils.scripted_llm import fast_settings
 
@@ -124,7 +116,7 @@ async def test_api_key_never_leaks(caplog):
 def test_public_names_are_stable():
     assert sorted(app.llm.__all__) == [
         "LlmClient", "LlmConfigError", "LlmError", "LlmReply", "LlmRequestError", "LlmSettings", "LlmStage",
-        "LlmUnavailable", "ModelSettings", "ReasoningShape", "Responder", "ScriptedLlmServer", "ScriptedReply",
+        "LlmUnavailable", "ModelSettings",
         "StageOverrides", "StructuredOutputMode", "extract_points", "parse_structured", "redact",
         "split_reasoning",
     ]

@@ -6,7 +6,8 @@ import time
 import httpx2
 import pytest
 
-from app.llm import LlmClient, LlmUnavailable, ScriptedLlmServer, ScriptedReply
+from app.llm import LlmClient, LlmUnavailable
+from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from tests.utils.scripted_llm import fast_settings
 
 BODY = {"model": "m", "messages": [{"role": "user", "content": "hi"}]}

@@ -2,9 +2,10 @@
 
 import pytest
 
-from app.cascade import MemorySink, TaskPlanner, TimePlanner, run_plan
+from app.contracts import MemorySink, TaskPlanner, TimePlanner
 from app.domain import Budgets, PlanRequest
 from app.solver import SolverTaskPlanner, SolverTimePlanner
+from tests.utils.planning import run_request
 
 pytestmark = pytest.mark.anyio
 
@@ -29,7 +30,7 @@ async def test_the_planners_implement_the_stage_protocols():
 async def test_a_chip_plan_succeeds_offline_with_solver_attempts(chip, controller_stage):
     sink = MemorySink()
     request = PlanRequest(scenario="chip", stl="eventually in(goal2)", backend="solver")
-    outcome = await run_plan(
+    outcome = await run_request(
         request, scenario=chip, llm_client=None, llm_settings=None, trajectory_stage=controller_stage, sink=sink
     )
     assert outcome.status == "succeeded", outcome.reason
@@ -45,7 +46,7 @@ async def test_a_chip_plan_succeeds_offline_with_solver_attempts(chip, controlle
 async def test_an_unsatisfiable_spec_fails_the_plan_with_the_proof(household, controller_stage):
     sink = MemorySink()
     request = PlanRequest(scenario="household", stl="eventually (in(Kitchen) and in(RestRoom))", backend="solver")
-    outcome = await run_plan(
+    outcome = await run_request(
         request, scenario=household, llm_client=None, llm_settings=None, trajectory_stage=controller_stage, sink=sink
     )
     assert outcome.status == "failed"
@@ -60,7 +61,7 @@ async def test_the_plan_deadline_bounds_the_solver(household, controller_stage):
         "and always (in(RestRoom2) implies eventually[0, 20] in(Bedroom))"
     )
     request = PlanRequest(scenario="household", stl=seam, backend="solver", budgets=Budgets(deadline_s=3.5))
-    outcome = await run_plan(
+    outcome = await run_request(
         request, scenario=household, llm_client=None, llm_settings=None, trajectory_stage=controller_stage,
         sink=MemorySink(),
     )
@@ -74,7 +75,7 @@ async def test_a_plan_that_waits_at_the_start_keeps_its_wait(household, controll
     request = PlanRequest(
         scenario="household", stl="always[0, 4] (x < 1.5) and eventually[0, 12] in(LivingRoom)", backend="solver"
     )
-    outcome = await run_plan(
+    outcome = await run_request(
         request, scenario=household, llm_client=None, llm_settings=None, trajectory_stage=controller_stage, sink=sink
     )
     assert outcome.status == "succeeded", outcome.reason
@@ -86,7 +87,8 @@ async def test_the_task_stage_checks_the_plans_own_logical_spec(navigation):
     # The authors' bound dropping turns "charge for 3 s" into "stay at the charger for ever": no plan that
     # reaches G1 passes it. The solver must judge its paths by the plan's logical spec (here that one), so it
     # offers nothing rather than a path the cascade's logical verification will refuse.
-    from app.cascade import AttemptRecorder, PlanContext, logical_spec, logical_verification
+    from app.contracts import AttemptRecorder, PlanContext
+    from app.verification import logical_spec, logical_verification
 
     spec = navigation.spec("eventually in(G1)")
     contexts = {}

@@ -10,7 +10,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from app.stl.cli import register
+from app.verification.cli import register
 
 KITCHEN = "(x > 0 and x < 1 and y > 0 and y < 2)"
 

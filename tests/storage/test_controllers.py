@@ -2,7 +2,8 @@
 
 from datetime import datetime, timezone
 
-from app.controller import CachedController, RobotKinematics
+from app.controller import CachedController
+from app.robot import RobotKinematics
 from app.storage import DatabaseControllerCache
 
 ROBOT = RobotKinematics(dt=0.1, v_max=1.0, w_max=2.0)

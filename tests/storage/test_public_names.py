@@ -14,6 +14,6 @@ def test_storage_exports_exactly_its_public_names():
 
 def test_workers_exports_exactly_its_public_names():
     assert sorted(workers.__all__) == sorted(
-        "DEFAULT_RUNNER PlanRunner RunnerFactory RunnerNotFound Worker default_worker_id load_runner_factory".split()
+        "PlanRunner Worker default_worker_id".split()
     )
     assert all(getattr(workers, name) is not None for name in workers.__all__)

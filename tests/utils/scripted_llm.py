@@ -2,7 +2,8 @@
 
 from typing import Any
 
-from app.llm import ModelSettings, ScriptedLlmServer
+from app.llm import ModelSettings
+from app.llm.testing import ScriptedLlmServer
 
 
 def fast_settings(server: ScriptedLlmServer | str, **overrides: Any) -> ModelSettings:

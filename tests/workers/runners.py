@@ -13,7 +13,6 @@ import asyncio
 import json
 import os
 
-from app.core.config import Settings
 from app.domain import Attempt, AttemptSink, LlmCallRecord, PlanOutcome
 from app.storage import ClaimedPlan, Database
 
@@ -65,6 +64,6 @@ async def run_scripted(plan: ClaimedPlan, *, sink: AttemptSink, cancel_event: as
     return PlanOutcome(status="succeeded", rho=0.5, attempts=count, llm_calls=count)
 
 
-def scripted(settings: Settings, db: Database | None = None):
+def scripted(configuration, db: Database | None = None):
     """The factory `t3 worker --runner tests.workers.runners:scripted` loads."""
     return run_scripted

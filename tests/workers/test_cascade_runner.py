@@ -23,7 +23,8 @@ from tests.api.conftest import copy_scenario
 from tests.storage.databases import add_plans
 from tests.workers.test_worker import FAST, _run
 from workers import Worker
-from workers.cascade_runner import cascade_runner
+from app.composition import Configuration, cascade_runner
+from tests.utils.planning import NO_LLM
 
 KITCHEN = "eventually[0,20](in(Kitchen))"
 
@@ -41,7 +42,7 @@ def _finished(db) -> dict[str, Plan]:
 
 
 def _work(db, settings: Settings, timeout: float = 60) -> dict[str, Plan]:
-    worker = Worker(db, settings, cascade_runner(settings, db))
+    worker = Worker(db, settings, cascade_runner(Configuration.of(settings, NO_LLM), db))
     _run(worker, lambda: all(plan.status in FINAL_STATUSES for plan in _finished(db).values()), timeout=timeout)
     return _finished(db)
 
@@ -84,19 +85,17 @@ def test_cascade_runner_sandboxes_controllers_as_the_bubblewrap_setting_says(db,
     assert _controller_isolation(db, plan_id) == ("bubblewrap+" if with_bubblewrap else "") + "seccomp+rlimits"
 
 
-@pytest.mark.timeout(90)
-def test_t3_worker_with_bubblewrap_required_and_none_on_path_fails_the_plan_saying_so(tmp_path):
-    """T3_SANDBOX_BUBBLEWRAP=require reaches the sandbox: with no `bwrap` to find, no controller runs.
-    (SQLite only: the database plays no part in this.)"""
+def run_worker_without_bubblewrap(tmp_path) -> Plan:
+    """A household solver plan run by a real `t3 worker` process with T3_SANDBOX_BUBBLEWRAP=require and no
+    `bwrap` on PATH (SQLite only: the database plays no part in this)."""
+    tmp_path.mkdir(parents=True, exist_ok=True)
     database_url = f"sqlite:///{tmp_path / 't3.sqlite'}"
     upgrade(database_url)
     db = Database.from_url(database_url)
     (plan_id,) = add_plans(db, [PlanRequest(scenario="household", stl=KITCHEN, backend="solver")])
-    env = {key: value for key, value in os.environ.items() if not key.startswith(("T3_", "DATABASE_URL"))}
-    env.update(T3_DATABASE_URL=database_url, T3_SANDBOX_BUBBLEWRAP="require", T3_IDLE_POLL_MAX_SECONDS="0.1",
-               PATH=str(tmp_path))  # an empty folder: no bwrap on PATH
+    env = without_bubblewrap(tmp_path, T3_DATABASE_URL=database_url, T3_IDLE_POLL_MAX_SECONDS="0.1")
     with open(tmp_path / "worker.log", "w") as log:
-        process = subprocess.Popen([sys.executable, "-m", "workers", "--concurrency", "1"], cwd=REPO_ROOT, env=env,
+        process = subprocess.Popen([sys.executable, "-m", "app", "worker", "--concurrency", "1"], cwd=REPO_ROOT, env=env,
                                    stdout=log, stderr=subprocess.STDOUT)
         try:
             deadline = time.monotonic() + 60
@@ -108,6 +107,20 @@ def test_t3_worker_with_bubblewrap_required_and_none_on_path_fails_the_plan_sayi
     plan = _finished(db)[plan_id]
     db.dispose()
     assert plan.status == "failed", (tmp_path / "worker.log").read_text()
+    return plan
+
+
+def without_bubblewrap(tmp_path, **settings: str) -> dict[str, str]:
+    """The environment with T3_SANDBOX_BUBBLEWRAP=require, PATH an empty folder (no bwrap), no other T3_ setting."""
+    env = {key: value for key, value in os.environ.items() if not key.startswith(("T3_", "DATABASE_URL"))}
+    env.update(T3_SANDBOX_BUBBLEWRAP="require", T3_DATA_DIR=str(tmp_path / "data"), PATH=str(tmp_path), **settings)
+    return env
+
+
+@pytest.mark.timeout(90)
+def test_t3_worker_with_bubblewrap_required_and_none_on_path_fails_the_plan_saying_so(tmp_path):
+    """T3_SANDBOX_BUBBLEWRAP=require reaches the sandbox: with no `bwrap` to find, no controller runs."""
+    plan = run_worker_without_bubblewrap(tmp_path)
     assert "bubblewrap is required" in plan.reason and "not installed" in plan.reason
     assert plan.claims == 1  # a configuration the plan cannot run under is an outcome, not a crash to retry
 

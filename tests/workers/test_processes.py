@@ -1,4 +1,4 @@
-"""Real worker processes (`python -m workers`) sharing one database, on SQLite and PostgreSQL.
+"""Real worker processes (`python -m app worker`) sharing one database, on SQLite and PostgreSQL.
 
 The plans run the scripted runner (tests/workers/runners.py); claims, leases, heartbeats, fencing,
 the reaper and the signal handling are the real ones.
@@ -45,7 +45,7 @@ class WorkerProcess:
         self.log_path = folder / f"{name}.log"
         self._log = open(self.log_path, "w")
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "workers", "--concurrency", str(concurrency), "--runner", "tests.workers.runners:scripted"],
+            [sys.executable, "-m", "app", "worker", "--concurrency", str(concurrency), "--runner", "tests.workers.runners:scripted"],
             cwd=REPO_ROOT, env=env, stdout=self._log, stderr=subprocess.STDOUT,
         )
 

@@ -8,7 +8,7 @@ from fastapi.responses import StreamingResponse
 from starlette.concurrency import run_in_threadpool
 
 from app.api import events
-from app.api.deps import ApiKeyDep, DatabaseDep, ScenariosDep, SessionDep, SettingsDep
+from app.api.deps import ApiKeyDep, BackendRuleDep, DatabaseDep, ScenariosDep, SessionDep, SettingsDep
 from app.api.pagination import CursorQuery, LimitQuery, decode_cursor, encode_cursor, invalid_cursor
 from app.api.presenters import attempt_public, plan_path, plan_public
 from app.api.problems import Problem, problem_responses
@@ -57,6 +57,7 @@ def create_plan(
     database: DatabaseDep,
     settings: SettingsDep,
     scenarios: ScenariosDep,
+    choose_backend: BackendRuleDep,
     idempotency_key: IdempotencyKeyHeader = None,
 ) -> PlanPublic:
     """Submit a plan; it is validated now and queued for a worker (202, Location: the plan)."""
@@ -68,7 +69,7 @@ def create_plan(
             if idempotency_key is not None:
                 created = store.find_replay(session, plan_request, owner_key_id=caller.key_id, idempotency_key=idempotency_key)
             if created is None:
-                backend = resolve_backend(plan_request, llm_settings=request.app.state.llm_settings)
+                backend = resolve_backend(plan_request, choose_backend)
                 created = store.create_plan(
                     session,
                     plan_request,

@@ -1,4 +1,12 @@
-"""`ScriptedLlmServer`: the fake shipped with the seam, a real OpenAI-compatible HTTP server on loopback.
+"""Model doubles shipped with the seam, imported explicitly (`from app.llm.testing import ...`).
+
+`ModelDouble`: an in-process model, a function that answers the messages, behind an httpx2
+`MockTransport` (no server, no thread) for fast unit tests:
+
+    double = ModelDouble(lambda messages: '{"waypoints": [[1, 2]]}')
+    async with LlmClient(http_client=double.http_client()) as llm: ...
+
+`ScriptedLlmServer`: a real OpenAI-compatible HTTP server on loopback.
 
 Like httpx's `MockTransport`, but over real HTTP: uvicorn serves a small Starlette app on 127.0.0.1
 (port 0) in a background thread. Replies come from an ordered script of `ScriptedReply` items, then from
@@ -20,6 +28,7 @@ from collections import deque
 from collections.abc import Callable, Collection, Iterable
 from typing import Any, Literal
 
+import httpx2
 import uvicorn
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.applications import Starlette
@@ -226,25 +235,52 @@ class ScriptedLlmServer:
         return None if reply.reject_response_format and rejects_schema else reply
 
     def _completion(self, body: dict[str, Any], reply: ScriptedReply) -> dict[str, Any]:
-        prompt_chars = sum(len(str(message.get("content", ""))) for message in body.get("messages", []))
-        prompt_tokens = reply.prompt_tokens if reply.prompt_tokens is not None else prompt_chars // 4 + 1
-        completion_tokens = (
-            reply.completion_tokens
-            if reply.completion_tokens is not None
-            else (len(reply.content) + len(reply.reasoning or "")) // 4 + 1
-        )
-        return {
-            "id": f"chatcmpl-scripted-{len(self.requests)}",
-            "object": "chat.completion",
-            "created": int(time.time()),
-            "model": reply.model or body.get("model", "scripted"),
-            "choices": [{"index": 0, "message": _message(reply), "finish_reason": reply.finish_reason}],
-            "usage": {
-                "prompt_tokens": prompt_tokens,
-                "completion_tokens": completion_tokens,
-                "total_tokens": prompt_tokens + completion_tokens,
-            },
-        }
+        return completion_body(body, reply, len(self.requests))
+
+
+class ModelDouble:
+    """An in-process model: `answer(messages) -> ScriptedReply | str` answers every chat completion request.
+
+    `requests` keeps each request body. Errors, delays and refused response formats are the scripted
+    server's business; the double always answers 200.
+    """
+
+    def __init__(self, answer: Callable[[list[dict[str, Any]]], ScriptedReply | str]) -> None:
+        self.answer = answer
+        self.requests: list[dict[str, Any]] = []
+
+    def http_client(self) -> httpx2.AsyncClient:
+        """An HTTP client whose every request this double answers (pass it to `LlmClient(http_client=...)`)."""
+        return httpx2.AsyncClient(transport=httpx2.MockTransport(self._handle))
+
+    def _handle(self, request: httpx2.Request) -> httpx2.Response:
+        body = json.loads(request.content)
+        self.requests.append(body)
+        reply = _as_reply(self.answer(body.get("messages", [])))
+        return httpx2.Response(200, json=completion_body(body, reply, len(self.requests)))
+
+
+def completion_body(body: dict[str, Any], reply: ScriptedReply, number: int) -> dict[str, Any]:
+    """The OpenAI chat completion answering request `body` with `reply` (the `number`th request)."""
+    prompt_chars = sum(len(str(message.get("content", ""))) for message in body.get("messages", []))
+    prompt_tokens = reply.prompt_tokens if reply.prompt_tokens is not None else prompt_chars // 4 + 1
+    completion_tokens = (
+        reply.completion_tokens
+        if reply.completion_tokens is not None
+        else (len(reply.content) + len(reply.reasoning or "")) // 4 + 1
+    )
+    return {
+        "id": f"chatcmpl-scripted-{number}",
+        "object": "chat.completion",
+        "created": int(time.time()),
+        "model": reply.model or body.get("model", "scripted"),
+        "choices": [{"index": 0, "message": _message(reply), "finish_reason": reply.finish_reason}],
+        "usage": {
+            "prompt_tokens": prompt_tokens,
+            "completion_tokens": completion_tokens,
+            "total_tokens": prompt_tokens + completion_tokens,
+        },
+    }
 
 
 def _as_reply(item: ScriptedReply | str) -> ScriptedReply:

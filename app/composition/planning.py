@@ -1,4 +1,4 @@
-"""`t3 plan`: run one plan in-process (no server) and print the outcome, every attempt and the trajectory."""
+"""`t3 plan`: run one plan in-process (no server), built like a worker's, and print the outcome and every attempt."""
 
 from __future__ import annotations
 
@@ -9,12 +9,15 @@ from typing import Any, Optional
 
 import typer
 
-from app.cascade.resource import PlanResource, attempt_resource, plan_resource
+from app.cascade import run_plan
+from app.composition.backend import planners_for
+from app.composition.configuration import load_configuration
+from app.composition.runner import trajectory_stage
+from app.contracts import MemorySink, PlanRefused
 from app.domain import Attempt, PlanOutcome, PlanRequest
-
-
-def register(cli: typer.Typer) -> None:
-    cli.command("plan")(plan)
+from app.llm import LlmClient
+from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
+from app.scenarios import ScenarioError, load_scenario
 
 
 def plan(
@@ -32,10 +35,6 @@ def plan(
     as_json: bool = typer.Option(False, "--json", help="print the plan resource as JSON"),
 ) -> None:
     """Plan one instruction or STL formula in-process and print the outcome and every attempt."""
-    from app.cascade import MemorySink, PlanRefused, resolve_planners, run_plan
-    from app.llm import LlmClient, LlmSettings
-    from app.scenarios import ScenarioError, load_scenario
-
     if stl is None and instruction is None:
         _fail("give --stl FORMULA or --instruction TEXT (or both)")
     if logical_mode not in ("relaxed", "untimed"):
@@ -46,32 +45,30 @@ def plan(
         )
     except ValueError as exc:
         _fail(str(exc))
+    configuration = load_configuration()
     try:
-        loaded = load_scenario(scenario)
+        loaded = load_scenario(scenario, configuration.service.scenarios_dir)
     except ScenarioError as exc:
         _fail(str(exc))
-    settings = LlmSettings()
-
-    async def go() -> tuple[PlanRequest, PlanOutcome, list[Attempt]]:
-        sink = MemorySink()
-        async with LlmClient.from_settings(settings) as client:
-            planners = resolve_planners(request, llm_client=client, llm_settings=settings)
-            stage = _trajectory_stage()
-            outcome = await run_plan(
-                request, scenario=loaded, llm_client=client, llm_settings=settings, trajectory_stage=stage,
-                sink=sink, planners=planners, logical_mode=logical_mode,
-            )
-        return request.model_copy(update={"backend": planners.name}), outcome, sink.attempts
-
-    started_at = datetime.now(timezone.utc)
     try:
-        ran, outcome, attempts = asyncio.run(go())
+        planners = planners_for(request, configuration.llm)
     except PlanRefused as refused:
         _fail(str(refused))
-    document = _plan_document(
-        plan_resource(ran, outcome, attempts, started_at=started_at, finished_at=datetime.now(timezone.utc)),
-        attempts,
-    )
+    ran = request.model_copy(update={"backend": planners.name})
+
+    async def go() -> tuple[PlanOutcome, list[Attempt]]:
+        sink = MemorySink()
+        async with LlmClient.from_settings(configuration.llm) as client:
+            outcome = await run_plan(
+                ran, scenario=loaded, planners=planners, trajectory_stage=trajectory_stage(configuration), sink=sink,
+                llm_client=client, llm_settings=configuration.llm, logical_mode=logical_mode,
+            )
+        return outcome, sink.attempts
+
+    started_at = datetime.now(timezone.utc)
+    outcome, attempts = asyncio.run(go())
+    state = in_process_state(ran, outcome, attempts, started_at=started_at, finished_at=datetime.now(timezone.utc))
+    document = _plan_document(plan_resource(ran, outcome, state), attempts)
     if as_json:
         typer.echo(json.dumps(document, indent=2))
     else:
@@ -87,13 +84,6 @@ def _plan_document(resource: PlanResource, attempts: list[Attempt]) -> dict[str,
         **json.loads(resource.model_dump_json()),
         "data": [json.loads(attempt_resource(attempt, seq).model_dump_json()) for seq, attempt in enumerate(attempts)],
     }
-
-
-def _trajectory_stage() -> Any:
-    # app.controller implements this package's TrajectoryStage and imports it: import it at use.
-    from app.controller import ControllerStage
-
-    return ControllerStage()
 
 
 def _print(resource: dict[str, Any]) -> None:

@@ -1,4 +1,7 @@
-"""The stage interfaces of the cascade and the values that cross them.
+"""The stage contracts: the interfaces the cascade drives and the values that cross them.
+
+This floor sits below the cascade (which orchestrates) and the stages (which implement): `app.cascade`
+has the LLM planners, `app.solver` the LLM-free ones, `app.controller` the trajectory stage.
 
 A planner *proposes*; the cascade *verifies* and records. So a `TaskPlanner` or `TimePlanner` (the LLM
 planners here, the solver in `app.solver`) returns a `Proposal` and never judges its own output: the
@@ -18,13 +21,29 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Generic, Literal, Protocol, TypeVar, runtime_checkable
 
-from app.cascade._attempts import AttemptRecorder
+from app.contracts.attempts import AttemptRecorder
 from app.domain import Budgets, KinematicFlags, LlmCallRecord, Pose, TimedWaypoint, TrajectorySample, Waypoint
+from app.llm import LlmClient, LlmSettings
 from app.scenarios import Scenario
+from app.stl import Formula
 
 Output = TypeVar("Output")
 
 FeedbackStage = Literal["translation", "task", "time", "trajectory"]
+
+
+class PlanRefused(Exception):
+    """A request this process cannot run as asked (no LLM configured, unknown backend, no STL for the solver).
+
+    Raised before any work; the API answers it as a problem (`status`, `code`), the CLI as exit code 2.
+    """
+
+    def __init__(self, message: str, *, status: int = 422, code: str = "plan-refused", stage: str | None = None) -> None:
+        super().__init__(message)
+        self.message = message
+        self.status = status
+        self.code = code
+        self.stage = stage
 
 
 class BudgetExhausted(Exception):
@@ -126,15 +145,15 @@ class PlanContext:
     scenario: Scenario
     instruction: str | None
     stl: str | None
-    spec: Any  # app.stl Formula: the timed formula and every standing rule (None before translation)
+    spec: Formula | None  # the timed formula and every standing rule (None before translation)
     start: Pose
     budgets: Budgets
     sink: AttemptRecorder
-    llm_client: Any = None  # app.llm.LlmClient, None when no LLM is configured
-    llm_settings: Any = None  # app.llm.LlmSettings
+    llm_client: LlmClient | None = None  # None when no LLM is configured
+    llm_settings: LlmSettings | None = None
     model: str | None = None  # the request's model override
     deadline: float = float("inf")  # loop.time() by which the plan must end
-    logical_spec: Any = None  # the untimed formula logical verification checks (set with `spec`)
+    logical_spec: Formula | None = None  # the untimed formula logical verification checks (set with `spec`)
     backend: str = "llm"
 
     def llm_calls_left(self) -> int:
@@ -176,3 +195,18 @@ class TrajectoryStage(Protocol):
     """Timed waypoints (verified, after the start) -> a verified trajectory. Emits its own attempts."""
 
     async def run(self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint]) -> TrajectoryResult: ...
+
+
+@dataclass(frozen=True)
+class Planners:
+    """The planners of one backend; `fallback` takes over when this one cannot go on.
+
+    `translator` is None for a backend that plans only from STL. Built by the composition root
+    (`app.composition.make_planners`), driven by the cascade.
+    """
+
+    name: str
+    translator: Translator | None
+    task: TaskPlanner
+    time: TimePlanner
+    fallback: Planners | None = None

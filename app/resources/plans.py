@@ -1,10 +1,12 @@
-"""The plan resource: one plan as GET /plans/{id} and `t3 plan --json` both show it.
+"""The plan resource: one plan as GET /plans/{id} and `t3 plan --json` both show it, built in one place.
 
-The fields come from the request, the outcome and the attempts, so the cascade can build the resource
-without a server; the API narrows `id` and `links`, which only a stored plan has.
+`plan_resource(request, outcome, state)` fills every field: from the request, the outcome, and a
+`PlanState` (what a stored plan's row knows, or an in-process run's counters: `in_process_state`).
 """
 
+from dataclasses import dataclass
 from datetime import datetime
+from typing import TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -21,7 +23,15 @@ from app.domain import (
     Waypoint,
 )
 
-__all__ = ["AttemptResource", "PlanLinks", "PlanResource", "attempt_resource", "plan_resource"]
+__all__ = [
+    "AttemptResource",
+    "PlanLinks",
+    "PlanResource",
+    "PlanState",
+    "attempt_resource",
+    "in_process_state",
+    "plan_resource",
+]
 
 _PUBLIC = ConfigDict(ser_json_inf_nan="strings")
 
@@ -84,27 +94,86 @@ class AttemptResource(Attempt):
     created_at: datetime
 
 
+@dataclass(frozen=True)
+class PlanState:
+    """What the request and the outcome do not say: identity, progress and counters of one plan."""
+
+    id: str | None
+    status: PlanStatus
+    stage: str | None
+    stl: str | None
+    cancel_requested: bool
+    attempts: int
+    best_attempt: int | None
+    llm_calls: int
+    prompt_tokens: int
+    completion_tokens: int
+    rho: float | None
+    reason: str | None
+    created_at: datetime
+    updated_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    viewer_url: str | None = None
+    links: PlanLinks | None = None
+
+
+Resource = TypeVar("Resource", bound=PlanResource)
+
+
 def plan_resource(
     request: PlanRequest,
-    outcome: PlanOutcome,
-    attempts: list[Attempt],
+    outcome: PlanOutcome | None,
+    state: PlanState,
     *,
-    started_at: datetime,
-    finished_at: datetime,
-) -> PlanResource:
-    """The resource of a plan run in-process: no id, no links, no viewer; counters from the outcome."""
-    return PlanResource(
-        id=None,
-        status=outcome.status,
-        stage=attempts[-1].stage if attempts else None,
+    geometry: bool = True,
+    resource_type: type[Resource] = PlanResource,
+) -> Resource:
+    """The plan resource; `geometry=False` leaves out waypoints and trajectory (list pages);
+    `resource_type` a narrower model (the API's, whose stored plans always have `id` and `links`)."""
+    shown = outcome if outcome is not None and geometry else None
+    return resource_type(
+        id=state.id,
+        status=state.status,
+        stage=state.stage,
         scenario=request.scenario,
         instruction=request.instruction,
-        stl=outcome.stl if outcome.stl is not None else request.stl,
+        stl=state.stl,
         backend=request.backend,
         fallback=request.fallback,
         model=request.model,
         start=request.start,
         budgets=request.budgets,
+        cancel_requested=state.cancel_requested,
+        attempts=state.attempts,
+        best_attempt=state.best_attempt,
+        llm_calls=state.llm_calls,
+        prompt_tokens=state.prompt_tokens,
+        completion_tokens=state.completion_tokens,
+        rho=state.rho,
+        reason=state.reason,
+        explanation=outcome.explanation if outcome else None,
+        waypoints=shown.waypoints if shown else None,
+        timed_waypoints=shown.timed_waypoints if shown else None,
+        trajectory=shown.trajectory if shown else None,
+        created_at=state.created_at,
+        updated_at=state.updated_at,
+        started_at=state.started_at,
+        finished_at=state.finished_at,
+        viewer_url=state.viewer_url,
+        links=state.links,
+    )
+
+
+def in_process_state(
+    request: PlanRequest, outcome: PlanOutcome, attempts: list[Attempt], *, started_at: datetime, finished_at: datetime
+) -> PlanState:
+    """The state of a plan run in-process (`t3 plan`): no id, no links, no viewer; counters from the outcome."""
+    return PlanState(
+        id=None,
+        status=outcome.status,
+        stage=attempts[-1].stage if attempts else None,
+        stl=outcome.stl if outcome.stl is not None else request.stl,
         cancel_requested=False,
         attempts=outcome.attempts,
         best_attempt=outcome.best_attempt,
@@ -113,16 +182,10 @@ def plan_resource(
         completion_tokens=outcome.completion_tokens,
         rho=outcome.rho,
         reason=outcome.reason,
-        explanation=outcome.explanation,
-        waypoints=outcome.waypoints,
-        timed_waypoints=outcome.timed_waypoints,
-        trajectory=outcome.trajectory,
         created_at=started_at,
         updated_at=finished_at,
         started_at=started_at,
         finished_at=finished_at,
-        viewer_url=None,
-        links=None,
     )
 
 

@@ -13,11 +13,8 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
-from ._errors import StlError, StlSyntaxError
-from ._explain import explain
-from ._parser import parse
-from ._signal import DEFAULT_MAX_STEP, Signal
-from ._untimed import relax_untimed
+from app.scenarios import ScenarioError, load_scenario
+from app.stl import DEFAULT_MAX_STEP, Signal, StlError, StlSyntaxError, explain, parse, relax_untimed
 
 __all__ = ["register"]
 
@@ -170,7 +167,6 @@ def verify(
 
 def _scenario_formula(name: str, text: str, rules: bool):
     # Imported here, not at module level: the engine itself depends on nothing else of ours.
-    from app.scenarios import ScenarioError, load_scenario
 
     try:
         loaded = load_scenario(name)

@@ -121,14 +121,14 @@ def test_serve_no_migrate_on_an_empty_database_says_what_to_run(tmp_path):
 
 def test_serve_embedded_worker_shares_the_api_database(tmp_path):
     """`t3 serve` opens one engine: the worker's runner factory gets the API's Database."""
-    from app.api.cli import _load_worker
-    from app.core.config import Settings
+    from app.composition import load_configuration
+    from app.composition.serving import _load_worker
     from app.storage import Database
 
-    settings = Settings(data_dir=tmp_path)
-    database = Database.from_settings(settings)
+    configuration = load_configuration(data_dir=tmp_path)
+    database = Database.from_settings(configuration.service)
     try:
-        worker = _load_worker(settings, database, "tests.api.test_serve:runner_keeping_its_database")
+        worker = _load_worker(configuration, database, "tests.composition.test_serve:runner_keeping_its_database")
         assert worker.runner.database is database
     finally:
         database.dispose()
@@ -139,14 +139,14 @@ class _DatabaseKeepingRunner:
         self.database = database
 
 
-def runner_keeping_its_database(settings, db=None) -> _DatabaseKeepingRunner:
+def runner_keeping_its_database(configuration, db=None) -> _DatabaseKeepingRunner:
     return _DatabaseKeepingRunner(db)
 
 
 @pytest.mark.timeout(180)
 def test_serve_runs_a_plan_end_to_end_with_the_scripted_llm(tmp_path):
-    from app.controller import reference_code
-    from app.llm import ScriptedLlmServer
+    from app.robot import reference_code
+    from app.llm.testing import ScriptedLlmServer
     from tests.cascade.conftest import StageScript, times_reply, waypoints_reply
 
     spec = "eventually[0,10](in(LivingRoom)) and eventually[0,20](in(Kitchen)) and always(not in(Bedroom))"
@@ -294,7 +294,7 @@ def test_t3_plan_json_is_the_api_plan_resource_plus_its_attempts(tmp_path):
 
 @pytest.mark.timeout(180)
 def test_serve_cancels_a_running_plan_through_its_worker(tmp_path):
-    from app.llm import ScriptedLlmServer, ScriptedReply
+    from app.llm.testing import ScriptedLlmServer, ScriptedReply
 
     slow = ScriptedReply(content='{"waypoints": [[3.5, 4.5], [0.5, 1.0]]}', delay_s=60)
     with ScriptedLlmServer(responder=lambda body: slow) as llm:

@@ -1,0 +1,88 @@
+"""The process commands, each built by the composition root: `t3 serve`, `t3 worker`, `t3 plan`, `t3 eval`."""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+import logging
+import signal
+from typing import Annotated
+
+import typer
+
+from app.composition.backend import choose_backend
+from app.composition.configuration import Configuration, load_configuration
+from app.composition.planning import plan
+from app.composition.runner import DEFAULT_RUNNER, RunnerNotFound, cascade_runner, load_runner_factory
+from app.composition.serving import serve
+from app.core.config import Settings
+from app.domain import Backend, PlanRequest
+from app.evaluation.cli import eval_command_for
+from app.llm import LlmSettings
+from app.storage import Database
+from app.storage.cli import DataDirOption, require_current_schema
+from workers import PlanRunner, Worker
+
+RunnerOption = Annotated[
+    str, typer.Option(help="the worker's PlanRunner factory, 'package.module:factory'", show_default=True)
+]
+
+
+def worker(
+    concurrency: Annotated[
+        int | None, typer.Option(min=1, help="plans run at once; default T3_WORKER_CONCURRENCY (4)")
+    ] = None,
+    data_dir: DataDirOption = None,
+    runner: RunnerOption = DEFAULT_RUNNER,
+) -> None:
+    """Run queued plans: claim, lease, heartbeat, store attempts. SIGTERM stops it gracefully."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configuration = load_configuration(data_dir=data_dir)
+    require_current_schema(configuration.service.sqlalchemy_url, "worker")
+    try:
+        factory = load_runner_factory(runner)
+    except RunnerNotFound as exc:
+        raise typer.BadParameter(str(exc), param_hint="--runner") from None
+    db = Database.from_settings(configuration.service)
+    db.log_library(other_writers=True)
+    try:
+        plan_runner = factory(configuration, db)
+        asyncio.run(_work(Worker(db, configuration.service, plan_runner, concurrency=concurrency)))
+    finally:
+        db.dispose()
+
+
+async def _work(worker: Worker) -> None:
+    loop = asyncio.get_running_loop()
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(signum, worker.stop)
+    await worker.run()
+
+
+class _EvalWiring:
+    """`t3 eval`'s wiring; the configuration is read when the command runs, not for `t3 --help`."""
+
+    @functools.cached_property
+    def configuration(self) -> Configuration:
+        return load_configuration()
+
+    @property
+    def service(self) -> Settings:
+        return self.configuration.service
+
+    @property
+    def llm(self) -> LlmSettings:
+        return self.configuration.llm
+
+    def choose_backend(self, request: PlanRequest) -> Backend:
+        return choose_backend(request, self.configuration.llm)
+
+    def runner_factory(self, settings: Settings, db: Database) -> PlanRunner:
+        return cascade_runner(Configuration.of(settings, self.configuration.llm), db)
+
+
+def register(cli: typer.Typer) -> None:
+    cli.command("serve")(serve)
+    cli.command("worker")(worker)
+    cli.command("plan")(plan)
+    cli.command("eval")(eval_command_for(_EvalWiring()))

@@ -1,0 +1,79 @@
+"""The cascade as the worker's `PlanRunner`, and the trajectory stage every entry point runs with.
+
+Scenarios come from `T3_SCENARIOS_DIR`, LLM endpoints from `T3_LLM_*`, the controller sandbox's
+bubblewrap mode from `T3_SANDBOX_BUBBLEWRAP`: all through one `Configuration`. Verified controllers are
+cached in the database when there is one (so every worker process reuses them), else in files.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import importlib
+from collections.abc import Callable
+
+from app.cascade import run_plan
+from app.composition.backend import planners_for
+from app.composition.configuration import Configuration
+from app.contracts import ControllerCache, PlanRefused
+from app.controller import ControllerStage, ControllerStageSettings
+from app.domain import AttemptSink, PlanOutcome
+from app.llm import LlmClient
+from app.scenarios import ScenarioError, load_scenario
+from app.storage import ClaimedPlan, Database, DatabaseControllerCache
+from workers import PlanRunner
+
+
+def trajectory_stage(configuration: Configuration, cache: ControllerCache | None = None) -> ControllerStage:
+    """The trajectory stage with the configured sandbox (`cache` None: the file cache in the data folder)."""
+    return ControllerStage(cache=cache, settings=ControllerStageSettings(sandbox=configuration.sandbox))
+
+
+class CascadeRunner:
+    """Runs a claimed plan through the cascade on the planners its request's backend names."""
+
+    def __init__(self, configuration: Configuration, db: Database) -> None:
+        self._configuration = configuration
+        self._trajectory_stage = trajectory_stage(configuration, DatabaseControllerCache(db))
+
+    async def __call__(self, plan: ClaimedPlan, *, sink: AttemptSink, cancel_event: asyncio.Event) -> PlanOutcome:
+        request = plan.request
+        llm = self._configuration.llm
+        try:
+            scenario = await asyncio.to_thread(load_scenario, request.scenario, self._configuration.service.scenarios_dir)
+            planners = planners_for(request, llm)
+        except (ScenarioError, PlanRefused) as exc:
+            return PlanOutcome(status="failed", reason=str(exc))
+        async with LlmClient.from_settings(llm) as llm_client:
+            return await run_plan(
+                request, scenario=scenario, planners=planners, trajectory_stage=self._trajectory_stage, sink=sink,
+                llm_client=llm_client, llm_settings=llm, cancel_event=cancel_event,
+            )
+
+
+def cascade_runner(configuration: Configuration, db: Database) -> CascadeRunner:
+    """The runner `t3 worker`, `t3 serve` and `t3 eval` use unless `--runner` names another factory."""
+    return CascadeRunner(configuration, db)
+
+
+RunnerFactory = Callable[[Configuration, Database], PlanRunner]
+
+DEFAULT_RUNNER = "app.composition.runner:cascade_runner"
+
+
+class RunnerNotFound(ValueError):
+    """`--runner` names nothing importable."""
+
+
+def load_runner_factory(spec: str) -> RunnerFactory:
+    """The factory `spec` ("package.module:name") names: `factory(configuration, db) -> PlanRunner`."""
+    module_name, _, attribute = spec.partition(":")
+    if not module_name or not attribute:
+        raise RunnerNotFound(f"runner {spec!r}: expected 'package.module:factory'")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise RunnerNotFound(f"runner {spec!r}: cannot import {module_name}: {exc}") from exc
+    try:
+        return getattr(module, attribute)
+    except AttributeError:
+        raise RunnerNotFound(f"runner {spec!r}: {module_name} has no {attribute!r}") from None

@@ -1,0 +1,143 @@
+"""`t3 serve`: migrations, the API, an embedded worker and the replay page in one process, built here."""
+
+import asyncio
+import contextlib
+import logging
+import signal
+from collections.abc import Iterator
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+import uvicorn
+
+from app.composition.configuration import Configuration, load_configuration
+from app.composition.runner import DEFAULT_RUNNER, RunnerNotFound, load_runner_factory
+from app.composition.web import api_app
+from app.storage.cli import DataDirOption, require_current_schema
+from app.storage.db import Database, redacted_url
+from app.storage.migrate import upgrade
+from workers import Worker
+
+if TYPE_CHECKING:
+    from app.viewer import ViewerServer
+
+
+class _ApiServer(uvicorn.Server):
+    """uvicorn without its own signal handling: `t3 serve` stops the API and the worker together."""
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Iterator[None]:
+        yield
+
+
+def _llm_summary(configuration: Configuration) -> str:
+    llm = configuration.llm
+    if llm.configured:
+        return f"LLM: {llm.model} at {llm.base_url}"
+    return (
+        "LLM: not configured (set T3_LLM_BASE_URL and T3_LLM_MODEL); plans run on the LLM-free solver "
+        "backend and need an `stl` formula"
+    )
+
+
+def _load_worker(configuration: Configuration, database: Database, runner: str) -> Worker:
+    """The embedded worker; its runner shares the API's `database` (one engine per process)."""
+    try:
+        plan_runner = load_runner_factory(runner)(configuration, database)
+    except RunnerNotFound as exc:
+        raise typer.BadParameter(f"{exc} (or pass --no-worker to run the API alone)", param_hint="--runner") from None
+    return Worker(database, configuration.service, plan_runner)
+
+
+def _start_viewer(configuration: Configuration, database: Database, port: int) -> "ViewerServer":
+    from app.viewer import DatabasePlanSource, ViewerServer  # viser: loaded by `t3 serve` only, not by every `t3`
+
+    settings = configuration.service
+    source = DatabasePlanSource(database)
+    return ViewerServer(source, host=settings.api_host, port=port, scenarios_folder=settings.scenarios_dir).start()
+
+
+async def _serve(server: _ApiServer, worker: Worker | None, announce: str) -> None:
+    loop = asyncio.get_running_loop()
+    stopping = False
+
+    def stop() -> None:
+        # Once only: a second Worker.stop() would release the in-flight plans without their grace period.
+        nonlocal stopping
+        if stopping:
+            return
+        stopping = True
+        server.should_exit = True
+        if worker is not None:
+            worker.stop()
+
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(signum, stop)
+    api = asyncio.create_task(server.serve())
+    working = asyncio.create_task(worker.run()) if worker is not None else None
+    while not server.started and not api.done():
+        await asyncio.sleep(0.02)
+    if server.started:
+        host, port = server.servers[0].sockets[0].getsockname()[:2]
+        typer.echo(f"T3 API listening on http://{host}:{port} (OpenAPI docs at /docs); {announce}", err=True)
+    try:
+        await api
+    finally:
+        stop()
+        if working is not None:
+            await working
+
+
+def serve(
+    host: Annotated[str | None, typer.Option(help="address to bind; default T3_API_HOST or 127.0.0.1")] = None,
+    port: Annotated[int | None, typer.Option(help="port; default T3_API_PORT or 8000 (0: any free port)")] = None,
+    data_dir: DataDirOption = None,
+    worker: Annotated[bool, typer.Option(help="run an embedded worker in the same process")] = True,
+    migrate: Annotated[bool, typer.Option(help="apply database migrations before starting")] = True,
+    runner: Annotated[
+        str, typer.Option(help="the worker's PlanRunner factory, 'package.module:factory'", show_default=True)
+    ] = DEFAULT_RUNNER,
+    viewer: Annotated[bool, typer.Option(help="serve the replay page beside the API")] = True,
+    viewer_port: Annotated[
+        int, typer.Option(min=0, max=65535, help="port of the replay page (0: any free one; a taken port moves up)")
+    ] = 8080,
+) -> None:
+    """Run the service on one machine: migrations, the API, a worker and the replay page, on SQLite."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    configuration = load_configuration(data_dir=data_dir, api_host=host, api_port=port)
+    settings = configuration.service
+    url = settings.sqlalchemy_url
+    if migrate:
+        upgrade(url)
+    else:
+        require_current_schema(url, "serve", fix="run `t3 migrate` or drop --no-migrate")
+    database = Database.from_settings(settings)
+    database.log_library(other_writers=not worker)
+    replay_page = None
+    try:
+        embedded = _load_worker(configuration, database, runner) if worker else None
+        if viewer:
+            replay_page = _start_viewer(configuration, database, viewer_port)
+            if not settings.viewer_url:
+                configuration = configuration.with_service(viewer_url=replay_page.url)
+                settings = configuration.service
+        app = api_app(configuration, database)
+        config = uvicorn.Config(
+            app,
+            host=settings.api_host,
+            port=settings.api_port,
+            timeout_graceful_shutdown=5,
+            log_level="info",
+            proxy_headers=False,
+        )
+        parts = [f"database {redacted_url(url)}"]
+        parts.append(f"worker: {embedded.concurrency} plans at once" if embedded else "worker: none (--no-worker)")
+        parts.append(f"replay page: {replay_page.url}" if replay_page else "replay page: none")
+        parts.append(_llm_summary(configuration))
+        asyncio.run(_serve(_ApiServer(config), embedded, "; ".join(parts)))
+    finally:
+        if replay_page is not None:
+            replay_page.stop()
+        database.dispose()
+
+

@@ -1,0 +1,19 @@
+"""The API app with the composition root's backend rule."""
+
+from __future__ import annotations
+
+import functools
+
+from fastapi import FastAPI
+
+from app.api import create_app
+from app.composition.backend import choose_backend
+from app.composition.configuration import Configuration
+from app.storage import Database
+
+
+def api_app(configuration: Configuration, database: Database | None = None) -> FastAPI:
+    """The API for `configuration`; `database` (None: one of its own, closed at shutdown) is shared with an
+    embedded worker by `t3 serve`."""
+    rule = functools.partial(choose_backend, llm=configuration.llm)
+    return create_app(configuration.service, choose_backend=rule, database=database)

@@ -1,0 +1,56 @@
+"""STL verification of plans: the one place that builds the signal a verifier judges, and its verdict.
+
+    verdict = logical_verification(logical_spec(spec), scenario, start, waypoints)
+    verdict = temporal_verification(spec, scenario, start, timed_waypoints)
+    verdict = trajectory_verification(spec, samples, trajectory_step(scenario))
+    verdict.passed, verdict.rho, verdict.explanation, verdict.check
+
+The cascade's verifiers, the controller stage, the solver's acceptance check and the replay page all
+call these (signals in `signals`, verdicts in `verdicts`); `t3 verify` is in `cli`.
+"""
+
+from app.verification.signals import (
+    CHECKS,
+    TRAJECTORY_TAIL_S,
+    Check,
+    checked_formula,
+    densified,
+    path_points,
+    path_signal,
+    path_step,
+    timed_path,
+    timed_path_signal,
+    trajectory_signal,
+    trajectory_step,
+)
+from app.verification.verdicts import (
+    LogicalMode,
+    Verdict,
+    logical_check,
+    logical_spec,
+    logical_verification,
+    temporal_verification,
+    trajectory_verification,
+)
+
+__all__ = [
+    "CHECKS",
+    "TRAJECTORY_TAIL_S",
+    "Check",
+    "LogicalMode",
+    "Verdict",
+    "checked_formula",
+    "densified",
+    "logical_check",
+    "logical_spec",
+    "logical_verification",
+    "path_points",
+    "path_signal",
+    "path_step",
+    "temporal_verification",
+    "timed_path",
+    "timed_path_signal",
+    "trajectory_signal",
+    "trajectory_step",
+    "trajectory_verification",
+]

@@ -1,0 +1,125 @@
+"""The verdicts between the planners: logical, temporal and trajectory verification.
+
+Logical verification judges an untimed waypoint path against the *relaxed* untimed spec
+(`app.stl.relax_untimed`): every path that some choice of times makes satisfy the timed spec passes,
+so the task planner is never sent back for a path the time planner could have timed. `untimed` mode
+is the T3 authors' bound dropping, kept to reproduce their numbers (it rejects correct paths).
+
+Temporal verification judges timed waypoints against the timed spec on the resampled path, and each
+segment's speed against the robot's v_max. Its rho is the smaller of the spec's robustness and the
+worst speed margin (v_max - speed, m/s), so rho >= 0 exactly when both hold.
+
+Trajectory verification judges a simulated trajectory (a plan's, or a controller case's) on the
+densified trajectory. Each `Verdict` names the `check` that produced it; the signals come from
+`app.verification.signals`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+from app.domain import Pose, TimedWaypoint, TrajectorySample, Waypoint
+from app.scenarios import Scenario
+from app.stl import Formula, Signal, StlError, explain, robustness
+from app.verification.signals import (
+    Check,
+    checked_formula,
+    path_points,
+    path_signal,
+    timed_path,
+    timed_path_signal,
+    trajectory_signal,
+)
+
+LogicalMode = Literal["relaxed", "untimed"]
+
+_SPEED_TOLERANCE = 1e-9
+_EXPLAINED_CLAUSES = 3
+MAX_PLAN_S = 3600.0
+
+
+@dataclass(frozen=True)
+class Verdict:
+    passed: bool
+    rho: float
+    explanation: str
+    check: Check
+
+
+def logical_check(mode: LogicalMode) -> Check:
+    return "logical_relaxed" if mode == "relaxed" else "logical_untimed"
+
+
+def logical_spec(spec: Formula, mode: LogicalMode = "relaxed") -> Formula:
+    """The untimed formula logical verification checks (spec already holds the standing rules)."""
+    return checked_formula(logical_check(mode), spec)
+
+
+def logical_verification(
+    formula: Formula, scenario: Scenario, start: Pose, waypoints: Sequence[Waypoint], check: Check = "logical_relaxed"
+) -> Verdict:
+    """rho of the untimed `formula` on the densified waypoint path (index time) and, if it fails, why."""
+    return _judge(formula, path_signal(scenario, path_points(start, waypoints)), check)
+
+
+def temporal_verification(
+    formula: Formula, scenario: Scenario, start: Pose, timed_waypoints: Sequence[TimedWaypoint]
+) -> Verdict:
+    """Times in order, every segment within v_max, and rho of the timed `formula` on the resampled path."""
+    points = timed_path(start, timed_waypoints)
+    v_max = float(scenario.robot.v_max)
+    problems: list[str] = []
+    speed_margin = math.inf
+    broken = False  # times that no motion can follow: no signal to verify the spec on
+    for number, ((t0, x0, y0), (t1, x1, y1)) in enumerate(zip(points, points[1:]), start=1):
+        distance = math.hypot(x1 - x0, y1 - y0)
+        duration = t1 - t0
+        if duration < 0:
+            problems.append(f"waypoint {number} has t={t1:g} s, earlier than the previous one (t={t0:g} s)")
+            speed_margin, broken = min(speed_margin, -v_max), True
+            continue
+        speed = distance / duration if duration > 0 else (math.inf if distance > 0 else 0.0)
+        if speed > v_max + _SPEED_TOLERANCE:
+            problems.append(
+                f"segment {number} from ({x0:g}, {y0:g}) at t={t0:g} s to ({x1:g}, {y1:g}) at t={t1:g} s "
+                f"covers {distance:.2f} m in {duration:g} s ({_speed_text(speed)}), above v_max {v_max:g} m/s; "
+                f"it needs at least {distance / v_max:.2f} s"
+            )
+            broken = broken or math.isinf(speed)
+        speed_margin = min(speed_margin, v_max - speed)
+    if points[-1][0] > MAX_PLAN_S:
+        problems.append(f"the last waypoint's time {points[-1][0]:g} s is beyond the longest plan ({MAX_PLAN_S:g} s)")
+        speed_margin, broken = min(speed_margin, -v_max), True
+    if broken:
+        return Verdict(False, max(-v_max, speed_margin), "Impossible times: " + "; ".join(problems) + ".", "temporal")
+
+    spec_verdict = _judge(formula, timed_path_signal(scenario, points), "temporal")
+    rho = min(spec_verdict.rho, speed_margin)
+    parts = [spec_verdict.explanation] if spec_verdict.explanation else []
+    if problems:
+        parts.append("Too fast: " + "; ".join(problems) + ".")
+    return Verdict(rho >= 0, rho, "\n".join(parts), "temporal")
+
+
+def trajectory_verification(
+    formula: Formula, samples: Sequence[TrajectorySample], max_step: float, limit: int = _EXPLAINED_CLAUSES
+) -> Verdict:
+    """rho of `formula` on a simulated trajectory densified to `max_step` and, if it fails, why."""
+    try:
+        return _judge(formula, trajectory_signal(samples, max_step), "trajectory", limit)
+    except StlError as exc:
+        return Verdict(False, -math.inf, f"the trajectory could not be checked: {exc}", "trajectory")
+
+
+def _judge(formula: Formula, signal: Signal, check: Check, limit: int = _EXPLAINED_CLAUSES) -> Verdict:
+    rho = float(robustness(formula, signal))
+    if rho >= 0:
+        return Verdict(True, rho, "", check)
+    return Verdict(False, rho, explain(formula, signal, limit=limit).text, check)
+
+
+def _speed_text(speed: float) -> str:
+    return "an instant jump" if math.isinf(speed) else f"{speed:.2f} m/s"
