@@ -7,11 +7,14 @@ Depends on nothing else of ours. Parse once, evaluate on any signal:
     1.0
 
 Robustness is positive only when the signal satisfies the formula; rho = 0 counts as satisfied.
+A verdict on a plan judges the robot that stays at its final pose: `hold_to_horizon(formula, signal)`
+first (the trace marked held and extended as far as the formula looks), then `robustness`.
 Semantics and every decision that differs from rtamt are in docs/stl.md.
 """
 
 from ._explain import Clause, Explanation, explain
 from ._errors import StlError, StlSignalError, StlSyntaxError
+from ._hold import MAX_HOLD_SAMPLES, held_end, hold, hold_to_horizon, horizon
 from ._parser import parse
 from ._robustness import robustness, robustness_signal
 from ._signal import DEFAULT_MAX_STEP, Signal
@@ -38,6 +41,7 @@ from ._untimed import relax_untimed, to_nnf, untimed
 
 __all__ = [
     "DEFAULT_MAX_STEP",
+    "MAX_HOLD_SAMPLES",
     "Always",
     "And",
     "BoolConst",
@@ -61,6 +65,10 @@ __all__ = [
     "Until",
     "Xor",
     "explain",
+    "held_end",
+    "hold",
+    "hold_to_horizon",
+    "horizon",
     "parse",
     "relax_untimed",
     "robustness",

@@ -2,7 +2,9 @@
 
 A formula is compiled once into a flat program (shared subformulas computed once) and run on a
 signal as whole-array numpy operations. Window bounds in seconds become sample offsets with the
-signal's period: [a, b] covers the samples whose time from now lies in [a, b].
+signal's period: [a, b] covers the samples whose time from now lies in [a, b]. `next` steps by the
+signal's base period. On a held signal every operator reads past the last sample as if it repeated
+(docs/stl.md, "Holding the final state").
 """
 
 from __future__ import annotations
@@ -157,7 +159,8 @@ def _xor(step, slots, signal, n, period):
 
 
 def _next(step, slots, signal, n, period):
-    return shift(slots[step[1][0]], 1, _INF)
+    values = slots[step[1][0]]
+    return shift(values, signal.base_stride, values[-1] if signal.held else _INF)
 
 
 def _window(step, period):
@@ -170,7 +173,7 @@ def _always(step, slots, signal, n, period):
     if step[2] is None:
         return suffix(values, np.minimum)
     window = _window(step, period)
-    return np.full(n, _INF) if window is None else sliding(values, *window, np.minimum)
+    return np.full(n, _INF) if window is None else sliding(values, *window, np.minimum, signal.held)
 
 
 def _eventually(step, slots, signal, n, period):
@@ -178,7 +181,7 @@ def _eventually(step, slots, signal, n, period):
     if step[2] is None:
         return suffix(values, np.maximum)
     window = _window(step, period)
-    return np.full(n, -_INF) if window is None else sliding(values, *window, np.maximum)
+    return np.full(n, -_INF) if window is None else sliding(values, *window, np.maximum, signal.held)
 
 
 def _until(step, slots, signal, n, period):
@@ -186,7 +189,7 @@ def _until(step, slots, signal, n, period):
     if step[2] is None:
         return until_unbounded(left, right)
     window = _window(step, period)
-    return np.full(n, -_INF) if window is None else until_bounded(left, right, *window)
+    return np.full(n, -_INF) if window is None else until_bounded(left, right, *window, signal.held)
 
 
 _STEP = {

@@ -35,20 +35,46 @@ def _as_array(name: str, values) -> np.ndarray:
 class Signal:
     """A trace: `t` (seconds, uniform with step `period`) and value arrays such as `x`, `y`.
 
+    `period` is the spacing of the samples (what time windows count in). `base_period` is the time
+    step the trace was made at before densification (the scenario's dt), a whole multiple of
+    `period`: `next` steps by it, so densifying a trace does not change what `next` means.
+    `held`: the trace stands for a robot that stays at its final sample forever (see `hold`), and
+    robustness looks past the last sample as if it repeated.
+
     Formulas read variables by name; `t` and `time` read the time stamps unless the trace has a
     signal of that name.
     """
 
-    __slots__ = ("t", "period", "values", "index_time")
+    __slots__ = ("t", "period", "base_period", "base_stride", "values", "index_time", "held")
 
-    def __init__(self, t, values: Mapping[str, Iterable[float]], period: float, index_time: bool = False) -> None:
+    def __init__(
+        self,
+        t,
+        values: Mapping[str, Iterable[float]],
+        period: float,
+        index_time: bool = False,
+        base_period: float | None = None,
+        held: bool = False,
+    ) -> None:
         self.index_time = index_time  # True for a path without times (sample i at "time" i)
+        self.held = held
         self.t = _as_array("t", t)
         if len(self.t) == 0:
             raise StlSignalError("a trace needs at least one sample")
         if not (math.isfinite(period) and period > 0):
             raise StlSignalError(f"the sampling period must be a positive number of seconds, not {period}")
         self.period = float(period)
+        self.base_period = self.period if base_period is None else float(base_period)
+        stride = self.base_period / self.period
+        if not (math.isfinite(stride) and stride >= 1 - _UNIFORM_TOLERANCE):
+            raise StlSignalError(
+                f"the base period ({base_period} s) must be a positive multiple of the sampling period ({period:g} s)"
+            )
+        self.base_stride = round(stride)  # samples per base period
+        if abs(stride - self.base_stride) > _UNIFORM_TOLERANCE * stride:
+            raise StlSignalError(
+                f"the base period {base_period:g} s must be a whole multiple of the sampling period {period:g} s"
+            )
         self.values = {name: _as_array(name, array) for name, array in values.items()}
         for name, array in self.values.items():
             if len(array) != len(self.t):
@@ -59,7 +85,9 @@ class Signal:
 
     def __repr__(self) -> str:
         names = ", ".join(self.values)
-        return f"Signal({len(self)} samples, period {self.period:g} s, signals {names})"
+        base = f", base period {self.base_period:g} s" if self.base_stride > 1 else ""
+        held = ", held" if self.held else ""
+        return f"Signal({len(self)} samples, period {self.period:g} s{base}{held}, signals {names})"
 
     @property
     def x(self) -> np.ndarray:
@@ -92,7 +120,8 @@ class Signal:
         With `period`, samples are resampled linearly on a grid of that step from the first time stamp.
         With `max_step`, the step is further divided by the smallest integer that keeps consecutive
         positions at most `max_step` apart (linear interpolation): pass it when thin regions matter,
-        since at 3 m/s a 0.1 s step jumps 0.3 m, over a 0.2 m door. Time stamps must strictly
+        since at 3 m/s a 0.1 s step jumps 0.3 m, over a 0.2 m door; the undivided step stays the
+        `base_period` (what `next` steps by). Time stamps must strictly
         increase; uneven stamps need `period`. One sample is a valid trace (period 1 s unless given:
         no window other than [0, ...] reaches another sample anyway).
         """
@@ -108,7 +137,7 @@ class Signal:
         step = signal.period / parts
         grid = signal.t[0] + step * np.arange((len(signal) - 1) * parts + 1)
         values = {name: np.interp(grid, signal.t, column) for name, column in signal.values.items()}
-        return cls(grid, values, step)
+        return cls(grid, values, step, base_period=signal.period)
 
     @classmethod
     def _from_samples(cls, t, x, y, period, others) -> Signal:
@@ -172,7 +201,8 @@ class Signal:
         The trace starts at t = 0 (the robot waits at the first waypoint until its time) and ends at
         the first grid point at or after the last waypoint's time (waiting there). The grid step is
         `period`, divided by the smallest integer that keeps consecutive samples at most `max_step`
-        apart (bounds stay whole multiples of the original period). Times must not decrease; two
+        apart (bounds stay whole multiples of the original period, which is the `base_period`). Times
+        must not decrease; two
         waypoints at the same time must be at the same place.
         """
         rows = _timed_rows(txy)
@@ -201,7 +231,8 @@ class Signal:
             step = period / max(1, math.ceil(speed * period / max_step - 1e-9))
         count = int(math.ceil(times[-1] / step - 1e-9)) + 1
         grid = step * np.arange(count)
-        return cls(grid, {"x": np.interp(grid, times, xy[:, 0]), "y": np.interp(grid, times, xy[:, 1])}, step)
+        columns = {"x": np.interp(grid, times, xy[:, 0]), "y": np.interp(grid, times, xy[:, 1])}
+        return cls(grid, columns, step, base_period=period)
 
 
 def _points(points, what: str) -> np.ndarray:

@@ -50,14 +50,15 @@ def suffix(values: np.ndarray, ufunc) -> np.ndarray:
     return ufunc.accumulate(values[::-1])[::-1]
 
 
-def sliding(values: np.ndarray, lo: int, hi: int | None, ufunc) -> np.ndarray:
+def sliding(values: np.ndarray, lo: int, hi: int | None, ufunc, held: bool = False) -> np.ndarray:
     """out[i] = reduction of values[i+lo .. i+hi] cut at the end of the trace.
 
     `hi=None` means to the end. An empty window (i + lo past the end) gives the reduction's identity:
-    +inf for min (an `always` with nothing left to check), -inf for max.
+    +inf for min (an `always` with nothing left to check), -inf for max. `held`: the values go on as
+    their last one past the end instead, so no window is cut or empty.
     """
     n = len(values)
-    pad = _pad_for(ufunc)
+    pad = values[-1] if held else _pad_for(ufunc)
     if hi is None or hi >= n - 1:
         return shift(suffix(values, ufunc), lo, pad)
     width = hi - lo + 1
@@ -113,19 +114,20 @@ def until_unbounded(left: np.ndarray, right: np.ndarray) -> np.ndarray:
     return _compose_suffixes(right, left)[0]
 
 
-def until_bounded(left: np.ndarray, right: np.ndarray, lo: int, hi: int | None) -> np.ndarray:
+def until_bounded(left: np.ndarray, right: np.ndarray, lo: int, hi: int | None, held: bool = False) -> np.ndarray:
     """out[i] = max over j in [i+lo, i+hi] of min(right[j], min(left[i..j-1])), -inf past the end.
 
     Split the left part at i+lo: min(left[i..i+lo-1]) does not depend on j; what remains is a
     window [0, hi-lo] until at i+lo, which equals min(unbounded until, max of right over the window)
-    (a lattice identity: both sides agree on every threshold).
+    (a lattice identity: both sides agree on every threshold). `held`: left and right go on as their
+    last values past the end (the unbounded until is the same either way: a later j adds nothing).
     """
     unbounded = until_unbounded(left, right)
     if hi is None:
         tail = unbounded
     else:
-        tail = np.minimum(unbounded, sliding(right, 0, hi - lo, np.maximum))
-    tail = shift(tail, lo, -_INF)
+        tail = np.minimum(unbounded, sliding(right, 0, hi - lo, np.maximum, held))
+    tail = shift(tail, lo, tail[-1] if held else -_INF)
     if lo == 0:
         return tail
-    return np.minimum(sliding(left, 0, lo - 1, np.minimum), tail)
+    return np.minimum(sliding(left, 0, lo - 1, np.minimum, held), tail)

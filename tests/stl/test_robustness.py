@@ -67,9 +67,35 @@ def test_robustness_until_needs_left_before_not_at_the_moment():
     assert robustness(parse("x > 0 until[2, 3] y > 0"), s) == 2.0
 
 
-def test_robustness_next_is_weak_and_one_sample():
+def test_robustness_next_is_weak_and_one_base_period():
     s = trace([1.0, 2.0, 3.0], period=0.1)
     assert robustness_signal(parse("next (x > 0)"), s).tolist() == [2.0, 3.0, math.inf]
+
+
+def test_next_means_the_same_after_densification():
+    # a jump of 2 m in one 0.1 s step: densified to 0.5 m, each step becomes 4 samples
+    t = np.arange(4) * 0.1
+    x, y = [0.0, 2.0, 2.0, 2.0], [0.0] * 4
+    base = Signal.from_samples(t, x, y)
+    dense = Signal.from_samples(t, x, y, max_step=0.5)
+    assert (dense.period, dense.base_period, dense.base_stride) == pytest.approx((0.025, 0.1, 4))
+    witness = parse("x < 1 implies next (x > 1.5)")  # the next sample of the base trace is at x = 2
+    assert robustness(witness, base) == 0.5
+    assert robustness(witness, dense) == 0.5  # not the densified neighbour at x = 0.5
+    formula = parse("next (x > 1) and not next next (y > 1)")
+    assert robustness_signal(formula, dense)[::4].tolist() == robustness_signal(formula, base).tolist()
+    timed = Signal.from_timed_waypoints([(0.0, 0.0, 0.0), (0.1, 2.0, 0.0), (0.3, 2.0, 0.0)], 0.1, max_step=0.5)
+    assert timed.base_stride == 4 and robustness(witness, timed) == 0.5
+
+
+def test_base_period_must_be_a_whole_multiple_of_the_sample_spacing():
+    from app.stl import StlSignalError
+
+    assert Signal([0.0, 0.5], {"x": [0, 1]}, 0.5, base_period=1.5).base_stride == 3
+    with pytest.raises(StlSignalError, match="whole multiple"):
+        Signal([0.0, 0.5], {"x": [0, 1]}, 0.5, base_period=1.2)
+    with pytest.raises(StlSignalError, match="positive multiple"):
+        Signal([0.0, 0.5], {"x": [0, 1]}, 0.5, base_period=0.25)
 
 
 def test_robustness_single_sample_trace():

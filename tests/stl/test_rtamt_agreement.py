@@ -192,3 +192,17 @@ def test_random_formulas_agree_with_rtamt(formula, signal):
     if not bounds_ok:
         return
     assert_same(robustness_signal(formula, signal), RtamtSpec(text, signal.period).robustness_signal(signal), text)
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["next (x > 3)", "next next (x > 3 and y < 4)", "not next (x > 3) or next next (y > 2)", "(x > 3) iff next (y < 4)"],
+)
+def test_next_on_a_densified_trace_agrees_with_rtamt_at_the_base_period(text):
+    base = random_walk(0.1, 4.0, seed=8)
+    dense = Signal.from_samples(base.t, base.x, base.y, max_step=0.05)
+    assert dense.base_period == pytest.approx(0.1) and dense.base_stride > 1
+    reference = RtamtSpec(text, 0.1).robustness_signal(base)
+    assert_same(robustness_signal(parse(text), base), reference, text)
+    assert_same(robustness_signal(parse(text), dense)[:: dense.base_stride], reference, text)
+
