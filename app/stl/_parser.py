@@ -2,6 +2,8 @@
 
 Precedence, loosest first (measured on rtamt 0.3/2.x): `xor` < `iff` < `implies` < `or` < `and`
 < `until` < unary (`not`, `always`, `eventually`, `next`); every binary operator is left-associative.
+An equality `e == c` (or `e = c`) becomes `e <= c and e >= c`, whose robustness min(c - e, e - c)
+is rtamt's -|e - c|.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ KEYWORDS = frozenset(
 )
 _UNARY_TEMPORAL = ("always", "eventually")
 _MAX_DEPTH = 64
+_INFINITY_WORDS = ("inf", "infinity")
 _BINARY = {"xor": Xor, "iff": Iff, "implies": Implies}
 
 _TOKEN = re.compile(
@@ -205,7 +208,7 @@ class _Parser:
             if not math.isfinite(value):
                 raise self.error(f"time bound {token.text} is too large", token)
             return value
-        if token.is_("inf") and allow_inf:
+        if token.kind == "name" and token.text in _INFINITY_WORDS and allow_inf:
             self.pos += 1
             return math.inf
         if token.is_("-"):
@@ -260,22 +263,28 @@ class _Parser:
     def comparison(self) -> Formula:
         left = self.expression()
         token = self.tok
-        if token.text in ("=", "==", "!="):
-            raise self.error(f"{token.text!r} is not supported: compare with < <= > >=", token)
-        if token.text not in ("<", "<=", ">", ">=") or token.kind != "op":
-            raise self.error(f"expected a comparison (< <= > >=) but found {self.describe(token)}")
+        if token.text == "!=":
+            raise self.error(
+                "'!=' is not supported: its robustness |a - b| is never negative, so it would hold on every "
+                "trace; compare with < <= > >= or ==",
+                token,
+            )
+        if token.text not in ("<", "<=", ">", ">=", "==", "=") or token.kind != "op":
+            raise self.error(f"expected a comparison (< <= > >= ==) but found {self.describe(token)}")
         self.pos += 1
         right = self.expression()
         diff = left.plus(right, -1.0)
-        op = token.text
         terms = [(name, coef) for name, coef in diff.coefs.items() if coef != 0.0]
-        if terms and all(coef < 0 for _, coef in terms):
+        flip = bool(terms) and all(coef < 0 for _, coef in terms)
+        if flip:
             diff = diff.scaled(-1.0)
             terms = [(name, -coef) for name, coef in terms]
-            op = {"<": ">", "<=": ">=", ">": "<", ">=": "<="}[op]
         constant = -diff.const + 0.0
         if not all(math.isfinite(c) for _, c in terms) or not math.isfinite(constant):
             raise self.error("a number in this comparison is too large", token)
+        if token.text in ("==", "="):
+            return And((LinearPredicate(tuple(terms), "<=", constant), LinearPredicate(tuple(terms), ">=", constant)))
+        op = {"<": ">", "<=": ">=", ">": "<", ">=": "<="}[token.text] if flip else token.text
         return LinearPredicate(tuple(terms), op, constant)
 
     def expression(self) -> _Affine:
@@ -319,7 +328,7 @@ class _Parser:
                 raise self.error(f"number {token.text} is too large", token)
             return _Affine(const=value)
         if token.kind == "name":
-            if token.text in KEYWORDS or token.text == "inf":
+            if token.text in KEYWORDS or token.text in _INFINITY_WORDS:
                 raise self.error(f"expected a signal or a number but found keyword {token.text!r}")
             if self.tokens[self.pos + 1].is_("("):
                 raise self.error(f"unknown function {token.text!r}: only affine expressions are supported")

@@ -104,7 +104,10 @@ def test_parse_region_without_table_is_an_error():
         ("always[5, 2](x > 1)", 7, "time bound [5, 2] has its upper end below its lower end"),
         ("always[-1, 2](x > 1)", 8, "time bounds must not be negative"),
         ("eventualy(x > 1)", 1, "unknown operator 'eventualy'. Did you mean 'eventually'?"),
-        ("x = 3", 3, "'=' is not supported: compare with < <= > >="),
+        ("x != 3", 3, "'!=' is not supported: its robustness |a - b| is never negative, so it would hold on every "
+                      "trace; compare with < <= > >= or =="),
+        ("x => 3", 4, "expected a signal or a number but found '>'"),
+        ("eventually[infinity, 5](x > 1)", 12, "expected a number of seconds in a time bound but found 'infinity'"),
         ("x * y > 1", 3, "product of two signals: only affine expressions are supported"),
         ("x > 1 & y > 2", 7, "unexpected character '&'"),
         ("", 1, "the formula is empty"),
@@ -118,6 +121,25 @@ def test_parse_errors_name_problem_and_column(text, column, message):
     lines = str(caught.value).splitlines()
     assert lines[1] == "  " + text
     assert lines[2] == "  " + " " * (column - 1) + "^"
+
+
+@pytest.mark.parametrize("text", ["x = 3", "x == 3", "3 == x", "-x == -3", "(x == 3)"])
+def test_parse_equality_is_both_non_strict_comparisons(text):
+    x = (("x", 1.0),)
+    assert parse(text) == And((LinearPredicate(x, "<=", 3.0), LinearPredicate(x, ">=", 3.0)))
+
+
+def test_parse_equality_of_affine_expressions_round_trips():
+    formula = parse("eventually (2*x == y + 6) and always (x = 1 or y == 2)")
+    assert parse(to_text(formula)) == formula
+
+
+@pytest.mark.parametrize("word", ["inf", "infinity"])
+def test_parse_inf_and_infinity_as_an_open_upper_bound(word):
+    assert parse(f"always[10, {word}](a > 0)") == Always(A, Interval(10.0, math.inf))
+    assert parse(f"a > 0 until[0:{word}] b > 0") == Until(A, B, Interval(0.0, math.inf))
+    with pytest.raises(StlSyntaxError, match=f"found keyword '{word}'"):
+        parse(f"{word} > 3")
 
 
 def test_parse_authors_cumulative_time_is_rejected_clearly():

@@ -206,3 +206,18 @@ def test_next_on_a_densified_trace_agrees_with_rtamt_at_the_base_period(text):
     assert_same(robustness_signal(parse(text), base), reference, text)
     assert_same(robustness_signal(parse(text), dense)[:: dense.base_stride], reference, text)
 
+
+@pytest.mark.parametrize(
+    "text",
+    ["x == 3", "eventually (2*x == y + 6)", "always[0, 2] (x == 3 or y > 4)", "not (x == 3) until (y == 2)"],
+)
+def test_equality_agrees_with_rtamt(text):
+    # integer positions so that equality is met at some samples
+    signal = Signal.from_samples(np.arange(12) * 0.5, [1, 3, 3, 4, 2, 3, 5, 6, 3, 3, 1, 0], [2, 0, 2, 4, 2, 1, 2, 0, 4, 2, 2, 2])
+    assert_same(robustness_signal(parse(text), signal), RtamtSpec(text, 0.5).robustness_signal(signal), text)
+
+
+def test_difference_single_equals_is_a_comparison_not_rtamts_assignment():
+    signal = Signal.from_samples(np.arange(4) * 1.0, [1, 3, 4, 2.5], [0, 0, 0, 0])
+    assert RtamtSpec("x = 3", 1.0).robustness_signal(signal).tolist() == [3.0] * 4  # rtamt: the value 3
+    assert_same(robustness_signal(parse("x = 3"), signal), RtamtSpec("x == 3", 1.0).robustness_signal(signal))
