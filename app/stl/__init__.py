@@ -35,6 +35,7 @@ from ._syntax import (
     Or,
     Until,
     Xor,
+    map_children,
 )
 from ._text import to_text
 from ._untimed import relax_untimed, to_nnf, untimed
@@ -69,6 +70,7 @@ __all__ = [
     "hold",
     "hold_to_horizon",
     "horizon",
+    "map_children",
     "parse",
     "relax_untimed",
     "robustness",

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
 import numpy as np
@@ -30,6 +30,7 @@ __all__ = [
     "Or",
     "Until",
     "Xor",
+    "map_children",
 ]
 
 
@@ -232,3 +233,19 @@ class Next(Formula):
     @property
     def children(self) -> tuple[Formula, ...]:
         return (self.child,)
+
+
+def map_children(node: Formula, fn: Callable[[Formula], Formula]) -> Formula:
+    """The same node with every operand replaced by `fn(operand)` (windows, names, order kept).
+
+    The one place that knows which fields of a node hold operands, for tree walkers that rebuild a
+    formula; `node.children` lists them for walkers that only read. A leaf comes back as it is.
+    """
+    changes = {}
+    for spec in fields(node):
+        value = getattr(node, spec.name)
+        if isinstance(value, Formula):
+            changes[spec.name] = fn(value)
+        elif isinstance(value, tuple) and value and isinstance(value[0], Formula):
+            changes[spec.name] = tuple(fn(operand) for operand in value)
+    return replace(node, **changes) if changes else node

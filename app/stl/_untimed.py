@@ -7,6 +7,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from ._syntax import (
     Always,
     And,
@@ -23,6 +25,7 @@ from ._syntax import (
     Or,
     Until,
     Xor,
+    map_children,
 )
 
 __all__ = ["relax_untimed", "to_nnf", "untimed"]
@@ -33,22 +36,15 @@ _FALSE = BoolConst(False)
 
 def untimed(formula: Formula) -> Formula:
     """The formula with every time bound removed (`always[0,3] p` becomes `always p`)."""
-    node = formula
-    if isinstance(node, (LinearPredicate, DistancePredicate, BoolConst, InRegion)):
-        return node
-    if isinstance(node, Always):
-        return Always(untimed(node.child))
-    if isinstance(node, Eventually):
-        return Eventually(untimed(node.child))
-    if isinstance(node, Until):
-        return Until(untimed(node.left), untimed(node.right))
-    if isinstance(node, (Not, Next)):
-        return type(node)(untimed(node.child))
-    if isinstance(node, (And, Or)):
-        return type(node)(tuple(untimed(child) for child in node.operands))
-    if isinstance(node, (Implies, Iff, Xor)):
-        return type(node)(untimed(node.left), untimed(node.right))
-    raise TypeError(f"not an STL formula node: {type(node).__name__}")
+    if not isinstance(formula, Formula):
+        raise TypeError(f"not an STL formula node: {type(formula).__name__}")
+    if _is_atom(formula):
+        return formula
+    return _without_window(map_children(formula, untimed))
+
+
+def _without_window(node: Formula) -> Formula:
+    return replace(node, interval=None) if isinstance(node, (Always, Eventually, Until)) else node
 
 
 def _is_atom(node: Formula) -> bool:
@@ -99,11 +95,8 @@ def _nnf(node: Formula, negated: bool, rtamt_signs: bool) -> Formula:
     if isinstance(node, Eventually):
         child = nnf(node.child, negated)
         return Always(child, node.interval) if negated else Eventually(child, node.interval)
-    if isinstance(node, Until):
-        inner = Until(nnf(node.left), nnf(node.right), node.interval)
-        return Not(inner) if negated else inner
-    if isinstance(node, Next):
-        inner = Next(nnf(node.child))
+    if isinstance(node, (Until, Next)):  # no dual in the dialect: the negation stays outside
+        inner = map_children(node, nnf)
         return Not(inner) if negated else inner
     raise TypeError(f"not an STL formula node: {type(node).__name__}")
 
@@ -139,10 +132,8 @@ def _relax(node: Formula) -> Formula:
         if node.interval is None or not node.interval.bounded and node.interval.lo == 0:
             return Always(child)
         return child if node.interval.lo == 0 else _TRUE
-    if isinstance(node, Eventually):
-        return Eventually(_relax(node.child))
-    if isinstance(node, Until):
-        return Until(_relax(node.left), _relax(node.right))
+    if isinstance(node, (Eventually, Until)):
+        return _without_window(map_children(node, _relax))
     if isinstance(node, Next):
         # Weak next holds vacuously at the last sample, and the path's samples are not the timed
         # trace's: nothing about the next sample carries over, so nothing is required.
