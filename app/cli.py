@@ -12,8 +12,8 @@ COMMAND_MODULES = [
     "app.evaluation.cli",
     "app.llm.cli",
     "app.scenarios.cli",
-    "app.stl.cli",
     "app.storage.cli",
+    "app.verification.cli",
     "app.viewer.cli",
     "workers.cli",
 ]

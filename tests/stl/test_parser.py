@@ -37,7 +37,7 @@ REGIONS = {"Kitchen": KITCHEN, "LivingRoom": parse("x > 2 and x < 5 and y > 3 an
 
 def test_public_names_are_exactly_all():
     public = {name for name in dir(stl) if not name.startswith("_")}
-    assert public - {"cli"} == set(stl.__all__)
+    assert public == set(stl.__all__)
 
 
 def test_parse_precedence_matches_rtamt():
@@ -200,7 +200,7 @@ def test_engine_imports_nothing_else_of_ours():
     import subprocess
     import sys
 
-    code = "import sys, app.stl, app.stl.cli; print(sorted(m for m in sys.modules if m.startswith(('app.', 'workers'))))"
+    code = "import sys, app.stl; print(sorted(m for m in sys.modules if m.startswith(('app.', 'workers'))))"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     modules = eval(result.stdout)  # noqa: S307 - our own subprocess's printed list
     assert [m for m in modules if not m.startswith("app.stl")] == []

@@ -1,6 +1,9 @@
 """`t3 verify`: robustness of a trajectory, timed waypoints or a path against an STL formula.
 
-Exit status: 0 satisfied (rho >= 0), 1 violated, 2 bad input (formula, file, scenario).
+By default the trace is held at its final sample to the formula's horizon (the robot stays where it
+ends: docs/stl.md, "Holding the final state"); `--finite-trace` gives the plain finite-trace value,
+rtamt's, for comparisons. Exit status: 0 satisfied (rho >= 0), 1 violated, 2 bad input (formula,
+file, scenario).
 """
 
 from __future__ import annotations
@@ -13,11 +16,18 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
-from ._errors import StlError, StlSyntaxError
-from ._explain import explain
-from ._parser import parse
-from ._signal import DEFAULT_MAX_STEP, Signal
-from ._untimed import relax_untimed
+from app.scenarios import ScenarioError, load_scenario
+from app.stl import (
+    DEFAULT_MAX_STEP,
+    Signal,
+    StlError,
+    StlSyntaxError,
+    explain,
+    hold_to_horizon,
+    horizon,
+    parse,
+    relax_untimed,
+)
 
 __all__ = ["register"]
 
@@ -117,9 +127,18 @@ def verify(
     max_step: Annotated[
         Optional[float], typer.Option("--max-step", min=1e-6, help="Densify so samples are at most this many metres apart.")
     ] = None,
+    finite_trace: Annotated[
+        bool,
+        typer.Option(
+            "--finite-trace",
+            help="Judge the trace as it is, without holding its final state (rtamt's finite-trace value).",
+        ),
+    ] = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object instead of text.")] = False,
 ) -> None:
-    """Verify a trajectory against an STL formula: prints rho and why it fails (exit 0 ok, 1 violated, 2 bad input)."""
+    """Verify a trajectory against an STL formula: prints rho and why it fails (exit 0 ok, 1 violated, 2 bad input).
+
+    The final state is held to the formula's horizon unless --finite-trace is given."""
     try:
         text = _read_formula(stl)
         step = max_step if max_step is not None else DEFAULT_MAX_STEP
@@ -130,7 +149,8 @@ def verify(
         else:
             formula = parse(text)
         checked = relax_untimed(formula) if untimed else formula
-        signal = _signal(trajectory, untimed, period, step)
+        trace = _signal(trajectory, untimed, period, step)
+        signal = trace if finite_trace else hold_to_horizon(checked, trace)
         report = explain(checked, signal)
     except StlSyntaxError as exc:
         typer.echo(f"error: bad formula: {exc}", err=True)
@@ -156,22 +176,34 @@ def verify(
             ],
             "samples": len(signal),
             "period": signal.period,
+            "base_period": signal.base_period,
             "index_time": signal.index_time,
             "checked": "relaxed untimed" if untimed else "timed",
+            "horizon": horizon(checked, next_step=signal.base_period),
+            "trace_end": float(trace.t[-1]),
+            "held": signal.held,
+            "held_until": float(signal.t[-1]) if signal.held else None,
         }
         typer.echo(json.dumps(payload))
     else:
+        unit = " (index time)" if signal.index_time else " s"
         typer.echo(f"rho = {report.rho:.6g} ({'satisfied' if report.satisfied else 'violated'}); "
-                   f"{len(signal)} samples, period {signal.period:g}{' (index time)' if signal.index_time else ' s'}")
+                   f"{len(signal)} samples, period {signal.period:g}{unit}")
+        typer.echo(_holding_line(checked, trace, signal))
         if not report.satisfied:
             typer.echo(report.text)
     raise typer.Exit(0 if report.satisfied else 1)
 
 
-def _scenario_formula(name: str, text: str, rules: bool):
-    # Imported here, not at module level: the engine itself depends on nothing else of ours.
-    from app.scenarios import ScenarioError, load_scenario
+def _holding_line(formula, trace: Signal, judged: Signal) -> str:
+    reach = f"horizon {horizon(formula, next_step=trace.base_period):g} s"
+    if not judged.held:
+        return f"finite trace: judged as it ends at t = {trace.t[-1]:g} s, not held ({reach})"
+    return (f"final state held from t = {trace.t[-1]:g} s to t = {judged.t[-1]:g} s ({reach}); "
+            "--finite-trace for the value without holding")
 
+
+def _scenario_formula(name: str, text: str, rules: bool):
     try:
         loaded = load_scenario(name)
     except ScenarioError as exc:

@@ -10,7 +10,7 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from app.stl.cli import register
+from app.verification.cli import register
 
 KITCHEN = "(x > 0 and x < 1 and y > 0 and y < 2)"
 
@@ -84,9 +84,38 @@ def test_verify_json_reads_formula_file_and_authors_format(tmp_path):
 
 
 def test_verify_json_writes_infinity_as_a_string(leg):
-    result = t3("verify", "--stl", "always[100, 200] (x > 100)", "--trajectory", str(leg), "--json")
+    result = t3("verify", "--stl", "always[100, 200] (x > 100)", "--trajectory", str(leg), "--finite-trace", "--json")
     assert result.returncode == 0
     assert json.loads(result.stdout)["rho"] == "Infinity"
+
+
+def test_verify_holds_the_final_state_to_the_horizon_and_says_so(leg):
+    # the leg ends at t = 4 s at x = 4.5: the window [10, 15] lies past its end
+    spec = f"always[10, 15] {KITCHEN}"
+    held = t3("verify", "--stl", spec, "--trajectory", str(leg))
+    assert held.returncode == 1, held.stderr
+    assert held.stdout.startswith("rho = -3.5 (violated)")
+    assert "final state held from t = 4 s to t = 15 s (horizon 15 s); --finite-trace for the value without holding" in held.stdout
+    finite = t3("verify", "--stl", spec, "--trajectory", str(leg), "--finite-trace")
+    assert finite.returncode == 0, finite.stderr
+    assert finite.stdout.startswith("rho = inf (satisfied)")
+    assert "finite trace: judged as it ends at t = 4 s, not held (horizon 15 s)" in finite.stdout
+
+
+def test_verify_json_reports_horizon_and_holding(leg):
+    spec = f"eventually[0, 5] {KITCHEN} and always[20, 25] (not {KITCHEN})"
+    payload = json.loads(t3("verify", "--stl", spec, "--trajectory", str(leg), "--json").stdout)
+    assert (payload["horizon"], payload["trace_end"], payload["held"], payload["held_until"]) == (25.0, 4.0, True, 25.0)
+    assert payload["rho"] == 0.5 and payload["samples"] == 501  # densified to 0.05 s steps, held to 25 s
+    finite = json.loads(t3("verify", "--stl", spec, "--trajectory", str(leg), "--json", "--finite-trace").stdout)
+    assert (finite["horizon"], finite["held"], finite["held_until"], finite["samples"]) == (25.0, False, None, 81)
+    assert finite["rho"] == 0.5
+
+
+def test_verify_refuses_a_horizon_too_far_to_hold(leg):
+    result = t3("verify", "--stl", "eventually[1e300, 1e301] (x > 1)", "--trajectory", str(leg))
+    assert result.returncode == 2
+    assert "the formula looks too far ahead" in result.stderr
 
 
 def test_verify_untimed_path_uses_the_relaxation(tmp_path):
