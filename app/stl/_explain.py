@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._robustness import window_samples
+from ._robustness import program_of, window_samples
 from ._signal import Signal
 from ._syntax import (
     Always,
@@ -31,7 +31,7 @@ from ._syntax import (
     Until,
     Xor,
 )
-from ._text import format_number, to_text
+from ._syntax import format_number, to_text
 
 __all__ = ["Clause", "Explanation", "explain"]
 
@@ -88,7 +88,7 @@ def _number(value: float) -> str:
 class _Walker:
     def __init__(self, formula: Formula, signal: Signal) -> None:
         self.signal = signal
-        program = formula._program
+        program = program_of(formula)
         self.slots = program.run(signal)
         self.slot_of = program.slot_of
         self.n = len(signal)

@@ -2,7 +2,9 @@
 
 A formula is compiled once into a flat program (shared subformulas computed once) and run on a
 signal as whole-array numpy operations. Window bounds in seconds become sample offsets with the
-signal's period: [a, b] covers the samples whose time from now lies in [a, b].
+signal's period: [a, b] covers the samples whose time from now lies in [a, b]. `next` steps by the
+signal's base period. On a held signal every operator reads past the last sample as if it repeated
+(docs/stl.md, "Holding the final state").
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from ._signal import Signal
 from ._syntax import BoolConst, DistancePredicate, Formula, InRegion, Interval, LinearPredicate
 from ._windows import shift, sliding, suffix, until_bounded, until_unbounded
 
-__all__ = ["compile_program", "robustness", "robustness_signal", "window_samples"]
+__all__ = ["compile_program", "program_of", "robustness", "robustness_signal", "window_samples"]
 
 _INF = math.inf
 _SNAP = 1e-9  # a bound within this (relative) of a sample counts as on it
@@ -49,6 +51,15 @@ class Program:
         for step in self.steps:
             slots.append(_STEP[step[0]](step, slots, signal, n, period))
         return slots
+
+
+def program_of(formula: Formula) -> Program:
+    """The formula's compiled evaluation plan, built once per formula object and kept on it."""
+    program = formula.__dict__.get("_program")
+    if program is None:
+        program = compile_program(formula)
+        object.__setattr__(formula, "_program", program)  # frozen nodes: a cache, not a field
+    return program
 
 
 def compile_program(formula: Formula) -> Program:
@@ -157,7 +168,8 @@ def _xor(step, slots, signal, n, period):
 
 
 def _next(step, slots, signal, n, period):
-    return shift(slots[step[1][0]], 1, _INF)
+    values = slots[step[1][0]]
+    return shift(values, signal.base_stride, values[-1] if signal.held else _INF)
 
 
 def _window(step, period):
@@ -170,7 +182,7 @@ def _always(step, slots, signal, n, period):
     if step[2] is None:
         return suffix(values, np.minimum)
     window = _window(step, period)
-    return np.full(n, _INF) if window is None else sliding(values, *window, np.minimum)
+    return np.full(n, _INF) if window is None else sliding(values, *window, np.minimum, signal.held)
 
 
 def _eventually(step, slots, signal, n, period):
@@ -178,7 +190,7 @@ def _eventually(step, slots, signal, n, period):
     if step[2] is None:
         return suffix(values, np.maximum)
     window = _window(step, period)
-    return np.full(n, -_INF) if window is None else sliding(values, *window, np.maximum)
+    return np.full(n, -_INF) if window is None else sliding(values, *window, np.maximum, signal.held)
 
 
 def _until(step, slots, signal, n, period):
@@ -186,7 +198,7 @@ def _until(step, slots, signal, n, period):
     if step[2] is None:
         return until_unbounded(left, right)
     window = _window(step, period)
-    return np.full(n, -_INF) if window is None else until_bounded(left, right, *window)
+    return np.full(n, -_INF) if window is None else until_bounded(left, right, *window, signal.held)
 
 
 _STEP = {
@@ -208,13 +220,13 @@ _STEP = {
 
 def robustness_signal(formula: Formula, signal: Signal) -> np.ndarray:
     """The robustness of `formula` at every sample of `signal` (a new float array of len(signal))."""
-    program = formula._program
+    program = program_of(formula)
     slots = program.run(signal)
     return slots[program.slot_of[id(formula)]].copy()
 
 
 def robustness(formula: Formula, signal: Signal) -> float:
     """rho at the first sample: >= 0 means satisfied (0 included), < 0 violated; may be +-inf."""
-    program = formula._program
+    program = program_of(formula)
     slots = program.run(signal)
     return float(slots[program.slot_of[id(formula)]][0])

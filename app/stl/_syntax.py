@@ -8,8 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
-from functools import cached_property
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
@@ -30,6 +29,7 @@ __all__ = [
     "Or",
     "Until",
     "Xor",
+    "map_children",
 ]
 
 
@@ -56,15 +56,7 @@ class Formula:
     def children(self) -> tuple[Formula, ...]:
         return ()
 
-    @cached_property
-    def _program(self):  # compiled evaluation plan, built once per formula object
-        from ._robustness import compile_program
-
-        return compile_program(self)
-
     def __str__(self) -> str:
-        from ._text import to_text
-
         return to_text(self)
 
 
@@ -232,3 +224,109 @@ class Next(Formula):
     @property
     def children(self) -> tuple[Formula, ...]:
         return (self.child,)
+
+
+def map_children(node: Formula, fn: Callable[[Formula], Formula]) -> Formula:
+    """The same node with every operand replaced by `fn(operand)` (windows, names, order kept).
+
+    The one place that knows which fields of a node hold operands, for tree walkers that rebuild a
+    formula; `node.children` lists them for walkers that only read. A leaf comes back as it is.
+    """
+    changes = {}
+    for spec in fields(node):
+        value = getattr(node, spec.name)
+        if isinstance(value, Formula):
+            changes[spec.name] = fn(value)
+        elif isinstance(value, tuple) and value and isinstance(value[0], Formula):
+            changes[spec.name] = tuple(fn(operand) for operand in value)
+    return replace(node, **changes) if changes else node
+
+
+# --- AST -> text in the parser's dialect; `parse(to_text(f), regions)` gives back `f` ---
+
+
+# Binding strength, loosest first, as in the parser.
+_XOR, _IFF, _IMPLIES, _OR, _AND, _UNTIL, _UNARY, _ATOM = range(8)
+
+
+def format_number(value: float) -> str:
+    if math.isinf(value):
+        return "inf" if value > 0 else "-inf"
+    if value == int(value) and abs(value) < 1e15:
+        return str(int(value))
+    return repr(float(value))
+
+
+def _interval(interval: Interval | None) -> str:
+    if interval is None:
+        return ""
+    return f"[{format_number(interval.lo)}, {format_number(interval.hi)}]"
+
+
+def _linear(node: LinearPredicate) -> str:
+    parts: list[str] = []
+    for name, coef in node.terms:
+        sign = "-" if coef < 0 else "+"
+        magnitude = abs(coef)
+        body = name if magnitude == 1.0 else f"{format_number(magnitude)}*{name}"
+        if not parts:
+            parts.append(body if sign == "+" else f"-{body}")
+        else:
+            parts.append(f"{sign} {body}")
+    left = " ".join(parts) if parts else "0"
+    return f"{left} {node.op} {format_number(node.constant)}"
+
+
+def _strength(node: Formula) -> int:
+    if isinstance(node, Xor):
+        return _XOR
+    if isinstance(node, Iff):
+        return _IFF
+    if isinstance(node, Implies):
+        return _IMPLIES
+    if isinstance(node, Or):
+        return _OR
+    if isinstance(node, And):
+        return _AND
+    if isinstance(node, Until):
+        return _UNTIL
+    if isinstance(node, (Not, Always, Eventually, Next)):
+        return _UNARY
+    return _ATOM
+
+
+def _wrap(node: Formula, minimum: int) -> str:
+    text = to_text(node)
+    return text if _strength(node) >= minimum else f"({text})"
+
+
+def to_text(formula: Formula) -> str:
+    """The formula as text; re-parsing it (with the same region table) yields an equal formula."""
+    node = formula
+    if isinstance(node, BoolConst):
+        return "true" if node.value else "false"
+    if isinstance(node, LinearPredicate):
+        return _linear(node)
+    if isinstance(node, InRegion):
+        return f"in({node.name})"
+    if isinstance(node, DistancePredicate):
+        return f"in({node.name})"
+    if isinstance(node, Not):
+        return f"not {_wrap(node.child, _ATOM)}" if isinstance(node.child, InRegion) else f"not ({to_text(node.child)})"
+    if isinstance(node, Next):
+        return f"next ({to_text(node.child)})"
+    if isinstance(node, Always):
+        return f"always{_interval(node.interval)} ({to_text(node.child)})"
+    if isinstance(node, Eventually):
+        return f"eventually{_interval(node.interval)} ({to_text(node.child)})"
+    if isinstance(node, (And, Or)):
+        strength = _strength(node)
+        keyword = " and " if isinstance(node, And) else " or "
+        return keyword.join(_wrap(child, strength + 1) for child in node.operands)
+    if isinstance(node, Until):
+        return f"{_wrap(node.left, _UNTIL)} until{_interval(node.interval)} {_wrap(node.right, _UNTIL + 1)}"
+    if isinstance(node, (Implies, Iff, Xor)):
+        strength = _strength(node)
+        keyword = {Implies: "implies", Iff: "iff", Xor: "xor"}[type(node)]
+        return f"{_wrap(node.left, strength)} {keyword} {_wrap(node.right, strength + 1)}"
+    raise TypeError(f"not an STL formula node: {type(node).__name__}")

@@ -192,3 +192,32 @@ def test_random_formulas_agree_with_rtamt(formula, signal):
     if not bounds_ok:
         return
     assert_same(robustness_signal(formula, signal), RtamtSpec(text, signal.period).robustness_signal(signal), text)
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["next (x > 3)", "next next (x > 3 and y < 4)", "not next (x > 3) or next next (y > 2)", "(x > 3) iff next (y < 4)"],
+)
+def test_next_on_a_densified_trace_agrees_with_rtamt_at_the_base_period(text):
+    base = random_walk(0.1, 4.0, seed=8)
+    dense = Signal.from_samples(base.t, base.x, base.y, max_step=0.05)
+    assert dense.base_period == pytest.approx(0.1) and dense.base_stride > 1
+    reference = RtamtSpec(text, 0.1).robustness_signal(base)
+    assert_same(robustness_signal(parse(text), base), reference, text)
+    assert_same(robustness_signal(parse(text), dense)[:: dense.base_stride], reference, text)
+
+
+@pytest.mark.parametrize(
+    "text",
+    ["x == 3", "eventually (2*x == y + 6)", "always[0, 2] (x == 3 or y > 4)", "not (x == 3) until (y == 2)"],
+)
+def test_equality_agrees_with_rtamt(text):
+    # integer positions so that equality is met at some samples
+    signal = Signal.from_samples(np.arange(12) * 0.5, [1, 3, 3, 4, 2, 3, 5, 6, 3, 3, 1, 0], [2, 0, 2, 4, 2, 1, 2, 0, 4, 2, 2, 2])
+    assert_same(robustness_signal(parse(text), signal), RtamtSpec(text, 0.5).robustness_signal(signal), text)
+
+
+def test_difference_single_equals_is_a_comparison_not_rtamts_assignment():
+    signal = Signal.from_samples(np.arange(4) * 1.0, [1, 3, 4, 2.5], [0, 0, 0, 0])
+    assert RtamtSpec("x = 3", 1.0).robustness_signal(signal).tolist() == [3.0] * 4  # rtamt: the value 3
+    assert_same(robustness_signal(parse("x = 3"), signal), RtamtSpec("x == 3", 1.0).robustness_signal(signal))
