@@ -157,24 +157,38 @@ class LlmClient:
         messages: list[dict[str, str]],
         settings: ModelSettings,
         output_type: type[BaseModel] | None = None,
+        *,
+        max_calls: int | None = None,
     ) -> LlmReply:
         """Send one chat completion; parse and validate the reply locally when `output_type` is given.
 
-        Raises `LlmUnavailable` when the retry budget is spent, `LlmRequestError` when the endpoint refuses
-        the request, `LlmConfigError` for an unusable URL. A reply that does not validate is not an error:
-        see `LlmReply.parse_error`.
+        `max_calls` bounds the HTTP requests this makes, retries and structured-output fallbacks included
+        (a plan's LLM call budget); it lowers `settings.max_retries` where it is smaller.
+
+        Raises `LlmUnavailable` when the retry budget (or `max_calls`) is spent, `LlmRequestError` when the
+        endpoint refuses the request, `LlmConfigError` for an unusable URL. A reply that does not validate
+        is not an error: see `LlmReply.parse_error`.
         """
+        if max_calls is not None and max_calls < 1:
+            raise ValueError(f"max_calls must be at least 1, not {max_calls}")
         started = time.perf_counter()
         calls: list[LlmCallRecord] = []
         mode: StructuredOutputMode = self.structured_mode(settings) if output_type else "text"
         while True:
             needs_instruction = output_type is not None and mode != "json_schema"
-            sent = with_schema_instruction(messages, output_type) if needs_instruction else messages
+            sent = with_schema_instruction(messages, output_type, mode) if needs_instruction else messages
             body = self._body(sent, settings, mode, output_type)
             try:
-                data = await self._post_with_retries(body, settings, calls)
+                data = await self._post_with_retries(body, settings, calls, max_calls)
                 break
-            except _FormatRefused:
+            except _FormatRefused as refused:
+                if max_calls is not None and len(calls) >= max_calls:
+                    raise LlmUnavailable(
+                        f"{settings.model} at {settings.base_url} refused response_format {mode} and the call "
+                        f"budget ({max_calls} calls) leaves none to try a weaker mode: {refused}",
+                        status_code=400,
+                        calls=calls,
+                    ) from None
                 # Only requests with a response_format are refused this way, so a weaker mode exists.
                 weaker = FALLBACK_ORDER[FALLBACK_ORDER.index(mode) + 1]
                 logger.info(
@@ -206,8 +220,12 @@ class LlmClient:
         return body
 
     async def _post_with_retries(
-        self, body: dict[str, Any], settings: ModelSettings, calls: list[LlmCallRecord]
+        self, body: dict[str, Any], settings: ModelSettings, calls: list[LlmCallRecord], max_calls: int | None
     ) -> dict[str, Any]:
+        # Retries are calls too: the budget bounds them (earlier calls of this request count).
+        max_retries = settings.max_retries
+        if max_calls is not None:
+            max_retries = min(max_retries, max_calls - len(calls) - 1)
         secrets = [settings.api_key.get_secret_value() if settings.api_key else None]
         headers = {"Content-Type": "application/json"}
         if settings.api_key is not None:
@@ -217,10 +235,11 @@ class LlmClient:
             try:
                 return await self._post_once(body, headers, settings, secrets, calls)
             except _Retryable as failure:
-                if retry >= settings.max_retries:
+                if retry >= max_retries:
+                    limit = " (the call budget allows no more)" if max_retries < settings.max_retries else ""
                     raise LlmUnavailable(
                         f"{settings.model} at {settings.base_url} did not answer after {retry + 1} "
-                        f"attempts; last: {failure.message}",
+                        f"attempts{limit}; last: {failure.message}",
                         status_code=failure.status_code,
                         calls=calls,
                     ) from failure.__cause__
@@ -228,7 +247,7 @@ class LlmClient:
                 retry += 1
                 logger.warning(
                     "LLM call to %s failed (%s); retry %d of %d in %.2f s",
-                    settings.model, failure.message, retry, settings.max_retries, delay,
+                    settings.model, failure.message, retry, max_retries, delay,
                 )
                 await asyncio.sleep(delay)
 
@@ -325,7 +344,11 @@ class LlmClient:
         if output_type is not None:
             parsed, parse_error = parse_structured(content, output_type)
             if parse_error and finish_reason == "length":
-                parse_error = f"{parse_error} (the reply was cut off at the token limit; answer more briefly)"
+                parse_error = (
+                    f"your reply was cut off at the token limit (max_tokens = {settings.max_tokens}, finish_reason "
+                    f"'length') before the answer was complete, so {parse_error}. Reason more briefly and end "
+                    "with the JSON answer"
+                )
         return LlmReply(
             content=content,
             reasoning=reasoning,

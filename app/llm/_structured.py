@@ -1,13 +1,16 @@
 """Structured output without a second LLM call: request formats, reasoning split, local JSON parsing.
 
-Replies are parsed locally: a fenced ```json block, else the whole text, else the last top-level JSON
-value in the text; then validated with the caller's pydantic model. `extract_points` finds the last list
-of points in free text for replies whose JSON is wrapped oddly.
+Replies are parsed locally. A reply may reason first; its answer is the JSON it ends with (the last
+fenced ```json block or top-level JSON value), validated with the caller's pydantic model. A broken
+answer is reported with its JSON error and position, never replaced by a value found inside it.
+`extract_points` finds the last list of points in free text for replies whose JSON is wrapped oddly.
 """
 
+import ast
 import functools
 import json
 import re
+from dataclasses import dataclass
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
@@ -19,6 +22,7 @@ FALLBACK_ORDER: tuple[StructuredOutputMode, ...] = ("json_schema", "json_object"
 _MAX_ERROR_CHARS = 600
 
 _FENCE = re.compile(r"```[ \t]*([A-Za-z0-9_+-]*)[^\n]*\n(.*?)```", re.DOTALL)
+_JSON_FENCES = ("", "json", "json5", "javascript", "python", "py")
 _THINK_BLOCK = re.compile(r"<think>(.*?)(?:</think>|\Z)", re.DOTALL)
 _TRAILING_COMMA = re.compile(r",\s*([}\]])")
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
@@ -51,22 +55,33 @@ def response_format(mode: StructuredOutputMode, output_type: type[BaseModel]) ->
 
 
 @functools.cache
-def schema_instruction(output_type: type[BaseModel]) -> str:
+def schema_instruction(output_type: type[BaseModel], mode: StructuredOutputMode = "json_object") -> str:
     """The instruction added to the system message when the endpoint cannot take the schema itself.
 
-    It also satisfies OpenAI's rule that json_object requests mention JSON in the messages.
+    A schema with a `reasoning` property asks for reasoning, then the answer: inside the JSON object in
+    json_object mode, as plain text before a final ```json block in text mode. It also satisfies
+    OpenAI's rule that json_object requests mention JSON in the messages.
     """
     schema = json.dumps(json_schema(output_type), separators=(",", ":"))
-    return f"Answer with one JSON value only, matching this JSON Schema: {schema}"
+    if "reasoning" not in output_type.model_fields:
+        return f"Answer with one JSON value only, matching this JSON Schema: {schema}"
+    if mode == "text":
+        return (
+            "Reason step by step in plain text first, then end your reply with the answer as one ```json block "
+            f"matching this JSON Schema (its reasoning field may then be left out): {schema}"
+        )
+    return f"Answer with one JSON object matching this JSON Schema, its reasoning field first: {schema}"
 
 
-def with_schema_instruction(messages: list[dict[str, str]], output_type: type[BaseModel]) -> list[dict[str, str]]:
+def with_schema_instruction(
+    messages: list[dict[str, str]], output_type: type[BaseModel], mode: StructuredOutputMode = "json_object"
+) -> list[dict[str, str]]:
     """A copy of `messages` whose first system message ends with the schema instruction.
 
     Appended to the first system message rather than sent as a new one: some chat templates (Qwen's,
     for one) refuse a system message that is not first.
     """
-    instruction = schema_instruction(output_type)
+    instruction = schema_instruction(output_type, mode)
     result = [dict(message) for message in messages]
     for message in result:
         if message.get("role") == "system":
@@ -106,65 +121,132 @@ def _text_of(value: Any) -> str:
     return str(value)
 
 
-def _json_values(text: str) -> list[tuple[int, int, Any]]:
-    """Top-level JSON objects and arrays in `text`, left to right, as (start, end, value)."""
-    decoder = json.JSONDecoder()
-    found: list[tuple[int, int, Any]] = []
-    index = 0
-    while True:
-        starts = [pos for pos in (text.find("{", index), text.find("[", index)) if pos >= 0]
-        if not starts:
-            return found
-        start = min(starts)
-        try:
-            value, end = decoder.raw_decode(text, start)
-        except json.JSONDecodeError:
-            index = start + 1
-            continue
-        found.append((start, end, value))
-        index = end
+@dataclass(frozen=True)
+class Answer:
+    """The JSON answer located in a reply: its text span, its value (None when it does not decode) and, for
+    one that does not decode, the decode error with its line and column in the reply."""
 
-
-def _loads(text: str) -> Any:
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        repaired = _TRAILING_COMMA.sub(r"\1", text)
-        if repaired == text:
-            raise
-        return json.loads(repaired)
-
-
-def _candidates(text: str) -> tuple[list[tuple[bool, Any]], str | None]:
-    """JSON values the reply may mean, most likely first, each flagged whether the reply gave it whole
-    (a fenced block or the entire text) rather than found inside prose; and the decode error, if any."""
-    values: list[tuple[bool, Any]] = []
+    start: int
+    end: int
+    value: Any = None
     decode_error: str | None = None
-    fenced = [body for lang, body in _FENCE.findall(text) if lang.lower() in ("", "json", "json5", "javascript")]
-    for body in reversed(fenced):
+
+    def prose(self, text: str) -> str:
+        """The reply without the answer: the reasoning a text-mode reply writes before its JSON."""
+        return (text[: self.start] + text[self.end :]).strip()
+
+
+def _top_level_spans(text: str) -> list[tuple[int, int, bool]]:
+    """Top-level bracketed spans `{...}` / `[...]` of `text`, as (start, end, balanced).
+
+    Strings are skipped, so brackets inside them do not count. An unbalanced span (a missing or wrong
+    closing bracket) runs to the mismatch or the end of the text: what is inside it is part of a broken
+    answer, never an answer of its own.
+    """
+    spans: list[tuple[int, int, bool]] = []
+    stack: list[str] = []
+    start = 0
+    in_string: str | None = None
+    escaped = False
+    for index, char in enumerate(text):
+        if in_string is not None:
+            if escaped:
+                escaped = False
+            elif char == "\\":
+                escaped = True
+            elif char == in_string:
+                in_string = None
+            continue
+        if char in "{[":
+            if not stack:
+                start = index
+            stack.append("}" if char == "{" else "]")
+        elif char in "}]" and stack:
+            if char != stack.pop():
+                spans.append((start, index + 1, False))
+                stack.clear()
+            elif not stack:
+                spans.append((start, index + 1, True))
+        elif char in "\"'" and stack:
+            in_string = char
+    if stack:
+        spans.append((start, len(text), False))
+    return spans
+
+
+def _decode(text: str, offset: int, whole: str) -> tuple[Any, str | None]:
+    """(value, None) for JSON text (trailing commas and Python literals repaired), else (None, the decode
+    error with its line and column in `whole`, the reply `text` was taken from at `offset`)."""
+    try:
+        return json.loads(text), None
+    except json.JSONDecodeError as exc:
+        error = exc
+    repaired = _TRAILING_COMMA.sub(r"\1", text)
+    if repaired != text:
         try:
-            values.append((True, _loads(body.strip())))
-        except json.JSONDecodeError as exc:
-            decode_error = decode_error or f"the ```json block is not valid JSON: {exc}"
-    stripped = text.strip()
-    if stripped:
-        try:
-            values.append((True, _loads(stripped)))
-        except json.JSONDecodeError as exc:
-            if stripped[0] in "{[" and decode_error is None:
-                decode_error = f"the reply is not valid JSON: {exc}"
-    values.extend((False, value) for _, _, value in reversed(_json_values(text)))
-    return values, decode_error
+            return json.loads(repaired), None
+        except json.JSONDecodeError:
+            pass
+    try:
+        value = ast.literal_eval(text)  # a Python literal ({'waypoints': [(1, 2)]}): the meaning is clear
+    except (ValueError, SyntaxError, MemoryError, RecursionError):
+        pass
+    else:
+        if isinstance(value, (dict, list, tuple)):
+            return value, None
+    position = offset + error.pos
+    line = whole.count("\n", 0, position) + 1
+    column = position - (whole.rfind("\n", 0, position) + 1) + 1
+    return None, f"{error.msg} at line {line} column {column} (char {position}): {_excerpt(whole, position)}"
+
+
+def _excerpt(text: str, position: int, width: int = 40) -> str:
+    """The reply around `position`, the error's place marked with <<HERE>>."""
+    before = text[max(0, position - width) : position]
+    after = text[position : position + width // 2]
+    lead = "..." if position > width else ""
+    tail = "..." if position + width // 2 < len(text) else ""
+    return json.dumps(f"{lead}{before}<<HERE>>{after}{tail}")
+
+
+def locate_answer(text: str) -> Answer | None:
+    """The reply's answer: the JSON it ends with (a fenced ```json block or a bare value), else None.
+
+    A reply reasons first and answers last, so the last fenced block or top-level JSON value is the
+    answer and earlier ones are part of the reasoning. Nothing nested inside a broken value is taken
+    for the answer.
+    """
+    fences = [
+        (match.start(), match.end(), match.start(2), match.group(2))
+        for match in _FENCE.finditer(text)
+        if match.group(1).lower() in _JSON_FENCES
+    ]
+    candidates: list[tuple[int, int, int, str, bool]] = [
+        (start, end, body_start, body, True) for start, end, body_start, body in fences
+    ]
+    for start, end, _ in _top_level_spans(text):
+        if not any(f_start <= start < f_end for f_start, f_end, _, _ in fences):
+            candidates.append((start, end, start, text[start:end], False))
+    candidates.sort(key=lambda item: item[1], reverse=True)
+    for start, end, body_start, body, fenced in candidates:
+        stripped = body.strip()
+        if not stripped:
+            return Answer(start, end, None, "the ```json block is empty")
+        value, error = _decode(stripped, body_start + body.index(stripped[0]), text)
+        # A broken trailing [..] in prose ("[sic]") is not an answer; a broken {..} or fenced block is.
+        if error is None or fenced or stripped[0] == "{":
+            return Answer(start, end, value, error)
+    return None
 
 
 def _validate(value: Any, output_type: type[BaseModel]) -> BaseModel:
     try:
         return output_type.model_validate(value)
     except ValidationError:
-        # A bare list for a model with one field ({"waypoints": [...]} answered as [...]).
-        fields = list(output_type.model_fields)
-        if isinstance(value, list) and len(fields) == 1:
-            return output_type.model_validate({fields[0]: value})
+        # A bare list for a model with one required field ({"waypoints": [...]} answered as [...]).
+        required = [name for name, field in output_type.model_fields.items() if field.is_required()]
+        if isinstance(value, (list, tuple)) and len(required) == 1:
+            return output_type.model_validate({required[0]: value})
         raise
 
 
@@ -180,32 +262,20 @@ def _describe(error: ValidationError) -> str:
 
 
 def parse_structured(text: str, output_type: type[BaseModel]) -> tuple[BaseModel | None, str | None]:
-    """(instance, None) if some JSON in `text` validates as `output_type`, else (None, a short message).
-
-    The message is written for the model: what was wrong and what is expected.
-    """
-    values, decode_error = _candidates(text)
-    whole_error: ValidationError | None = None
-    fragment_error: ValidationError | None = None
-    for whole, value in values:
-        try:
-            return _validate(value, output_type), None
-        except ValidationError as exc:
-            if whole:
-                whole_error = whole_error or exc
-            else:
-                fragment_error = fragment_error or exc
+    """(instance, None) if the reply's answer (`locate_answer`) validates as `output_type`, else (None, a
+    short message written for the model: what was wrong, where, and what is expected)."""
     expected = f"one JSON value matching the {output_type.__name__} schema"
-    # A broken JSON reply is better described by its decode error than by fragments found inside it.
-    if whole_error is not None or (fragment_error is not None and decode_error is None):
-        message = f"the JSON does not match {output_type.__name__}: {_describe(whole_error or fragment_error)}"
-    elif decode_error is not None:
-        message = f"{decode_error}; expected {expected}"
-    elif not text.strip():
-        message = f"the reply is empty; expected {expected}"
-    else:
-        message = f"the reply contains no JSON object or array; expected {expected}"
-    return None, message[:_MAX_ERROR_CHARS]
+    answer = locate_answer(text)
+    if answer is None:
+        if not text.strip():
+            return None, f"the reply is empty; expected {expected}"
+        return None, f"the reply contains no JSON object or array; expected {expected}"
+    if answer.decode_error is not None:
+        return None, f"the JSON answer is not valid JSON: {answer.decode_error}; expected {expected}"[:_MAX_ERROR_CHARS]
+    try:
+        return _validate(answer.value, output_type), None
+    except ValidationError as exc:
+        return None, f"the JSON does not match {output_type.__name__}: {_describe(exc)}"[:_MAX_ERROR_CHARS]
 
 
 def extract_points(text: str, dims: int) -> list[list[float]] | None:
@@ -221,7 +291,8 @@ def extract_points(text: str, dims: int) -> list[list[float]] | None:
         for match in bracketed.finditer(text)
     ]
     keys = ("x", "y", "t")[:dims] if dims <= 3 else ()
-    for _, end, value in _json_values(text):
+    for start, end, balanced in _top_level_spans(text) if keys else ():
+        value = _decode(text[start:end], start, text)[0] if balanced else None
         for points in _dict_point_lists(value, keys):
             found.append((end, points))
     if not found:

@@ -4,6 +4,7 @@ import pytest
 from pydantic import BaseModel
 
 from app.llm import extract_points, parse_structured, split_reasoning
+from app.llm._structured import locate_answer
 
 
 class TaskPlan(BaseModel):
@@ -64,8 +65,8 @@ def test_parse_structured_prefers_the_fenced_block_over_prose_json():
         ),
         (
             '```json\n{"waypoints": [[1, 2]\n```',
-            "the ```json block is not valid JSON: Expecting ',' delimiter: line 1 column 22 (char 21); "
-            "expected one JSON value matching the TaskPlan schema",
+            "the JSON answer is not valid JSON: Expecting ',' delimiter at line 2 column 22 (char 29): "
+            '"```json\\n{\\"waypoints\\": [[1, 2]<<HERE>>\\n```"; expected one JSON value matching the TaskPlan schema',
         ),
         (
             '{"path": [[1, 2]]}',
@@ -80,6 +81,34 @@ def test_parse_structured_prefers_the_fenced_block_over_prose_json():
 )
 def test_parse_structured_explains_what_is_wrong(text, error):
     assert parse_structured(text, TaskPlan) == (None, error)
+
+
+def test_parse_structured_names_the_json_error_of_a_broken_answer_never_a_fragment_inside_it():
+    parsed, error = parse_structured('Sure! {"waypoints": [[0.5, 1], [7.5, 1]}', TaskPlan)
+    assert parsed is None
+    assert error.startswith("the JSON answer is not valid JSON: Expecting ',' delimiter at line 1 column 40 (char 39)")
+    assert "[7.5, 1]<<HERE>>}" in error
+    assert "tuple" not in error and "got 7.5" not in error
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "Step 1: the Kitchen [0, 2] x [0, 2] comes first.\nStep 2: check each clause.\n"
+        '```json\n{"waypoints": [[1, 2], [3, 4]]}\n```',
+        'Reasoning: [sic] go there first.\n{"waypoints": [[1, 2], [3, 4]]}\nThat is all [done]',
+    ],
+    ids=["fenced-after-reasoning", "bare-after-reasoning-with-a-trailing-bracket"],
+)
+def test_parse_structured_takes_the_json_a_reasoned_reply_ends_with(text):
+    assert parse_structured(text, TaskPlan) == (TaskPlan(waypoints=[(1, 2), (3, 4)]), None)
+
+
+def test_locate_answer_leaves_the_reasoning_as_prose():
+    text = 'The Kitchen first, then the Bedroom.\n```json\n{"waypoints": [[1, 2]]}\n```'
+    answer = locate_answer(text)
+    assert answer.value == {"waypoints": [[1, 2]]}
+    assert answer.prose(text) == "The Kitchen first, then the Bedroom."
 
 
 def test_parse_structured_error_is_short_for_a_huge_reply():
