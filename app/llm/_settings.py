@@ -17,6 +17,10 @@ LlmStage = Literal["translation", "task", "time", "controller"]
 StructuredOutputMode = Literal["json_schema", "json_object", "text"]
 STAGES: tuple[str, ...] = get_args(LlmStage)
 DEFAULT_MAX_CONNECTIONS = 512
+# Reasoning models count their thinking against max_tokens: a task plan or a controller can take several
+# thousand tokens of thought before the answer. Used where neither T3_LLM_MAX_TOKENS nor the stage's
+# own T3_LLM_<STAGE>_MAX_TOKENS is set.
+STAGE_MAX_TOKENS: dict[str, int] = {"translation": 8192, "task": 16384, "time": 8192, "controller": 16384}
 
 _PLACEHOLDER_KEYS = {
     "changeme", "change-me", "change_me", "sk-...", "sk-xxx", "sk-xxxx", "xxx", "todo", "replaceme",
@@ -153,6 +157,8 @@ class LlmSettings(CallKnobs, BaseSettings):
             raise LlmConfigError(f"unknown LLM stage {stage!r}{hint}; the stages are {', '.join(STAGES)}")
         overrides = getattr(self, stage).model_dump(exclude_none=True)
         defaults = self.model_dump(include=set(ModelSettings.model_fields) & set(type(self).model_fields))
+        if "max_tokens" not in self.model_fields_set:
+            defaults["max_tokens"] = STAGE_MAX_TOKENS[stage]
         return {**{k: v for k, v in defaults.items() if v is not None}, **overrides}
 
     def stage_configured(self, stage: LlmStage) -> bool:

@@ -94,8 +94,8 @@ async def test_request_malformed_json_returns_parse_error_not_exception():
     assert reply.parsed is None
     assert reply.content == broken
     assert reply.parse_error == (
-        "the reply is not valid JSON: Expecting ',' delimiter: line 1 column 33 (char 32); "
-        "expected one JSON value matching the TaskPlan schema"
+        "the JSON answer is not valid JSON: Expecting ',' delimiter at line 1 column 33 (char 32): "
+        '"{\\"waypoints\\": [[1.0, 2.0], [3.5 <<HERE>>4.0]]}"; expected one JSON value matching the TaskPlan schema'
     )
 
 
@@ -265,4 +265,19 @@ async def test_request_cut_off_reply_says_so_in_parse_error():
     script = [ScriptedReply(content='{"waypoints": [[1.0, 2.0], [3.', finish_reason="length")]
     async with ScriptedLlmServer(script) as server, LlmClient() as llm:
         reply = await llm.request(MESSAGES, fast_settings(server), TaskPlan)
-    assert reply.parse_error.endswith("(the reply was cut off at the token limit; answer more briefly)")
+    assert reply.parse_error.startswith(
+        "your reply was cut off at the token limit (max_tokens = 4096, finish_reason 'length') before the answer "
+        "was complete, so the JSON answer is not valid JSON: Expecting ',' delimiter"
+    )
+    assert reply.parse_error.endswith("Reason more briefly and end with the JSON answer")
+
+
+@pytest.mark.parametrize("mode", ["json_schema", "json_object", "text"])
+async def test_request_max_calls_bounds_retries_and_format_fallbacks(mode):
+    """A provider that keeps failing (or refuses each response_format) gets no more than max_calls requests."""
+    trouble = ScriptedReply(status=500, content="upstream broke")
+    async with ScriptedLlmServer(responder=lambda body: trouble, accepted_formats=("text",)) as server:
+        async with LlmClient() as llm:
+            with pytest.raises(LlmUnavailable) as raised:
+                await llm.request(MESSAGES, fast_settings(server, max_retries=5, structured_output=mode), TaskPlan, max_calls=2)
+    assert len(server.requests) == 2 and len(raised.value.calls) == 2
