@@ -1,14 +1,16 @@
-"""Prompt rendering: the templates in `prompts/`, the scenario's self-description, few-shot data, feedback.
+"""Prompt rendering: the templates in `prompts/`, the scenario's self-description, few-shot data, and
+the conversation of a stage's retries.
 
-Templates use `string.Template` (`$name`), so JSON braces in them need no escaping. Every attempt gets
-fresh messages (a system message and one user message); refusals are folded into the user message,
-never sent back as earlier turns with their reasoning.
+Templates use `string.Template` (`$name`), so JSON braces in them need no escaping. A retry is a real
+conversation: the first prompt, then per refused answer the model's own reply as the assistant turn and
+the verifier's feedback as the user turn. The history is bounded by an estimate of its tokens: the
+latest turns are kept whole, older ones are summarised (answer and first line of the refusal) in the
+first prompt, never dropped.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
 from functools import lru_cache
 from pathlib import Path
@@ -16,16 +18,25 @@ from string import Template
 from typing import Any
 
 from app.cascade._stages import Feedback, PlanContext
+from app.cascade._timing import legs
 from app.core.paths import PROMPTS_DIR
 from app.domain import Waypoint
 
-# Only the latest refusals go into a prompt: older ones are usually repeated by newer ones, and the
-# prompt must stay short enough for small local models.
-_REFUSALS_SHOWN = 3
 _SYSTEM = (
     "You are one stage of T3, a planner that turns instructions into robot trajectories verified "
-    "against Signal Temporal Logic. Answer with JSON only."
+    "against Signal Temporal Logic. Reason step by step and check your answer against every clause "
+    "before you give it; the answer itself is JSON."
 )
+# History beyond this estimate (characters / 4) is summarised: small local models have short contexts.
+HISTORY_TOKENS = 6000
+_REPLY_HEAD_CHARS = 1500
+_REPLY_TAIL_CHARS = 1000
+_SUMMARY_CHARS = 240
+
+
+def estimate_tokens(text: str) -> int:
+    """A rough token count (about four characters a token for English and JSON)."""
+    return len(text) // 4 + 1
 
 
 @lru_cache(maxsize=None)
@@ -56,90 +67,166 @@ def _environment(scenario: Any) -> str:
     return cached[1]
 
 
-def _messages(user: str) -> list[dict[str, str]]:
-    return [{"role": "system", "content": _SYSTEM}, {"role": "user", "content": user}]
-
-
 def _points_text(points: Any) -> str:
     return json.dumps(points, separators=(", ", ": "))
 
 
-def _refused_output(item: Feedback) -> str:
+def quoted_reply(reply: str) -> str:
+    """The model's reply as it goes back into the conversation: whole, or its head and tail (the answer)."""
+    if len(reply) <= _REPLY_HEAD_CHARS + _REPLY_TAIL_CHARS:
+        return reply
+    left_out = len(reply) - _REPLY_HEAD_CHARS - _REPLY_TAIL_CHARS
+    return f"{reply[:_REPLY_HEAD_CHARS]}\n[... {left_out} characters left out ...]\n{reply[-_REPLY_TAIL_CHARS:]}"
+
+
+def refused_output(item: Feedback) -> str:
+    """The refused answer in the form the receiving stage answers in."""
     if item.output is None:
         return "(no usable answer)"
-    if item.stage == "time" and item.output and all(len(point) == 3 for point in item.output):
-        return json.dumps({"times": [point[2] for point in item.output]})  # in the form the time planner answers
+    if item.stage in ("time", "trajectory") and item.output and all(len(point) == 3 for point in item.output):
+        return json.dumps({"times": [point[2] for point in item.output]})
     if isinstance(item.output, str):
-        return item.output
-    return _points_text(item.output)
+        return json.dumps({"stl": item.output})
+    return json.dumps({"waypoints": item.output}, separators=(", ", ": "))
 
 
-def _feedback_block(feedback: Sequence[Feedback]) -> str:
-    if not feedback:
-        return ""
-    refusal = _template("refusal")
-    refusals = "".join(
-        refusal.substitute(
-            stage=item.stage,
-            output=_refused_output(item),
-            explanation=item.explanation.strip().replace("\n", "\n    "),
+def _explanation(item: Feedback) -> str:
+    return item.explanation.strip()
+
+
+_CHECKS = {
+    "translation": "The STL parser",
+    "task": "Logical verification (the waypoint path against the untimed specification)",
+    "time": "Temporal verification (the timed path against the specification and v_max)",
+    "trajectory": "Motional verification (the simulated robot's trajectory against the specification)",
+}
+
+
+_LATER = {
+    "time": "the time planner could not time these waypoints",
+    "trajectory": "the final trajectory, driven by the controller, failed",
+}
+
+
+def _feedback_turn(item: Feedback, receiver: str, with_answer: bool) -> str:
+    if item.output is None:
+        headline = "Your reply could not be used."
+    elif item.stage != receiver:
+        headline = f"Your answer passed {_CHECKS[receiver].split(' (')[0].lower()}, but then {_LATER[item.stage]}."
+    else:
+        headline = f"{_CHECKS[item.stage]} refused this answer."
+    answer = f"Your answer: {refused_output(item)}\n" if with_answer else ""
+    return _template("feedback").substitute(headline=headline, answer=answer, explanation=_explanation(item))
+
+
+def _summary_line(item: Feedback) -> str:
+    why = _explanation(item).splitlines()[0] if _explanation(item) else ""
+    why = why if len(why) <= _SUMMARY_CHARS else why[: _SUMMARY_CHARS - 3] + "..."
+    return _template("refusal").substitute(stage=item.stage, output=refused_output(item), explanation=why)
+
+
+def conversation(
+    first_user: str, feedback: Sequence[Feedback], receiver: str, history_tokens: int = HISTORY_TOKENS
+) -> list[dict[str, str]]:
+    """System, first prompt, then per refusal the model's reply (assistant) and the feedback (user).
+
+    `receiver` is the stage asked (feedback from a later stage says that this one passed).
+    """
+    turns: list[tuple[str | None, str]] = []
+    for item in feedback:
+        reply = item.reply.strip() if item.reply else ""
+        turn = _feedback_turn(item, receiver, with_answer=not reply)
+        turns.append((quoted_reply(reply) if reply else None, turn))
+    kept, used = 0, 0
+    for assistant, user in reversed(turns):
+        cost = estimate_tokens(user) + (estimate_tokens(assistant) if assistant else 0)
+        if kept and used + cost > history_tokens:
+            break
+        kept, used = kept + 1, used + cost
+    older = feedback[: len(feedback) - kept]
+    if older:
+        first_user += "\n\n" + _template("summary").substitute(
+            count=len(older), refusals="\n".join(_summary_line(item) for item in older)
         )
-        for item in feedback[-_REFUSALS_SHOWN:]
-    )
-    return _template("feedback").substitute(refusals=refusals.rstrip("\n"))
+    messages = [{"role": "system", "content": _SYSTEM}, {"role": "user", "content": first_user}]
+    for assistant, user in turns[len(turns) - kept :]:
+        if assistant is not None:
+            messages.append({"role": "assistant", "content": assistant})
+            messages.append({"role": "user", "content": user})
+        elif messages[-1]["role"] == "user":
+            messages[-1] = {"role": "user", "content": f"{messages[-1]['content']}\n\n{user}"}
+        else:
+            messages.append({"role": "user", "content": user})
+    return messages
+
+
+def _example_answer(example: dict[str, Any], stage: str, answer: dict[str, Any]) -> str:
+    """A worked example's answer as the model should write it: its reasoning for `stage` first."""
+    reasoning = example.get("reasoning", {}).get(stage)
+    return json.dumps({"reasoning": reasoning, **answer} if reasoning else answer, separators=(", ", ": "))
 
 
 def translation_messages(context: PlanContext, feedback: Sequence[Feedback]) -> list[dict[str, str]]:
     examples = "".join(
-        f"\nExample instruction: {example['instruction']}\nExample answer: {json.dumps({'stl': example['stl']})}\n"
+        f"\nExample instruction: {example['instruction']}\n"
+        f"Example answer: {_example_answer(example, 'translation', {'stl': example['stl']})}\n"
         for example in few_shot_examples(context.scenario.name)
     )
     user = _template("translation").substitute(
-        environment=_environment(context.scenario), examples=examples, instruction=context.instruction or ""
+        environment=_environment(context.scenario), primer=_template("stl_primer").template.strip(),
+        examples=examples, instruction=context.instruction or "",
     )
-    return _messages(user + _feedback_block(feedback))
+    return conversation(user, feedback, "translation")
 
 
 def task_messages(context: PlanContext, feedback: Sequence[Feedback]) -> list[dict[str, str]]:
     examples = "".join(
         f"\nExample instruction: {example['instruction']}\nExample specification: {example['stl']}\n"
-        f"Example answer: {json.dumps({'waypoints': example['waypoints']})}\n"
+        f"Example answer: {_example_answer(example, 'task', {'waypoints': example['waypoints']})}\n"
         for example in few_shot_examples(context.scenario.name)
     )
     user = _template("task").substitute(
         environment=_environment(context.scenario),
+        primer=_template("stl_primer").template.strip(),
         start_x=f"{context.start.x:g}",
         start_y=f"{context.start.y:g}",
         examples=examples,
         instruction=context.instruction or "(none: follow the specification)",
         stl=context.stl,
     )
-    return _messages(user + _feedback_block(feedback))
+    return conversation(user, feedback, "task")
 
 
 def time_messages(
     context: PlanContext, waypoints: Sequence[Waypoint], feedback: Sequence[Feedback]
 ) -> list[dict[str, str]]:
-    v_max = float(context.scenario.robot.v_max)
+    robot = context.scenario.robot
+    v_max, w_max = float(robot.v_max), float(robot.w_max)
     examples = "".join(
         f"\nExample specification: {example['stl']}\nExample waypoints: {_points_text(example['waypoints'])}\n"
-        f"Example answer: {json.dumps({'times': example['times']})}\n"
+        f"Example answer: {_example_answer(example, 'time', {'times': example['times']})}\n"
         for example in few_shot_examples(context.scenario.name)
     )
-    rows, previous = [], (context.start.x, context.start.y)
-    for number, point in enumerate(waypoints, start=1):
-        distance = math.hypot(point.x - previous[0], point.y - previous[1])
-        rows.append(f"{number}. ({point.x:g}, {point.y:g}): leg of {distance:.2f} m, at least {distance / v_max:.2f} s")
-        previous = (point.x, point.y)
+    rows = []
+    for leg in legs(context.start, waypoints, v_max, w_max):
+        if leg.distance < 1e-6:
+            rows.append(f"{leg.number}. ({leg.x:g}, {leg.y:g}): same place as the one before (a wait), 0 s")
+            continue
+        rows.append(
+            f"{leg.number}. ({leg.x:g}, {leg.y:g}): turn {leg.turn:.2f} rad ({leg.turn_s:.2f} s at w_max) and "
+            f"drive {leg.distance:.2f} m ({leg.drive_s:.2f} s at v_max): at least {leg.shortest_s:.2f} s"
+        )
     user = _template("time").substitute(
         environment=_environment(context.scenario),
         v_max=f"{v_max:g}",
+        w_max=f"{w_max:g}",
         start_x=f"{context.start.x:g}",
         start_y=f"{context.start.y:g}",
+        start_theta=f"{context.start.theta:g}",
         examples=examples,
         instruction=context.instruction or "(none: follow the specification)",
         stl=context.stl,
         waypoint_table="\n".join(rows),
         count=len(waypoints),
     )
-    return _messages(user + _feedback_block(feedback))
+    return conversation(user, feedback, "time")

@@ -1,0 +1,66 @@
+"""The one budgeted LLM request path of every stage (translation, task, time, controller).
+
+The plan's LLM call budget is checked before a request, bounds the request's HTTP calls (retries and
+structured-output fallbacks included), and a provider failure becomes the same attempt fields
+everywhere, with the failed calls kept so the plan's call count stays exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from pydantic import BaseModel
+
+from app.cascade._stages import BudgetExhausted, PlanContext
+from app.domain import LlmCallRecord
+from app.llm import LlmError, LlmReply
+
+
+@dataclass
+class StageReply:
+    """One budgeted request: `reply`, or `error` (the provider could not be used) with the calls it made."""
+
+    model: str
+    messages: list[dict[str, str]]
+    reply: LlmReply | None = None
+    error: str | None = None
+    calls: list[LlmCallRecord] = field(default_factory=list)
+    latency_s: float = 0.0
+
+    def attempt_fields(self) -> dict[str, Any]:
+        """The `Attempt` fields this request fills (verdict, parsed and explanation are the stage's)."""
+        reply = self.reply
+        return dict(
+            backend="llm", model=reply.model if reply else self.model,
+            messages=(reply.messages or self.messages) if reply else self.messages,
+            raw_reply=reply.content if reply else None, reasoning=reply.reasoning if reply else None,
+            calls=list(reply.calls) if reply else list(self.calls),
+            prompt_tokens=reply.prompt_tokens if reply else 0,
+            completion_tokens=reply.completion_tokens if reply else 0,
+            latency_s=reply.latency_s if reply else self.latency_s,
+        )
+
+
+def budget_spent(context: PlanContext, doing: str = "") -> BudgetExhausted:
+    suffix = f" while {doing}" if doing else ""
+    return BudgetExhausted(f"the plan's LLM call budget ({context.budgets.max_llm_calls} calls) is spent{suffix}")
+
+
+async def request_within_budget(
+    context: PlanContext, stage: str, messages: list[dict[str, str]], output_type: type[BaseModel] | None = None
+) -> StageReply:
+    """Ask the stage's model within the plan's LLM call budget; raises `BudgetExhausted` when none is left."""
+    calls_left = context.llm_calls_left()
+    if calls_left <= 0:
+        raise budget_spent(context)
+    settings = context.llm_settings.for_stage(stage, context.model)
+    try:
+        reply = await context.llm_client.request(messages, settings, output_type, max_calls=calls_left)
+    except LlmError as exc:
+        calls = list(getattr(exc, "calls", []))
+        return StageReply(
+            model=settings.model, messages=messages, error=f"the LLM could not be used: {exc.message}", calls=calls,
+            latency_s=sum(call.latency_s for call in calls),
+        )
+    return StageReply(model=reply.model, messages=messages, reply=reply)
