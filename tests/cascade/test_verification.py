@@ -131,3 +131,17 @@ def test_temporal_verification_refuses_decreasing_times(scenarios):
     verdict = temporal_verification(scenario.spec("eventually[0,10](in(Kitchen))"), scenario, scenario.robot.start, timed)
     assert not verdict.passed
     assert "Impossible times: waypoint 2 has t=2 s, earlier than the previous one (t=3 s)" in verdict.explanation
+
+
+@pytest.mark.parametrize("name", SCENARIOS)
+def test_few_shot_examples_cover_the_operators_in_both_styles_with_their_reasoning(name):
+    examples = few_shot_examples(name)
+    assert len(examples) >= 4
+    formulas = [example["stl"] for example in examples]
+    assert any("until" in stl for stl in formulas) or name == "chip"  # chip's doors are until rules
+    assert any("implies" in stl for stl in formulas)
+    dwells = [example for example in examples if any(a == b for a, b in zip(example["waypoints"], example["waypoints"][1:]))]
+    assert dwells  # a dwell: two equal waypoints in a row (navigation's charge is a standing always[0,3] rule)
+    assert any("in(" in stl for stl in formulas) and any(" x > " in f" {stl}" or "(x > " in stl for stl in formulas)
+    for example in examples:
+        assert set(example["reasoning"]) == {"translation", "task", "time"}, example["instruction"]
