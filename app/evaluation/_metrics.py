@@ -4,6 +4,8 @@
   every spatial, temporal and kinematic constraint (status `succeeded`, final rho >= 0).
 - Average LLM calls per instruction: every HTTP request to an LLM (retries included) over all rows.
 - Average time per LLM call: the mean latency of those requests.
+- Success rate without reference fallbacks: a success whose final trajectory ran on the bundled
+  reference controller (no LLM controller passed) counts as a failure: what the LLM achieved alone.
 Beside them: calls and first-try success per stage, tokens, wall time per plan and why plans failed,
 overall and broken down by difficulty and by scenario.
 
@@ -67,6 +69,12 @@ class GroupMetrics(BaseModel):
     succeeded: int
     success_rate: float | None
     clean_successes: int = Field(description="succeeded with no refused attempt at any stage")
+    reference_successes: int = Field(
+        0, description="succeeded on the bundled reference controller (the fallback), not on an LLM-written one"
+    )
+    success_rate_without_reference: float | None = Field(
+        None, description="success rate counting a success on the reference controller as a failure"
+    )
     avg_llm_calls: float | None = Field(description="LLM calls per instruction")
     avg_time_per_call_s: float | None = Field(description="mean latency of one LLM call (None: no calls)")
     llm_calls: int
@@ -138,6 +146,13 @@ def call_latencies(records: Iterable[PlanRecord]) -> list[float]:
     return [call.latency_s for record in records for attempt in record.attempts for call in attempt.calls]
 
 
+def controller_source(record: PlanRecord) -> str | None:
+    """Which controller drove the plan's final trajectory (`llm`, `cache`, `reference`): the backend of its
+    last trajectory attempt, which the trajectory stage names after the controller it ran."""
+    trajectories = [attempt for attempt in record.attempts if attempt.stage == "trajectory"]
+    return trajectories[-1].backend if trajectories else None
+
+
 def calls_of(record: PlanRecord) -> int:
     return sum(attempt.llm_calls for attempt in record.attempts)
 
@@ -149,11 +164,14 @@ def group_metrics(records: Sequence[PlanRecord]) -> GroupMetrics:
     prompt = sum(attempt.prompt_tokens for record in records for attempt in record.attempts)
     completion = sum(attempt.completion_tokens for record in records for attempt in record.attempts)
     walls = [record.wall_s for record in records if record.wall_s is not None]
+    reference = sum(controller_source(record) == "reference" for record in succeeded)
     return GroupMetrics(
         rows=rows,
         succeeded=len(succeeded),
         success_rate=len(succeeded) / rows if rows else None,
         clean_successes=sum(all(a.verdict == "pass" for a in record.attempts) for record in succeeded),
+        reference_successes=reference,
+        success_rate_without_reference=(len(succeeded) - reference) / rows if rows else None,
         avg_llm_calls=sum(calls) / rows if rows else None,
         avg_time_per_call_s=_mean(call_latencies(records)),
         llm_calls=sum(calls),

@@ -164,8 +164,8 @@ def load_paper_rows(path: Path = PAPER_ROWS_FILE) -> PaperRows:
 # --- Markdown ---------------------------------------------------------------------------------------
 
 
-def _pct(value: float | None) -> str:
-    return "–" if value is None else f"{100 * value:.1f} %"
+def _pct(value: float | None, digits: int = 1) -> str:
+    return "–" if value is None else f"{100 * value:.{digits}f} %"
 
 
 def _num(value: float | None, digits: int = 2) -> str:
@@ -231,11 +231,18 @@ def render_markdown(report: EvalReport, paper: PaperRows | None, plots: Sequence
     ours += [_pct(report.overall.success_rate), _num(report.overall.avg_llm_calls),
              _num(report.overall.avg_time_per_call_s, 3)]
     add("| " + " | ".join(ours) + " |")
+    if report.overall.reference_successes:
+        alone = [f"T3 (ours, {report.backend or 'default'}), reference fallbacks counted as failures",
+                 _cell(report.model) or "–", report.scenario]
+        alone += [_pct(report.by_difficulty[d].success_rate_without_reference) + mark if d in report.by_difficulty
+                  else "–" for d in DIFFICULTIES]
+        alone += [_pct(report.overall.success_rate_without_reference), "–", "–"]
+        add("| " + " | ".join(alone) + " |")
     published = [row for row in paper.rows if row.scenario in (None, report.scenario)] if paper else []
     if paper is not None:
         for row in published:
             cells = [f"{_cell(row.method)} (paper)", _cell(row.model) or "–", _cell(row.scenario) or "–"]
-            cells += [_pct(row.success_rate.get(d)) for d in (*DIFFICULTIES, "overall")]
+            cells += [_pct(row.success_rate.get(d), 2) for d in (*DIFFICULTIES, "overall")]  # as published
             cells += [_num(row.avg_llm_calls), _num(row.avg_time_per_call_s, 3)]
             add("| " + " | ".join(cells) + " |")
         add("")
@@ -249,6 +256,10 @@ def render_markdown(report: EvalReport, paper: PaperRows | None, plots: Sequence
             add(f"Paper rows: {paper.source}, as published (not re-measured here).")
     add("")
 
+    add(f"Successes on the bundled reference controller (no LLM controller passed motional verification): "
+        f"{report.overall.reference_successes} of {report.overall.succeeded}; success rate without them "
+        f"{_pct(report.overall.success_rate_without_reference)}.")
+    add("")
     add("## By difficulty")
     add("")
     _group_table(lines, "Difficulty (derived)" if derived else "Difficulty", report.by_difficulty)

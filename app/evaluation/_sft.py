@@ -3,8 +3,9 @@
 The teacher data for distilling a small model (the T3 paper distils into Qwen3-4B): every LLM attempt
 that passed its verifier (logical, temporal or motional verification, or a translation that parses),
 by default only from plans that succeeded. Each example is the prompt exactly as the model received it
-(system message, user message, any earlier turns as history), and the answer, with the model's
-reasoning in front as `<think>...</think>` (the Qwen3 convention) when the endpoint returned some.
+(system message, user message, any earlier turns as history: a retry's conversation), and the answer
+as the model wrote it (its reasoning first: a `reasoning` field or prose before the JSON), with the
+endpoint's separate reasoning in front as `<think>...</think>` (the Qwen3 convention) when it sent some.
 
 Formats (https://github.com/hiyouga/LLaMA-Factory/blob/main/data/README.md):
 - alpaca: `{"instruction", "input", "output", "system", "history": [[user, assistant], ...]}`
@@ -91,6 +92,13 @@ class SftExport:
     skipped: Counter = field(default_factory=Counter)  # why candidate attempts were left out
 
 
+def _thinking(reasoning: str | None, answer: str) -> str:
+    """The attempt's reasoning not already written in the answer itself: an answer whose JSON carries a
+    `reasoning` field, or that reasons in prose before its JSON, keeps that reasoning where it is."""
+    parts = [part.strip() for part in (reasoning or "").split("\n\n") if part.strip()]
+    return "\n\n".join(part for part in parts if part not in answer and json.dumps(part)[1:-1] not in answer)
+
+
 def example_from_attempt(
     attempt: Attempt, *, plan_id: str, scenario: str, seq: int, secrets: Sequence[str | None] = (),
     with_reasoning: bool = True,
@@ -118,8 +126,9 @@ def example_from_attempt(
     for i in range(0, len(earlier), 2):
         history.append((clean(earlier[i].get("content")), clean(earlier[i + 1].get("content"))))
     answer = attempt.raw_reply.strip()
-    if with_reasoning and attempt.reasoning and attempt.reasoning.strip():
-        answer = f"<think>\n{attempt.reasoning.strip()}\n</think>\n\n{answer}"
+    thinking = _thinking(attempt.reasoning, answer) if with_reasoning else ""
+    if thinking:
+        answer = f"<think>\n{thinking}\n</think>\n\n{answer}"
     meta = {"plan_id": plan_id, "attempt_seq": seq, "stage": attempt.stage, "model": attempt.model or "",
             "scenario": scenario}
     return SftExample(clean(system) if system is not None else None, history, clean(messages[-1].get("content")),

@@ -1,36 +1,31 @@
 # The T3 paper's published rows (Li & Zhao 2025, "T3 Planner: A Self-Correcting LLM Framework for
-# Robotic Motion Planning with Temporal Logic", arXiv:2510.16767, Table II), shown beside our rows in
-# every `t3 eval` report for reference.
+# Robotic Motion Planning with Temporal Logic", arXiv:2510.16767, Table II: task success rate), shown
+# beside our rows in every `t3 eval` report for reference. Copied from ../shared/notes/anchors.md
+# ("The T3 paper's published results"); nothing here is re-measured.
 #
-# NOT FILLED IN. The evaluation engineers could not find the published numbers in the sources the team
-# can reach: the authors' repository has no results, and searches of the stored web pages and docs
-# (2026-12-14: "T3 Planner" "Table II" success rate GPT-4o DeepSeek AutoTAMP household chip navigation;
-# arXiv 2510.16767) found only the abstract and summaries (arxiv.deeppaper.ai, themoonlight.io,
-# emergentmind.com, arxivlens.com), none with the table's figures.
-# Nothing below is a measured or published figure: every value is null and reports print "not filled
-# in". To fill it: copy each of Table II's rows from the paper, one entry per method x model x
-# scenario, set `filled: true`, and cite the table in `source`. Never put estimates here.
+# Table II as we have it gives the overall success rate per method, model and scenario only: the
+# by-difficulty split (simple / intermediate / advanced), the average LLM calls and the time per call
+# are not in it for these rows and stay null (printed as a dash, never a zero). Table III's trajectory
+# planner figures (SR 100 %, AC 2.20, AT 18.49 s over 10 trials) are a different experiment and are not
+# copied here. Test sets: household 400, chip 300, navigation 300 rows.
 #
 # Fields per row: method, model, scenario (household | chip | navigation), success rates (fractions
 # 0..1) by difficulty and overall, avg_llm_calls (per instruction), avg_time_per_call_s (seconds).
-source: "Li & Zhao 2025, arXiv:2510.16767, Table II"
-filled: false
+source: "Li & Zhao 2025, arXiv:2510.16767, Table II (overall success rate)"
+filled: true
 rows:
-  - method: T3 Planner
-    model: null
-    scenario: household
-    success_rate: {simple: null, intermediate: null, advanced: null, overall: null}
-    avg_llm_calls: null
-    avg_time_per_call_s: null
-  - method: T3 Planner
-    model: null
-    scenario: chip
-    success_rate: {simple: null, intermediate: null, advanced: null, overall: null}
-    avg_llm_calls: null
-    avg_time_per_call_s: null
-  - method: T3 Planner
-    model: null
-    scenario: navigation
-    success_rate: {simple: null, intermediate: null, advanced: null, overall: null}
-    avg_llm_calls: null
-    avg_time_per_call_s: null
+  - {method: AutoTAMP, model: gpt-4o, scenario: household, success_rate: {overall: 0.5667}}
+  - {method: AutoTAMP, model: gpt-4o, scenario: chip, success_rate: {overall: 0.6129}}
+  - {method: AutoTAMP, model: gpt-4o, scenario: navigation, success_rate: {overall: 0.5000}}
+  - {method: T3 Planner, model: gpt-4o, scenario: household, success_rate: {overall: 0.9165}}
+  - {method: T3 Planner, model: gpt-4o, scenario: chip, success_rate: {overall: 0.9160}}
+  - {method: T3 Planner, model: gpt-4o, scenario: navigation, success_rate: {overall: 0.8369}}
+  - {method: T3 Planner, model: DeepSeek-reasoner, scenario: household, success_rate: {overall: 0.9512}}
+  - {method: T3 Planner, model: DeepSeek-reasoner, scenario: chip, success_rate: {overall: 0.9771}}
+  - {method: T3 Planner, model: DeepSeek-reasoner, scenario: navigation, success_rate: {overall: 0.9368}}
+  - {method: T3 Planner, model: Gemini-2.5-Pro, scenario: household, success_rate: {overall: 0.9474}}
+  - {method: T3 Planner, model: Gemini-2.5-Pro, scenario: chip, success_rate: {overall: 0.9812}}
+  - {method: T3 Planner, model: Gemini-2.5-Pro, scenario: navigation, success_rate: {overall: 0.9703}}
+  - {method: T3 Planner, model: distilled Qwen3-4B, scenario: household, success_rate: {overall: 0.9252}}
+  - {method: T3 Planner, model: distilled Qwen3-4B, scenario: chip, success_rate: {overall: 0.9717}}
+  - {method: T3 Planner, model: distilled Qwen3-4B, scenario: navigation, success_rate: {overall: 0.9226}}

@@ -96,13 +96,15 @@ class EvalResponder:
         self.stage_calls: dict[str, int] = {}
 
     def __call__(self, body: dict) -> ScriptedReply:
-        system = body["messages"][0]["content"] if body["messages"][0]["role"] == "system" else ""
-        user = body["messages"][-1]["content"]
-        text = system + "\n" + user
+        messages = body["messages"]
+        system = messages[0]["content"] if messages[0]["role"] == "system" else ""
+        first = next(message["content"] for message in messages if message["role"] == "user")
+        user = messages[-1]["content"]
+        text = system + "\n" + first
         if "write a Python feedback controller" in text:
             return self._reply("controller", self._controller(user))
-        row = self.by_instruction[_last_line(user, "Instruction: ")]
-        refused = "refused by the verifier" in user or "were refused" in user
+        row = self.by_instruction[_last_line(first, "Instruction: ")]
+        refused = len(messages) > 2  # a retry: the conversation goes on after the first prompt
         if "You are the task planner" in text:
             points = [[x, y] for x, y, _ in row.witness[1:]]
             if row.role == "badtask":

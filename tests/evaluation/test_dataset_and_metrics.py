@@ -150,23 +150,41 @@ def test_metrics_follow_the_paper_definitions():
     assert failure_cause(RECORDS[0]) is None
 
 
-def test_markdown_shows_our_row_beside_the_unfilled_paper_rows(tmp_path):
+def test_markdown_shows_our_row_beside_the_paper_table_ii_rows(tmp_path):
     report = make_report()
     paper = load_paper_rows()
-    assert not paper.filled and all(v is None for row in paper.rows for v in row.success_rate.values())
+    assert paper.filled and len(paper.rows) == 15  # AutoTAMP and four T3 models, three scenarios
     markdown = render_markdown(report, paper, ["success_by_difficulty.png"])
     assert "| **T3 (ours, llm)** | m | household | 100.0 % | 0.0 % | 0.0 % | 28.6 % | 1.29 |" in markdown
-    assert "T3 Planner (paper) | – | household | – | – | – | – | – | – |" in markdown
-    assert "**not filled in**" in markdown
+    assert "| T3 Planner (paper) | gpt-4o | household | – | – | – | 91.65 % | – | – |" in markdown
+    assert "| AutoTAMP (paper) | gpt-4o | household | – | – | – | 56.67 % | – | – |" in markdown
+    assert "| T3 Planner (paper) | DeepSeek-reasoner | household | – | – | – | 95.12 % |" in markdown
+    assert "**not filled in**" not in markdown and "as published (not re-measured here)" in markdown
     assert "| worker error | 1 |" in markdown
     assert "![success by difficulty](success_by_difficulty.png)" in markdown
 
     chip = render_markdown(make_report(scenario="chip"), paper)
-    assert "| T3 Planner (paper) | – | chip |" in chip and "(paper) | – | household |" not in chip
+    assert "| T3 Planner (paper) | Gemini-2.5-Pro | chip | – | – | – | 98.12 % |" in chip
+    assert "(paper) | gpt-4o | household |" not in chip
 
     files = write_report(report, RECORDS, tmp_path / "out")
     assert all(path.exists() and path.stat().st_size > 0 for path in files)
     assert json.loads((tmp_path / "out" / "report.json").read_text())["overall"]["succeeded"] == 2
+
+
+def test_success_on_the_reference_controller_is_reported_apart():
+    on_reference = record("r", "simple", "succeeded", [
+        attempt("task", "pass", 1, 0.2), attempt("time", "pass", 1, 0.2),
+        *[attempt("controller", "fail", 1, 0.3)] * 3, attempt("trajectory", "pass", rho=0.2),
+    ])
+    on_reference.attempts[-1] = on_reference.attempts[-1].model_copy(update={"backend": "reference"})
+    report = make_report([*RECORDS, on_reference])
+    assert (report.overall.succeeded, report.overall.reference_successes) == (3, 1)
+    assert report.overall.success_rate == 3 / 8 and report.overall.success_rate_without_reference == 2 / 8
+    markdown = render_markdown(report, load_paper_rows())
+    assert "| T3 (ours, llm), reference fallbacks counted as failures | m | household | 66.7 % |" in markdown
+    assert "| 25.0 % | – | – |" in markdown
+    assert "Successes on the bundled reference controller (no LLM controller passed motional verification): 1 of 3" in markdown
 
 
 def test_a_search_that_gave_up_is_not_counted_as_a_proof():

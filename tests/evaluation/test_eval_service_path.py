@@ -93,7 +93,7 @@ def test_report_files_markdown_plots_and_json(finished_eval):
     markdown = (out / "report.md").read_text()
     assert "## Table II: success rate and cost" in markdown
     assert "| **T3 (ours, llm)** | scripted-model | household | 66.7 % | 100.0 % | – | 71.4 % | 4.00 |" in markdown
-    assert "T3 Planner (paper)" in markdown and "not filled in" in markdown
+    assert "T3 Planner (paper)" in markdown and "as published (not re-measured here)" in markdown
     assert "| task: verification failed | 1 |" in markdown
     for plot in ("success_by_difficulty.png", "calls_per_plan.png", "time_per_call.png", "wall_time_per_plan.png"):
         data = (out / plot).read_bytes()

@@ -55,20 +55,24 @@ def test_export_writes_both_formats_with_only_verified_answers(finished_eval, tm
         verdict, stage, plan_status = attempts[(example["t3"]["plan_id"], example["t3"]["attempt_seq"])]
         assert (verdict, plan_status, stage) == ("pass", "succeeded", example["t3"]["stage"])
         assert set(example) == {"instruction", "input", "output", "system", "history", "t3"}
-        assert example["system"] and example["instruction"] and example["history"] == []
+        assert example["system"] and example["instruction"]
+        # a retry is a conversation: its earlier reply and the verifier's feedback are the history
+        assert all(len(turn) == 2 and turn[0] and turn[1] for turn in example["history"])
         if stage == "task":
             assert example["output"].startswith(f"<think>\n{REASONING}\n</think>\n\n{{\"waypoints\"")
-            assert "Instruction: " in example["instruction"] and "Answer with JSON only" in example["instruction"]
+            assert "Instruction: " in example["instruction"] and "Answer with your reasoning, then the waypoints" in example["instruction"]
         if stage == "time":
             assert json.loads(example["output"])["times"]
         if stage == "controller":
             assert "class Controller" in example["output"] and "refused" in example["instruction"]
     for example in sharegpt:
-        assert [turn["from"] for turn in example["conversations"]] == ["human", "gpt"]
+        turns = [turn["from"] for turn in example["conversations"]]
+        assert turns == ["human", "gpt"] * (len(turns) // 2) and turns
         assert example["system"]
     assert {(e["instruction"], e["output"]) for e in alpaca} == {
-        (e["conversations"][0]["value"], e["conversations"][1]["value"]) for e in sharegpt
+        (e["conversations"][-2]["value"], e["conversations"][-1]["value"]) for e in sharegpt
     }
+    assert any(e["history"] for e in alpaca)  # the re-timed row's passing answer came after a refusal
     assert len({(e["instruction"], e["output"]) for e in alpaca}) == len(alpaca)  # deduplicated
 
     info = json.loads((out / "dataset_info.json").read_text())
@@ -127,3 +131,21 @@ def test_export_merges_an_existing_dataset_info(finished_eval, tmp_path):
     finally:
         db.dispose()
     assert set(json.loads((out / "dataset_info.json").read_text())) == {"mine", "t3_time_sharegpt"}
+
+
+def test_export_keeps_the_answers_own_reasoning_and_the_conversation_of_a_retry():
+    answer = json.dumps({"reasoning": "Kitchen first, then the Bedroom.", "waypoints": [[0.5, 1.0], [7.5, 1.0]]})
+    attempt = Attempt(
+        stage="task", index=0, backend="llm", model="m", verdict="pass",
+        messages=[
+            {"role": "system", "content": "sys"}, {"role": "user", "content": "plan it"},
+            {"role": "assistant", "content": '{"waypoints": [[7.5, 1.0]]}'},
+            {"role": "user", "content": "Logical verification refused this answer."},
+        ],
+        raw_reply=answer, reasoning="The endpoint's thinking.\n\nKitchen first, then the Bedroom.",
+    )
+    example, why = example_from_attempt(attempt, plan_id="p", scenario="household", seq=1)
+    assert why is None
+    assert example.answer == f"<think>\nThe endpoint's thinking.\n</think>\n\n{answer}"  # no reasoning twice
+    assert example.history == [("plan it", '{"waypoints": [[7.5, 1.0]]}')]
+    assert example.prompt == "Logical verification refused this answer."
