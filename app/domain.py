@@ -171,6 +171,11 @@ class PlanRequest(BaseModel):
     model: str | None = Field(None, max_length=200)
 
 
+# Which controller drove a plan's final trajectory: one the LLM wrote for this plan, one verified earlier
+# and taken from the cache, or the bundled reference controller (the fallback).
+ControllerSource = Literal["llm", "cache", "reference"]
+
+
 class PlanOutcome(BaseModel):
     """How a plan ended. A success always carries a trajectory whose final rho is >= 0.
 
@@ -190,6 +195,7 @@ class PlanOutcome(BaseModel):
     rho: float | None = None
     explanation: str | None = None
     best_attempt: int | None = Field(None, ge=0)
+    controller_source: ControllerSource | None = None
     attempts: int = 0
     llm_calls: int = 0
     prompt_tokens: int = 0

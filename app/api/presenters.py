@@ -39,6 +39,7 @@ def plan_public(plan: Plan, settings: Settings, *, root_path: str = "", geometry
         cancel_requested=plan.cancel_requested,
         attempts=plan.attempts_count,
         best_attempt=_best_attempt_seq(plan, outcome),
+        controller_source=outcome.controller_source if outcome else None,
         llm_calls=plan.llm_calls,
         prompt_tokens=plan.prompt_tokens,
         completion_tokens=plan.completion_tokens,

@@ -5,8 +5,11 @@
                                  ^ time budget spent: re-plan the task, with what went wrong
                                  ^ trajectory failed: restart at the task planner (budgets.restarts)
 
-Every refusal becomes `Feedback` for the next try of the same stage; time and trajectory refusals also
-go to the task planner. A backend that cannot go on (its tries, the LLM call budget, or a provider that
+Every refusal becomes `Feedback` for the next try of the same stage, with the model's own reply (its
+conversation goes on). After the time planner's tries fail, the task planner is told whether its
+waypoints can be timed at all (the fastest schedule); a trajectory failure goes to the time planner of
+those waypoints (with turn and tracking facts) and to the task planner, and a timing whose trajectory
+failed is never run again. A backend that cannot go on (its tries, the LLM call budget, or a provider that
 stays down) hands over to its fallback when it has one.
 """
 
@@ -23,6 +26,7 @@ from typing import Any
 from app.cascade._attempts import AttemptRecorder
 from app.cascade._backends import Planners, make_planners, needed_llm_stages
 from app.cascade._stages import BudgetExhausted, Feedback, PlanContext, Proposal, TrajectoryStage
+from app.cascade._timing import fastest_schedule, longest_dwell_s, tracking_facts
 from app.cascade._verification import (
     LogicalMode,
     logical_spec,
@@ -190,6 +194,31 @@ class _Cascade:
         self.trajectory_stage = trajectory_stage
         self.logical_mode = logical_mode
         self.progress = progress
+        # The time planner's conversation per set of waypoints: it goes on when the task planner answers
+        # the same waypoints again (after a time failure or a failed trajectory).
+        self.time_feedback: dict[tuple[tuple[float, float], ...], list[Feedback]] = {}
+        # Timings whose trajectory failed: a restart never runs the same pass again.
+        self.failed_timings: dict[tuple[tuple[float, float, float], ...], str] = {}
+        self.replies: dict[str, str | None] = {}  # the latest passing reply of each stage
+
+    def _route_trajectory_failure(
+        self, timed: list[TimedWaypoint], why: str, result: Any, task_feedback: list[Feedback]
+    ) -> None:
+        """A trajectory failure after a temporal pass goes to the time planner (with the turn and tracking
+        facts: these waypoints' conversation) and to the task planner (in its own [x, y] form)."""
+        waypoints = self.progress.waypoints or []
+        facts = tracking_facts(self.context, timed, result.trajectory)
+        self.failed_timings[_timing_key(timed)] = why
+        self.time_feedback.setdefault(_waypoints_key(waypoints), []).append(Feedback(
+            "trajectory", _timed_json(timed), f"{why}\n{facts}" if facts else why, result.rho,
+            reply=self.replies.get("time"),
+        ))
+        task_feedback.append(Feedback(
+            "trajectory", [[p.x, p.y] for p in waypoints],
+            f"{why}\nThe time planner is told the same and will re-time these waypoints if you answer them again; "
+            "change them if the path itself is the problem (tight turns, legs too long for the deadlines).",
+            result.rho, reply=self.replies.get("task"),
+        ))
 
     async def run(self) -> tuple[str, str | None, dict[str, Any]]:
         context = self.context
@@ -217,9 +246,10 @@ class _Cascade:
                 result = await self.trajectory_stage.run(context, timed)
             except BudgetExhausted as exhausted:
                 return "failed", f"trajectory stage: {exhausted}", {}
+            source = {"controller_source": result.controller_source}
             if result.passed and result.rho is not None and result.rho >= 0:
                 return "succeeded", None, {
-                    "trajectory": result.trajectory, "rho": result.rho, "explanation": result.describe(),
+                    "trajectory": result.trajectory, "rho": result.rho, "explanation": result.describe(), **source,
                 }
             why = result.describe() or "the final trajectory does not satisfy the specification"
             self.progress.trajectory = result.trajectory or None
@@ -227,9 +257,9 @@ class _Cascade:
                 return "failed", (
                     f"the final trajectory failed after {context.budgets.restarts} restart(s) at the task "
                     f"planner: {why}"
-                ), {"trajectory": result.trajectory or None}
+                ), {"trajectory": result.trajectory or None, **source}
             restarts_left -= 1
-            task_feedback.append(Feedback("trajectory", _timed_json(timed), why, result.rho))
+            self._route_trajectory_failure(timed, why, result, task_feedback)
 
     async def _specification(self) -> None:
         """The timed spec: parse the request's STL, or translate the instruction until it parses."""
@@ -255,7 +285,7 @@ class _Cascade:
                 spec = context.scenario.spec(proposal.output)
             except StlError as exc:
                 await self._record("translation", proposal, started, proposal.output, "fail", explanation=str(exc))
-                feedback.append(Feedback("translation", proposal.output, str(exc)))
+                feedback.append(Feedback("translation", proposal.output, str(exc), reply=proposal.raw_reply))
                 continue
             await self._record("translation", proposal, started, proposal.output, "pass")
             context.stl, context.spec = proposal.output, spec
@@ -288,19 +318,16 @@ class _Cascade:
                 rho=verdict.rho, explanation=verdict.explanation or None,
             )
             if not verdict.passed:
-                feedback.append(Feedback("task", points, verdict.explanation, verdict.rho))
+                feedback.append(Feedback("task", points, verdict.explanation, verdict.rho, reply=proposal.raw_reply))
                 if proposal.give_up:
                     raise _StageFailed(f"task planner ({planners.name}): {verdict.explanation}")
                 continue
             self.progress.waypoints = waypoints
+            self.replies["task"] = proposal.raw_reply
             timed, why = await self._time(planners, waypoints)
             if timed is not None:
                 return timed
-            feedback.append(Feedback(
-                "time", points,
-                f"these waypoints could not be timed within the deadlines and v_max: {why} "
-                "Choose waypoints that allow it (shorter legs, another order, other positions inside the regions).",
-            ))
+            feedback.append(Feedback("time", points, self._why_untimed(waypoints, why), reply=proposal.raw_reply))
         raise _StageFailed(
             f"task planner ({planners.name}): no waypoints passed logical and temporal verification in "
             f"{tries} tries; the last refusal ({feedback[-1].stage}): {feedback[-1].explanation}"
@@ -309,29 +336,63 @@ class _Cascade:
     async def _time(self, planners: Planners, waypoints: Sequence[Waypoint]) -> tuple[list[TimedWaypoint] | None, str]:
         context = self.context
         self.progress.stage = "time"
-        feedback: list[Feedback] = []
+        feedback = self.time_feedback.setdefault(_waypoints_key(waypoints), [])
         for _ in range(context.budgets.time_tries):
             started = time.perf_counter()
             proposal = await planners.time.plan_times(context, waypoints, feedback)
             if proposal.output is None:
                 await self._record("time", proposal, started, None, "error", explanation=proposal.parse_error)
-                feedback.append(Feedback("time", None, proposal.parse_error or "no times in the reply"))
+                feedback.append(Feedback(
+                    "time", None, proposal.parse_error or "no times in the reply", reply=proposal.raw_reply
+                ))
                 if proposal.give_up:
                     break
                 continue
             timed = list(proposal.output)
             verdict = temporal_verification(context.spec, context.scenario, context.start, timed)
+            explanation = verdict.explanation
+            passed = verdict.passed
+            if passed and (failed := self.failed_timings.get(_timing_key(timed))) is not None:
+                passed, explanation = False, (
+                    "these are the times whose final trajectory already failed; the same pass would fail "
+                    f"again. That failure: {failed}"
+                )
             await self._record(
-                "time", proposal, started, _timed_json(timed), "pass" if verdict.passed else "fail",
-                rho=verdict.rho, explanation=verdict.explanation or None,
+                "time", proposal, started, _timed_json(timed), "pass" if passed else "fail",
+                rho=verdict.rho, explanation=explanation or None,
             )
-            if verdict.passed:
+            if passed:
                 self.progress.timed_waypoints = timed
+                self.replies["time"] = proposal.raw_reply
                 return timed, ""
-            feedback.append(Feedback("time", _timed_json(timed), verdict.explanation, verdict.rho))
+            feedback.append(Feedback("time", _timed_json(timed), explanation, verdict.rho, reply=proposal.raw_reply))
             if proposal.give_up:
                 break
         return None, feedback[-1].explanation if feedback else "no timing was proposed."
+
+    def _why_untimed(self, waypoints: Sequence[Waypoint], why: str) -> str:
+        """What the task planner is told after the time planner's tries failed: whether the waypoints can be
+        timed at all (the fastest schedule, turns at w_max included, against the timed spec)."""
+        context = self.context
+        robot = context.scenario.robot
+        schedule = fastest_schedule(
+            context.start, waypoints, float(robot.v_max), float(robot.w_max),
+            dwell_s=longest_dwell_s(context.spec) + float(robot.dt),
+        )
+        check = temporal_verification(context.spec, context.scenario, context.start, schedule)
+        if check.passed:
+            times = ", ".join(f"{p.t:g}" for p in schedule)
+            return (
+                f"These waypoints can be timed: the times [{times}] (each leg's turn at w_max and drive at "
+                "v_max, plus 10 %) pass temporal verification. The time planner did not find such times; its "
+                f"last refusal: {why}\nThe waypoints are not at fault: answer them again unless you see a better path."
+            )
+        return (
+            f"The time planner's last refusal: {why}\nEven the fastest schedule along these waypoints (turns at "
+            f"w_max, legs at v_max, dwells held) fails temporal verification: {check.explanation}\nIf a deadline "
+            "is missed even so, the path is too long for it: choose shorter legs, another order or other positions "
+            "inside the regions."
+        )
 
     async def _refuse_empty(
         self, stage: str, proposal: Proposal[Any], started: float, feedback: list[Feedback], missing: str,
@@ -342,7 +403,7 @@ class _Cascade:
         await self._record(stage, proposal, started, None, "error", explanation=proposal.parse_error)
         if proposal.give_up:
             raise _StageFailed(f"{failing or stage}: {proposal.parse_error}")
-        feedback.append(Feedback(stage, None, proposal.parse_error or missing))
+        feedback.append(Feedback(stage, None, proposal.parse_error or missing, reply=proposal.raw_reply))
 
     async def _record(
         self, stage: str, proposal: Proposal[Any], started: float, parsed: Any, verdict: str,
@@ -367,6 +428,14 @@ def _after_start(context: PlanContext, waypoints: Sequence[Waypoint]) -> list[Wa
 
 def _timed_json(timed: Sequence[TimedWaypoint]) -> list[list[float]]:
     return [[p.x, p.y, p.t] for p in timed]
+
+
+def _waypoints_key(waypoints: Sequence[Waypoint]) -> tuple[tuple[float, float], ...]:
+    return tuple((p.x, p.y) for p in waypoints)
+
+
+def _timing_key(timed: Sequence[TimedWaypoint]) -> tuple[tuple[float, float, float], ...]:
+    return tuple((p.x, p.y, p.t) for p in timed)
 
 
 def _rho_text(rho: float | None) -> str:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any, Generic, Literal, Protocol, TypeVar, runtime_checkable
 
 from app.cascade._attempts import AttemptRecorder
-from app.domain import Budgets, KinematicFlags, LlmCallRecord, Pose, TimedWaypoint, TrajectorySample, Waypoint
+from app.domain import Budgets, ControllerSource, KinematicFlags, LlmCallRecord, Pose, TimedWaypoint, TrajectorySample, Waypoint
 from app.scenarios import Scenario
 
 Output = TypeVar("Output")
@@ -41,12 +41,15 @@ class Feedback:
 
     `output` is the refused output in the JSON form of `Attempt.parsed` (None for a parse failure);
     `explanation` is the verifier's text (which clause, where, by how much) or the parse error.
+    `reply` is the receiving planner's own reply that led to it (its assistant turn on the retry), None
+    when there was none (a solver, a provider failure).
     """
 
     stage: FeedbackStage
     output: Any
     explanation: str
     rho: float | None = None
+    reply: str | None = None
 
 
 @dataclass
@@ -90,6 +93,7 @@ class TrajectoryResult:
     explanation: str | None = None
     reason: str | None = None
     kinematic_flags: KinematicFlags | None = None
+    controller_source: ControllerSource | None = None  # which controller drove it: llm, cache or reference
 
     def describe(self) -> str | None:
         """The explanation (or reason), and the kinematic flags when the controls were clipped.

@@ -68,7 +68,19 @@ def logical_verification(formula: Any, scenario: Any, start: Pose, waypoints: Se
     rho = float(robustness(formula, signal))
     if rho >= 0:
         return Verdict(True, rho, "")
-    return Verdict(False, rho, explain(formula, signal, limit=3).text)
+    return Verdict(False, rho, explain(formula, signal, limit=3, waypoint_times=_path_point_samples(signal, points)).text)
+
+
+def _path_point_samples(signal: Signal, points: Sequence[tuple[float, float]]) -> list[float]:
+    """The sample index of each path point (the start, then the waypoints) in its densified path, so the
+    explanation speaks of the planner's waypoint numbers. Path points are samples exactly, in order."""
+    xs, ys = signal.variable("x"), signal.variable("y")
+    found, index = [], 0
+    for x, y in points:
+        while index < len(xs) - 1 and not (xs[index] == x and ys[index] == y):
+            index += 1
+        found.append(float(index))
+    return found
 
 
 def temporal_verification(
@@ -107,7 +119,7 @@ def temporal_verification(
     rho = min(spec_rho, speed_margin)
     parts = []
     if spec_rho < 0:
-        parts.append(explain(formula, signal, limit=3).text)
+        parts.append(explain(formula, signal, limit=3, waypoint_times=[t for t, _, _ in points]).text)
     if problems:
         parts.append("Too fast: " + "; ".join(problems) + ".")
     return Verdict(rho >= 0, rho, "\n".join(parts))

@@ -12,6 +12,7 @@ from app.domain import (
     Attempt,
     Backend,
     Budgets,
+    ControllerSource,
     PlanOutcome,
     PlanRequest,
     PlanStatus,
@@ -55,6 +56,11 @@ class PlanResource(BaseModel):
         None,
         description="`seq` of the attempt `reason`, `rho` and `explanation` refer to: the final trajectory's "
         "on a success, the best one (furthest stage, then highest rho) on a failure; null while running",
+    )
+    controller_source: ControllerSource | None = Field(
+        None,
+        description="which controller drove the final trajectory: `llm` (written by the LLM for this plan), "
+        "`cache` (verified earlier) or `reference` (the bundled fallback); null before a trajectory ran",
     )
     llm_calls: int
     prompt_tokens: int
@@ -108,6 +114,7 @@ def plan_resource(
         cancel_requested=False,
         attempts=outcome.attempts,
         best_attempt=outcome.best_attempt,
+        controller_source=outcome.controller_source,
         llm_calls=outcome.llm_calls,
         prompt_tokens=outcome.prompt_tokens,
         completion_tokens=outcome.completion_tokens,

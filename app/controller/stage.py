@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from app.cascade import BudgetExhausted, PlanContext, TrajectoryResult
+from app.cascade._requests import budget_spent, request_within_budget
 from app.controller.cache import CachedController, ControllerCache, FileControllerCache, robot_model_key
 from app.controller.cases import CaseLibrary, CaseLibraryError, RobotKinematics, load_case_library
 from app.controller.prompting import controller_messages, extract_code
@@ -44,8 +45,7 @@ from app.controller.verification import (
     trajectory_step,
     trajectory_verification,
 )
-from app.domain import Attempt, TimedWaypoint
-from app.llm import LlmError
+from app.domain import Attempt, ControllerSource, TimedWaypoint
 
 logger = logging.getLogger("app.controller")
 
@@ -71,7 +71,7 @@ class ControllerStageSettings:
 @dataclass
 class _Chosen:
     code: str
-    source: str  # "cache", "llm" or "reference"
+    source: ControllerSource
 
 
 class ControllerStage:
@@ -160,34 +160,30 @@ class ControllerStage:
         tries = context.budgets.controller_tries
         last = "no try was made"
         for _ in range(tries):
-            if context.llm_calls_left() <= 0:
-                if self.settings.fallback_to_reference:
-                    return None, f"the plan's LLM call budget ({context.budgets.max_llm_calls} calls) is spent"
-                raise BudgetExhausted(
-                    f"the plan's LLM call budget ({context.budgets.max_llm_calls} calls) is spent while writing a controller"
-                )
             messages = controller_messages(library, refused)
             started = time.perf_counter()
             try:
-                reply = await context.llm_client.request(messages, settings)
-            except LlmError as exc:
-                calls = list(getattr(exc, "calls", []))
+                asked = await request_within_budget(context, "controller", messages)
+            except BudgetExhausted as spent:
+                if self.settings.fallback_to_reference:
+                    return None, str(spent)
+                raise budget_spent(context, "writing a controller") from None
+            attempt = dict(stage="controller", index=0, **asked.attempt_fields())
+            attempt.pop("latency_s")
+            reply = asked.reply
+            if reply is None:
                 await context.sink.record(
-                    Attempt(
-                        stage="controller", index=0, backend="llm", model=settings.model, messages=messages,
-                        verdict="error", parse_error=f"the LLM could not be used: {exc.message}", calls=calls,
-                        latency_s=time.perf_counter() - started,
-                    )
+                    Attempt(**attempt, verdict="error", parse_error=asked.error, latency_s=time.perf_counter() - started)
                 )
-                return None, f"the LLM could not be used: {exc.message}"
+                return None, asked.error
             code = extract_code(reply.content)
-            attempt = dict(
-                stage="controller", index=0, backend="llm", model=reply.model, messages=reply.messages or messages,
-                raw_reply=reply.content, reasoning=reply.reasoning, calls=list(reply.calls),
-                prompt_tokens=reply.prompt_tokens, completion_tokens=reply.completion_tokens,
-            )
             if code is None:
                 last = "the reply contained no ```python code block with a Controller class"
+                if reply.finish_reason == "length":
+                    last += (
+                        f" (it was cut off at the token limit, max_tokens = {settings.max_tokens}: reason more "
+                        "briefly and give the whole code block)"
+                    )
                 await context.sink.record(
                     Attempt(**attempt, verdict="error", parse_error=last, latency_s=time.perf_counter() - started)
                 )
@@ -226,12 +222,13 @@ class ControllerStage:
         )
         if check.verdict == "error":
             result = TrajectoryResult(
-                passed=False, trajectory=check.trajectory, reason=check.explanation, kinematic_flags=check.flags
+                passed=False, trajectory=check.trajectory, reason=check.explanation, kinematic_flags=check.flags,
+                controller_source=chosen.source,
             )
         else:
             result = TrajectoryResult(
                 passed=check.verdict == "pass", trajectory=check.trajectory, rho=check.rho,
-                explanation=check.explanation, kinematic_flags=check.flags,
+                explanation=check.explanation, kinematic_flags=check.flags, controller_source=chosen.source,
             )
         await context.sink.record(
             Attempt(

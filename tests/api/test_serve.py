@@ -173,6 +173,7 @@ def test_serve_runs_a_plan_end_to_end_with_the_scripted_llm(tmp_path):
     assert events[0]["data"]["status"] == "queued" and events[-1]["event"] == "finished"
     assert plan["status"] == "succeeded", plan["reason"]
     assert plan["rho"] >= 0 and plan["trajectory"] and plan["stage"] == "trajectory"
+    assert plan["controller_source"] == "llm"  # the LLM's controller drove it, not the reference
     assert [(a["stage"], a["verdict"]) for a in history][:2] == [("task", "fail"), ("task", "pass")]
     assert "Kitchen" in history[0]["explanation"]
     assert history[-1]["stage"] == "trajectory" and history[-1]["verdict"] == "pass"
@@ -241,6 +242,7 @@ def test_serve_without_llm_runs_a_plan_offline_and_links_the_running_viewer(tmp_
             page = httpx2.get(plan["viewer_url"], timeout=10)
     assert plan["status"] == "succeeded", plan["reason"]
     assert plan["rho"] >= 0 and plan["trajectory"] and plan["stage"] == "trajectory"
+    assert plan["controller_source"] == "llm"  # the LLM's controller drove it, not the reference
     assert plan["llm_calls"] == 0 and plan["prompt_tokens"] == 0
     assert [(a["stage"], a["backend"], a["verdict"]) for a in history] == [
         ("task", "solver", "pass"),

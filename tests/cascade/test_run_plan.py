@@ -99,8 +99,8 @@ async def test_run_plan_wrong_subgoals_then_right_sends_the_explanation(househol
     assert refused.rho < 0 and "Kitchen" in refused.explanation
     second = user_text(script.bodies["task"][1])
     assert_sent(refused.explanation, second)
-    assert "[[3.5, 4.5]]" in second  # the failed output
-    assert SPEC in second  # the spec is restated with the refusal
+    assert script.bodies["task"][1]["messages"][-2] == {"role": "assistant", "content": SKIPS_KITCHEN}
+    assert SPEC in script.bodies["task"][1]["messages"][1]["content"]  # the conversation keeps the first prompt
     assert refused.explanation not in user_text(script.bodies["task"][0])
     assert_history_complete(outcome, attempts, server)
 
@@ -118,7 +118,7 @@ async def test_run_plan_impossible_times_then_right_retimes_with_the_explanation
     too_fast = attempts[1]
     assert too_fast.rho < 0 and "v_max 3 m/s" in too_fast.explanation
     assert_sent(too_fast.explanation, user_text(script.bodies["time"][1]))
-    assert '{"times": [0.2, 0.4]}' in user_text(script.bodies["time"][1])
+    assert script.bodies["time"][1]["messages"][-2] == {"role": "assistant", "content": TOO_FAST}
     assert len(script.bodies["task"]) == 1  # re-timed, not re-planned
     assert_history_complete(outcome, attempts, server)
 
@@ -155,8 +155,12 @@ async def test_run_plan_time_budget_spent_goes_back_to_the_task_planner(househol
     assert outcome.status == "failed"
     assert [a.stage for a in attempts] == ["task", "time", "time", "task", "time", "time"]
     replan = user_text(script.bodies["task"][1])
-    assert "could not be timed" in replan
+    # The waypoints time easily (3 s and 7 s pass): the task planner is told the truth, not blamed.
+    assert "These waypoints can be timed" in replan and "The waypoints are not at fault" in replan
+    assert "could not be timed within the deadlines" not in replan
     assert_sent(attempts[2].explanation, replan)
+    # The same waypoints came back: the time planner's conversation went on instead of starting over.
+    assert len(script.bodies["time"][2]["messages"]) > len(script.bodies["time"][1]["messages"])
     assert_history_complete(outcome, attempts, server)
 
 
@@ -249,15 +253,38 @@ async def test_run_plan_translation_budget_exhausted(household, llm_client):
 
 
 async def test_run_plan_trajectory_failure_restarts_at_the_task_planner(household, llm_client):
-    script = StageScript(task=[RIGHT_WAYPOINTS], time=[RIGHT_TIMES])
+    script = StageScript(task=[RIGHT_WAYPOINTS], time=[RIGHT_TIMES, times_reply(3.5, 8.0)])
     stage = LinearTrajectoryStage(fail_first=1)
     with ScriptedLlmServer(responder=script) as server:
         outcome, attempts = await plan(server, script, household, llm_client, stage=stage)
     assert outcome.status == "succeeded", outcome.reason
     assert [a.stage for a in attempts] == ["task", "time", "trajectory", "task", "time", "trajectory"]
-    assert "stand-in failure" in user_text(script.bodies["task"][1])
+    replan = user_text(script.bodies["task"][1])
+    assert "stand-in failure" in replan
+    assert script.bodies["task"][1]["messages"][-2] == {"role": "assistant", "content": RIGHT_WAYPOINTS}
+    assert "3.0]" not in replan  # the task planner is shown [x, y] pairs, never the timed triples
+    # The time planner receives the trajectory failure, with the turn and tracking facts, after its own reply.
+    retime = script.bodies["time"][1]["messages"]
+    assert retime[-2] == {"role": "assistant", "content": RIGHT_TIMES}
+    assert "stand-in failure" in retime[-1]["content"] and "Turns and tracking, leg by leg" in retime[-1]["content"]
+    assert "needs at least" in retime[-1]["content"]
+    assert [run[-1].t for run in stage.runs] == [7.0, 8.0]  # the restart did not repeat the failed pass
     assert stage.backends == ["llm", "llm"]
     assert_history_complete(outcome, attempts, server)
+
+
+async def test_run_plan_restart_refuses_a_timing_whose_trajectory_failed(household, llm_client):
+    script = StageScript(task=[RIGHT_WAYPOINTS], time=[RIGHT_TIMES, RIGHT_TIMES, times_reply(3.5, 8.0)])
+    stage = LinearTrajectoryStage(fail_first=1)
+    with ScriptedLlmServer(responder=script) as server:
+        outcome, attempts = await plan(server, script, household, llm_client, stage=stage)
+    assert outcome.status == "succeeded", outcome.reason
+    assert [(a.stage, a.verdict) for a in attempts] == [
+        ("task", "pass"), ("time", "pass"), ("trajectory", "fail"),
+        ("task", "pass"), ("time", "fail"), ("time", "pass"), ("trajectory", "pass"),
+    ]
+    assert "whose final trajectory already failed" in attempts[4].explanation
+    assert len(stage.runs) == 2
 
 
 async def test_run_plan_trajectory_failure_without_restarts_fails(household, llm_client):
