@@ -221,22 +221,22 @@ def locate_answer(text: str) -> Answer | None:
         for match in _FENCE.finditer(text)
         if match.group(1).lower() in _JSON_FENCES
     ]
-    candidates: list[tuple[int, int, int, str, bool]] = [
-        (start, end, body_start, body, True) for start, end, body_start, body in fences
-    ]
+    candidates: list[tuple[int, int, int, str]] = list(fences)
+    whole = text.strip()
     for start, end, _ in _top_level_spans(text):
+        # Inside prose only an object is an answer: a bare [..] there is part of the reasoning ("[0, 10] s").
+        if text[start] == "[" and text[start:end] != whole:
+            continue
         if not any(f_start <= start < f_end for f_start, f_end, _, _ in fences):
-            candidates.append((start, end, start, text[start:end], False))
-    candidates.sort(key=lambda item: item[1], reverse=True)
-    for start, end, body_start, body, fenced in candidates:
-        stripped = body.strip()
-        if not stripped:
-            return Answer(start, end, None, "the ```json block is empty")
-        value, error = _decode(stripped, body_start + body.index(stripped[0]), text)
-        # A broken trailing [..] in prose ("[sic]") is not an answer; a broken {..} or fenced block is.
-        if error is None or fenced or stripped[0] == "{":
-            return Answer(start, end, value, error)
-    return None
+            candidates.append((start, end, start, text[start:end]))
+    if not candidates:
+        return None
+    start, end, body_start, body = max(candidates, key=lambda item: item[1])
+    stripped = body.strip()
+    if not stripped:
+        return Answer(start, end, None, "the ```json block is empty")
+    value, error = _decode(stripped, body_start + body.index(stripped[0]), text)
+    return Answer(start, end, value, error)
 
 
 def _validate(value: Any, output_type: type[BaseModel]) -> BaseModel:
