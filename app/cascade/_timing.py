@@ -99,3 +99,15 @@ def tracking_facts(context: Any, timed: Sequence[TimedWaypoint], trajectory: Seq
             )
         lines.append(line)
     return "Turns and tracking, leg by leg:\n" + "\n".join(lines) if lines else ""
+
+
+def timing_is_followable(context: Any, timed: Sequence[TimedWaypoint]) -> bool:
+    """Whether every leg of `timed` gets at least its shortest time, turn included: a unicycle can follow it."""
+    robot = context.scenario.robot
+    points = [Waypoint(x=p.x, y=p.y) for p in timed]
+    previous = 0.0
+    for leg, planned in zip(legs(context.start, points, float(robot.v_max), float(robot.w_max)), timed):
+        if planned.t - previous < leg.shortest_s:
+            return False
+        previous = planned.t
+    return True

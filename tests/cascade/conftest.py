@@ -100,10 +100,12 @@ class LinearTrajectoryStage:
         self.kinematic_flags = kinematic_flags
         self.runs: list[list[TimedWaypoint]] = []
         self.backends: list[str] = []
+        self.controller_failures: list[list[str]] = []  # context.controller_failures at each run
 
     async def run(self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint]) -> TrajectoryResult:
         self.runs.append(list(timed_waypoints))
         self.backends.append(context.backend)
+        self.controller_failures.append(list(context.controller_failures))
         dt = float(context.scenario.robot.dt)
         points = [(0.0, context.start.x, context.start.y)] + [(p.t, p.x, p.y) for p in timed_waypoints]
         t_end = points[-1][0]
@@ -122,7 +124,8 @@ class LinearTrajectoryStage:
             TrajectorySample(t=float(t), x=float(x), y=float(y), theta=0.0) for t, x, y in zip(times, xs, ys)
         ]
         result = TrajectoryResult(
-            passed=rho >= 0, trajectory=samples, rho=rho, explanation=explanation or None, kinematic_flags=flags
+            passed=rho >= 0, trajectory=samples, rho=rho, explanation=explanation or None, kinematic_flags=flags,
+            controller_source="reference",
         )
         await context.sink.record(Attempt(
             stage="trajectory", index=0, backend="reference", parsed=[[s.t, s.x, s.y] for s in samples[:3]],

@@ -208,3 +208,31 @@ async def test_max_llm_calls_holds_when_the_provider_forces_retries(household, l
     assert len(server.requests) == 4  # task, time, and two controller calls: the retries stop at the budget
     assert outcome.llm_calls == 4 == sum(a.llm_calls for a in attempts)
     assert outcome.status == "succeeded" and outcome.controller_source == "reference"
+
+
+async def test_a_controller_at_fault_is_replaced_not_reused_from_the_cache(household, llm_client, tmp_path):
+    """After a trajectory failure on a timing the robot can follow, the stage asks the LLM for a better
+    controller with that failure instead of taking the cached one again."""
+    from app.controller import reference_code
+
+    stage = controller_stage(tmp_path)
+    script = StageScript(task=[RIGHT_WAYPOINTS], time=[RIGHT_TIMES], controller=[f"```python\n{reference_code()}```"])
+    with ScriptedLlmServer(responder=script) as server:
+        first, _ = await plan(server, household, llm_client, stage=stage)  # writes and caches the controller
+        assert first.controller_source == "llm" and len(script.bodies["controller"]) == 1
+        again, _ = await plan(server, household, llm_client, stage=stage)
+        assert again.controller_source == "cache" and len(script.bodies["controller"]) == 1
+
+        from app.cascade import AttemptRecorder, PlanContext
+        from app.domain import Pose, TimedWaypoint
+
+        context = PlanContext(
+            scenario=household, instruction=None, stl=SPEC, spec=household.spec(SPEC), start=Pose(x=1, y=3, theta=1.0),
+            budgets=Budgets(), sink=AttemptRecorder(MemorySink()), llm_client=llm_client,
+            llm_settings=FastStageSettings(server), controller_failures=["the robot reached the Kitchen at 7.9 s, late"],
+        )
+        result = await stage.run(context, [TimedWaypoint(x=3.5, y=4.5, t=3.0), TimedWaypoint(x=0.5, y=1.0, t=7.0)])
+    assert result.passed and result.controller_source == "llm"
+    prompt = script.bodies["controller"][1]["messages"][-1]["content"]
+    assert "its trajectory failed:\nthe robot reached the Kitchen at 7.9 s, late" in prompt
+    assert "Your previous controller was refused" in prompt
