@@ -8,8 +8,9 @@
 Every refusal becomes `Feedback` for the next try of the same stage, with the model's own reply (its
 conversation goes on). After the time planner's tries fail, the task planner is told whether its
 waypoints can be timed at all (the fastest schedule); a trajectory failure goes to the time planner of
-those waypoints (with turn and tracking facts) and to the task planner, and a timing whose trajectory
-failed is never run again. A backend that cannot go on (its tries, the LLM call budget, or a provider that
+those waypoints (with turn and tracking facts) and to the task planner, and to the trajectory stage when
+the timing was one the robot can follow (the controller is at fault); a timing whose trajectory failed
+is never run again. A backend that cannot go on (its tries, the LLM call budget, or a provider that
 stays down) hands over to its fallback when it has one.
 """
 
@@ -26,7 +27,7 @@ from typing import Any
 from app.cascade._attempts import AttemptRecorder
 from app.cascade._backends import Planners, make_planners, needed_llm_stages
 from app.cascade._stages import BudgetExhausted, Feedback, PlanContext, Proposal, TrajectoryStage
-from app.cascade._timing import fastest_schedule, longest_dwell_s, tracking_facts
+from app.cascade._timing import fastest_schedule, longest_dwell_s, timing_is_followable, tracking_facts
 from app.cascade._verification import (
     LogicalMode,
     logical_spec,
@@ -209,6 +210,11 @@ class _Cascade:
         waypoints = self.progress.waypoints or []
         facts = tracking_facts(self.context, timed, result.trajectory)
         self.failed_timings[_timing_key(timed)] = why
+        if result.controller_source is not None and timing_is_followable(self.context, timed):
+            self.context.controller_failures.append(
+                f"{why}\nThe timing gives every leg at least its shortest time (turn at w_max, drive at v_max), "
+                f"so the controller did not track a timing the robot can follow.\n{facts}"
+            )
         self.time_feedback.setdefault(_waypoints_key(waypoints), []).append(Feedback(
             "trajectory", _timed_json(timed), f"{why}\n{facts}" if facts else why, result.rho,
             reply=self.replies.get("time"),

@@ -140,6 +140,9 @@ class PlanContext:
     deadline: float = float("inf")  # loop.time() by which the plan must end
     logical_spec: Any = None  # the untimed formula logical verification checks (set with `spec`)
     backend: str = "llm"
+    # Why earlier final trajectories failed where the controller was at fault (a timing the robot can
+    # follow, turns included, not tracked): the trajectory stage asks for a better controller.
+    controller_failures: list[str] = field(default_factory=list)
 
     def llm_calls_left(self) -> int:
         return max(0, self.budgets.max_llm_calls - self.sink.llm_calls)

@@ -50,6 +50,10 @@ from app.domain import Attempt, ControllerSource, TimedWaypoint
 logger = logging.getLogger("app.controller")
 
 REFERENCE_CONTROLLER = Path(__file__).resolve().parent / "reference_controller.py"
+_TRACKING_FAILURE = (
+    "This controller passed motional verification on the case library, but on this plan's timed waypoints "
+    "its trajectory failed:\n"
+)
 
 
 def reference_code() -> str:
@@ -108,6 +112,14 @@ class ControllerStage:
     async def _controller(self, context: PlanContext, library: CaseLibrary) -> tuple[_Chosen | None, str | None]:
         key = robot_model_key(library.robot, library)
         cached = self.cache.get(key)
+        asks_llm = self.settings.use_llm and context.backend == "llm" and _llm_configured(context)
+        if cached is not None and context.controller_failures and asks_llm:
+            # The controller drove a timing the robot can follow and failed it: ask for a better one.
+            failed = (cached.code, _TRACKING_FAILURE + context.controller_failures[-1])
+            code, why_not = await self._llm_controller(context, library, key, failed)
+            if code is not None:
+                return _Chosen(code, "llm"), None
+            logger.info("no better LLM controller (%s); keeping the cached one", why_not)
         if cached is not None:
             await context.sink.record(
                 Attempt(
@@ -121,8 +133,10 @@ class ControllerStage:
             )
             return _Chosen(cached.code, "cache"), None
         why_not = None
-        if self.settings.use_llm and context.backend == "llm" and _llm_configured(context):
-            code, why_not = await self._llm_controller(context, library, key)
+        if asks_llm:
+            failed = (reference_code(), _TRACKING_FAILURE + context.controller_failures[-1]) if (
+                context.controller_failures) else None
+            code, why_not = await self._llm_controller(context, library, key, failed)
             if code is not None:
                 return _Chosen(code, "llm"), None
             if not self.settings.fallback_to_reference:
@@ -154,9 +168,11 @@ class ControllerStage:
         )
         return report
 
-    async def _llm_controller(self, context: PlanContext, library: CaseLibrary, key: str) -> tuple[str | None, str]:
+    async def _llm_controller(
+        self, context: PlanContext, library: CaseLibrary, key: str, refused: tuple[str, str] | None = None
+    ) -> tuple[str | None, str]:
+        """An LLM controller that passes the case library; `refused` is (code, why) of one to improve on."""
         settings = context.llm_settings.for_stage("controller", context.model)
-        refused: tuple[str, str] | None = None
         tries = context.budgets.controller_tries
         last = "no try was made"
         for _ in range(tries):

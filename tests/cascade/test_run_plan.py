@@ -269,6 +269,10 @@ async def test_run_plan_trajectory_failure_restarts_at_the_task_planner(househol
     assert "stand-in failure" in retime[-1]["content"] and "Turns and tracking, leg by leg" in retime[-1]["content"]
     assert "needs at least" in retime[-1]["content"]
     assert [run[-1].t for run in stage.runs] == [7.0, 8.0]  # the restart did not repeat the failed pass
+    # 3 s and 7 s leave every leg its turn and drive: the controller failed a followable timing and is told so
+    assert [len(seen) for seen in stage.controller_failures] == [0, 1]
+    assert "stand-in failure" in stage.controller_failures[1][0]
+    assert "so the controller did not track a timing the robot can follow" in stage.controller_failures[1][0]
     assert stage.backends == ["llm", "llm"]
     assert_history_complete(outcome, attempts, server)
 
