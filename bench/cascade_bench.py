@@ -20,7 +20,13 @@
 The trajectory stage here follows the timed path exactly (sampled at the robot's dt) and verifies it on
 the spec: the controller stage's own cost is measured by its benchmark, not here.
 
+3. Prompt tokens per stage (median per request and per plan, history and retries included; the scripted
+   server counts characters / 4): the cost of reasoning, worked examples and conversation history.
+   `--before results.json` prints a run on earlier code beside them (run this script there with
+   `--skip-concurrency --out ...`).
+
     .venv/bin/python bench/cascade_bench.py [--rows N] [--plans N] [--latency S] [--rounds N]
+                                            [--skip-concurrency] [--before PATH] [--out PATH]
 """
 
 from __future__ import annotations
@@ -68,7 +74,7 @@ CONCURRENCY_ANSWERS = {"task": '{"waypoints": [[3.5, 4.5], [0.5, 1.0]]}', "time"
 _BOX = re.compile(
     r"(not\s*\(\s*)?\(?\s*x > ([\d.]+) and x < ([\d.]+) and y > ([\d.]+) and y < ([\d.]+)\s*\)?"
 )
-_LEG = re.compile(r"leg of ([\d.]+) m")
+_LEG = re.compile(r"(?:leg of|drive) ([\d.]+) m")
 _SPEC_LINE = re.compile(r"^Specification: (.*)$", re.MULTILINE)
 _REFUSED = re.compile(r"^- Refused answer \(time\)", re.MULTILINE)
 _SPEED = 2.0
@@ -183,14 +189,17 @@ def scripted_answers(scenario, rows: list[dict[str, Any]]) -> tuple[dict[str, di
 
 def responder_for(answers: dict[str, dict[str, str]], latency_s: float):
     def respond(body: dict[str, Any]) -> ScriptedReply:
-        text = body["messages"][-1]["content"]
+        messages = body["messages"]
+        text = next(m["content"] for m in messages if m["role"] == "user")  # the stage's first prompt
+        # a retry: a conversation (since issue 13) or refusals folded into the one user message (before)
+        retry = len(messages) > 2 or bool(_REFUSED.search(messages[-1]["content"]))
         spec = _SPEC_LINE.search(text)
         answer = answers.get(spec.group(1)) if spec else None
         if answer is None:
             raise LookupError("no scripted answer for this request")
         if "You are the time planner" not in text:
             return ScriptedReply(content=answer["task"], delay_s=latency_s)
-        if answer["time"] is not None and not _REFUSED.search(text):
+        if answer["time"] is not None and not retry:
             return ScriptedReply(content=answer["time"], delay_s=latency_s)
         total, times = 0.0, []
         for leg in _LEG.findall(text):
@@ -210,8 +219,27 @@ async def one_plan(client, settings, scenario, stl: str, stage) -> dict[str, Any
     )
     wall = time.perf_counter() - started
     llm = sum(call.latency_s for attempt in sink.attempts for call in attempt.calls)
+    per_request: dict[str, list[float]] = {}
+    for attempt in sink.attempts:
+        for call in attempt.calls:
+            per_request.setdefault(attempt.stage, []).append(call.prompt_tokens)
     return {"status": outcome.status, "wall_s": wall, "llm_s": llm, "calls": outcome.llm_calls,
-            "attempts": outcome.attempts, "reason": outcome.reason}
+            "attempts": outcome.attempts, "reason": outcome.reason, "prompt_tokens": per_request}
+
+
+def _prompt_tokens_by_stage(results: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per stage: the median prompt tokens of one request (the scripted server counts characters / 4)
+    and of all that stage's requests in one plan (history and retries included)."""
+    stages = sorted({stage for r in results for stage in r["prompt_tokens"]})
+    return {
+        stage: {
+            "median_per_request": statistics.median(t for r in results for t in r["prompt_tokens"].get(stage, [])),
+            "median_per_plan": statistics.median(
+                sum(r["prompt_tokens"][stage]) for r in results if stage in r["prompt_tokens"]
+            ),
+        }
+        for stage in stages
+    }
 
 
 async def dev_rows_overhead(rows: list[dict[str, Any]], answers: dict[str, dict[str, str]], source: str) -> dict[str, Any]:
@@ -243,6 +271,7 @@ async def dev_rows_overhead(rows: list[dict[str, Any]], answers: dict[str, dict[
         "median_attempts": statistics.median(r["attempts"] for r in results),
         "median_llm_round_trip_ms": statistics.median(r["llm_s"] * 1000 / max(1, r["calls"]) for r in results),
         "goal_median_ms": 20.0,
+        "prompt_tokens_by_stage": _prompt_tokens_by_stage(results),
     }
 
 
@@ -337,18 +366,31 @@ def main() -> None:
     parser.add_argument("--plans", type=int, default=200, help="plans in flight for the concurrency run")
     parser.add_argument("--latency", type=float, default=1.0, help="simulated seconds per LLM call")
     parser.add_argument("--rounds", type=int, default=3, help="bursts of plans in flight (the median is reported)")
+    parser.add_argument("--skip-concurrency", action="store_true", help="measure the dev-row overhead only")
+    parser.add_argument("--before", type=Path, help="a results JSON of this bench on earlier code: its prompt "
+                        "tokens per stage are printed beside these and kept in the results as `before`")
+    parser.add_argument("--out", type=Path, default=RESULTS, help=f"results JSON (default {RESULTS.relative_to(REPO_ROOT)})")
     args = parser.parse_args()
 
-    report: dict[str, Any] = {"bench": "cascade", "python": sys.version.split()[0], "cpus": os.cpu_count()}
+    # Timings are only comparable on a quiet machine: the load average is kept beside them.
+    report: dict[str, Any] = {"bench": "cascade", "python": sys.version.split()[0], "cpus": os.cpu_count(),
+                              "load_average_at_start": os.getloadavg()[0]}
     if DEV_SET.exists():
         rows = [json.loads(line) for line in DEV_SET.read_text().splitlines() if line.strip()][: args.rows]
         answers, source = scripted_answers(load_scenario("household"), rows)
         report["overhead"] = asyncio.run(dev_rows_overhead(rows, answers, source))
     else:
         report["overhead"] = {"skipped": f"{DEV_SET} is absent (the authors' dev set lives in ../shared)"}
-    report["concurrency"] = asyncio.run(concurrency(args.plans, args.latency, args.rounds))
+    report["load_average_after_overhead"] = os.getloadavg()[0]
+    if not args.skip_concurrency:
+        report["concurrency"] = asyncio.run(concurrency(args.plans, args.latency, args.rounds))
+    if args.before is not None:
+        before = json.loads(args.before.read_text())
+        report["before"] = {"from": str(args.before), **{
+            key: before["overhead"].get(key) for key in ("median_non_llm_ms", "prompt_tokens_by_stage", "succeeded")
+        }}
 
-    overhead, conc = report["overhead"], report["concurrency"]
+    overhead, conc = report["overhead"], report.get("concurrency")
     print(f"{'measure':<52} {'value':>12}")
     print("-" * 65)
     if "skipped" in overhead:
@@ -367,6 +409,20 @@ def main() -> None:
         print(f"{'non-LLM ms per plan: max':<52} {overhead['max_non_llm_ms']:>12.2f}")
         print(f"{'non-LLM ms per attempt: median':<52} {overhead['median_non_llm_ms_per_attempt']:>12.2f}")
         print(f"{'LLM round trip ms (zero-latency server): median':<52} {overhead['median_llm_round_trip_ms']:>12.2f}")
+        before_tokens = (report.get("before") or {}).get("prompt_tokens_by_stage") or {}
+        print(f"\n{'prompt tokens (chars / 4), median':<36} {'request':>9} {'before':>9} {'per plan':>9} {'before':>9}")
+        for stage, now in overhead["prompt_tokens_by_stage"].items():
+            then = before_tokens.get(stage, {})
+            print(f"{stage:<36} {now['median_per_request']:>9.0f} {then.get('median_per_request', float('nan')):>9.0f} "
+                  f"{now['median_per_plan']:>9.0f} {then.get('median_per_plan', float('nan')):>9.0f}")
+        if report.get("before"):
+            print(f"{'non-LLM ms per plan: median, before':<52} {report['before']['median_non_llm_ms']:>12.2f}")
+        print()
+    if conc is None:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        args.out.write_text(json.dumps(report, indent=2) + "\n")
+        print(f"\nwrote {args.out}")
+        return
     print(f"{'plans in flight (succeeded)':<52} {conc['plans']:>6} ({conc['succeeded']:>3})")
     print(f"{'sequential-call bound s (calls x latency)':<52} {conc['sequential_call_bound_s']:>12.2f}")
     print(f"{'wall s for all plans: median of ' + str(conc['rounds']) + ' bursts':<52} {conc['wall_s']:>12.2f}")
@@ -375,9 +431,9 @@ def main() -> None:
     print(f"{'planner process CPU s per burst: median':<52} {conc['planner_cpu_s']:>12.2f}")
     print(f"{'reference: same chained LLM calls, no cascade, wall s':<52} {conc['raw_client_wall_s']:>12.2f}")
     print(f"{'reference: its CPU s':<52} {conc['raw_client_cpu_s']:>12.2f}")
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"\nwrote {RESULTS.relative_to(REPO_ROOT)}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"\nwrote {args.out}")
 
 
 if __name__ == "__main__":
