@@ -197,7 +197,7 @@ def _decode(text: str, offset: int, whole: str) -> tuple[Any, str | None]:
     position = offset + error.pos
     line = whole.count("\n", 0, position) + 1
     column = position - (whole.rfind("\n", 0, position) + 1) + 1
-    return None, f"{error.msg} at line {line} column {column} (char {position}): {_excerpt(whole, position)}"
+    return None, f"{error.msg} (line {line}, column {column}, char {position}): {_excerpt(whole, position)}"
 
 
 def _excerpt(text: str, position: int, width: int = 40) -> str:

@@ -84,7 +84,7 @@ async def test_a_malformed_reply_is_quoted_back_with_its_json_error(household, l
     retry = script.bodies["task"][1]["messages"]
     assert retry[-2] == {"role": "assistant", "content": broken}  # the model's own reply, as its turn
     feedback = retry[-1]["content"]
-    assert "Expecting ',' delimiter at line 1 column 40 (char 39)" in feedback
+    assert "Expecting ',' delimiter (line 1, column 40, char 39)" in feedback
     assert "[7.5, 1]<<HERE>>}" in feedback
     assert "valid tuple" not in feedback and "(no usable answer)" not in feedback
     assert attempts[0].parse_error in feedback

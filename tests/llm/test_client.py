@@ -94,7 +94,7 @@ async def test_request_malformed_json_returns_parse_error_not_exception():
     assert reply.parsed is None
     assert reply.content == broken
     assert reply.parse_error == (
-        "the JSON answer is not valid JSON: Expecting ',' delimiter at line 1 column 33 (char 32): "
+        "the JSON answer is not valid JSON: Expecting ',' delimiter (line 1, column 33, char 32): "
         '"{\\"waypoints\\": [[1.0, 2.0], [3.5 <<HERE>>4.0]]}"; expected one JSON value matching the TaskPlan schema'
     )
 

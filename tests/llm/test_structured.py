@@ -65,7 +65,7 @@ def test_parse_structured_prefers_the_fenced_block_over_prose_json():
         ),
         (
             '```json\n{"waypoints": [[1, 2]\n```',
-            "the JSON answer is not valid JSON: Expecting ',' delimiter at line 2 column 22 (char 29): "
+            "the JSON answer is not valid JSON: Expecting ',' delimiter (line 2, column 22, char 29): "
             '"```json\\n{\\"waypoints\\": [[1, 2]<<HERE>>\\n```"; expected one JSON value matching the TaskPlan schema',
         ),
         (
@@ -86,7 +86,7 @@ def test_parse_structured_explains_what_is_wrong(text, error):
 def test_parse_structured_names_the_json_error_of_a_broken_answer_never_a_fragment_inside_it():
     parsed, error = parse_structured('Sure! {"waypoints": [[0.5, 1], [7.5, 1]}', TaskPlan)
     assert parsed is None
-    assert error.startswith("the JSON answer is not valid JSON: Expecting ',' delimiter at line 1 column 40 (char 39)")
+    assert error.startswith("the JSON answer is not valid JSON: Expecting ',' delimiter (line 1, column 40, char 39)")
     assert "[7.5, 1]<<HERE>>}" in error
     assert "tuple" not in error and "got 7.5" not in error
 
