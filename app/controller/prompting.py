@@ -12,7 +12,8 @@ from app.core.paths import PROMPTS_DIR
 
 _SYSTEM = (
     "You are one stage of T3, a planner that turns instructions into robot trajectories verified against "
-    "Signal Temporal Logic. You write Python controllers. Answer with one Python code block only."
+    "Signal Temporal Logic. You write Python controllers. Reason step by step about the cases first, then "
+    "answer with one Python code block."
 )
 _PYTHON = ("", "python", "py", "python3")
 _CODE_IN_FEEDBACK_CHARS = 6000
@@ -41,10 +42,11 @@ def controller_messages(library: CaseLibrary, refused: tuple[str, str] | None = 
 
 
 def extract_code(reply: str) -> str | None:
-    """The controller source in a reply: a fenced block defining a class, a JSON {"code": ...}, or bare code."""
+    """The controller source in a reply: the last fenced block defining a class (a reply reasons, perhaps with
+    drafts, before its answer), a JSON {"code": ...}, or bare code."""
     blocks = [block for language, block in _fenced_blocks(reply) if language in _PYTHON and "class " in block]
     if blocks:
-        return blocks[0].strip() + "\n"
+        return blocks[-1].strip() + "\n"
     text = reply.strip()
     if text.startswith("{"):
         try:

@@ -25,3 +25,11 @@ def test_the_prompt_states_the_contract_limits_and_cases(library):
 
     refused = controller_messages(library, ("class Controller: pass", "Case zigzag: rho = -1"))[1]["content"]
     assert "Your previous controller was refused:\n```python\nclass Controller: pass\n```\nCase zigzag: rho = -1" in refused
+
+
+def test_extract_code_takes_the_last_class_block_after_the_reasoning():
+    reply = (
+        "Step 1: a first draft.\n```python\nclass Controller:\n    pass\n```\n"
+        "Step 2: it ignores the deadlines; the final version:\n```python\nclass Controller:\n    final = True\n```"
+    )
+    assert extract_code(reply) == "class Controller:\n    final = True\n"
