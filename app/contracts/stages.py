@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Generic, Literal, Protocol, TypeVar, runtime_checkable
 
 from app.contracts.attempts import AttemptRecorder
-from app.domain import Budgets, KinematicFlags, LlmCallRecord, Pose, TimedWaypoint, TrajectorySample, Waypoint
+from app.domain import Budgets, ControllerSource, KinematicFlags, LlmCallRecord, Pose, TimedWaypoint, TrajectorySample, Waypoint
 from app.llm import LlmClient, LlmSettings
 from app.scenarios import Scenario
 from app.stl import Formula
@@ -60,12 +60,15 @@ class Feedback:
 
     `output` is the refused output in the JSON form of `Attempt.parsed` (None for a parse failure);
     `explanation` is the verifier's text (which clause, where, by how much) or the parse error.
+    `reply` is the receiving planner's own reply that led to it (its assistant turn on the retry), None
+    when there was none (a solver, a provider failure).
     """
 
     stage: FeedbackStage
     output: Any
     explanation: str
     rho: float | None = None
+    reply: str | None = None
 
 
 @dataclass
@@ -109,6 +112,7 @@ class TrajectoryResult:
     explanation: str | None = None
     reason: str | None = None
     kinematic_flags: KinematicFlags | None = None
+    controller_source: ControllerSource | None = None  # which controller drove it: llm, cache or reference
 
     def describe(self) -> str | None:
         """The explanation (or reason), and the kinematic flags when the controls were clipped.
@@ -155,6 +159,9 @@ class PlanContext:
     deadline: float = float("inf")  # loop.time() by which the plan must end
     logical_spec: Formula | None = None  # the untimed formula logical verification checks (set with `spec`)
     backend: str = "llm"
+    # Why earlier final trajectories failed where the controller was at fault (a timing the robot can
+    # follow, turns included, not tracked): the trajectory stage asks for a better controller.
+    controller_failures: list[str] = field(default_factory=list)
 
     def llm_calls_left(self) -> int:
         return max(0, self.budgets.max_llm_calls - self.sink.llm_calls)

@@ -33,17 +33,23 @@ from pathlib import Path
 from typing import Any
 
 from app.contracts import BudgetExhausted, CachedController, ControllerCache, PlanContext, TrajectoryResult
+from app.contracts.requests import budget_spent, request_within_budget
 from app.controller.cache import FileControllerCache, robot_model_key
 from app.controller.cases import CaseLibrary, CaseLibraryError, load_case_library
 from app.controller.prompting import controller_messages, extract_code
 from app.controller.sandbox import SandboxSettings, SandboxUnavailable
 from app.controller.verification import MotionalReport, drive_plan, motional_verification
-from app.domain import Attempt, TimedWaypoint
-from app.llm import LlmError
+from app.domain import Attempt, ControllerSource, TimedWaypoint
 from app.robot import RobotKinematics, reference_code
 from app.verification import TRAJECTORY_TAIL_S, trajectory_step
 
 logger = logging.getLogger("app.controller")
+
+_TRACKING_FAILURE = (
+    "This controller passed motional verification on the case library, but on this plan's timed waypoints "
+    "its trajectory failed:\n"
+)
+
 
 @dataclass(frozen=True)
 class ControllerStageSettings:
@@ -59,7 +65,7 @@ class ControllerStageSettings:
 @dataclass
 class _Chosen:
     code: str
-    source: str  # "cache", "llm" or "reference"
+    source: ControllerSource
 
 
 class ControllerStage:
@@ -96,6 +102,14 @@ class ControllerStage:
     async def _controller(self, context: PlanContext, library: CaseLibrary) -> tuple[_Chosen | None, str | None]:
         key = robot_model_key(library.robot, library)
         cached = self.cache.get(key)
+        asks_llm = self.settings.use_llm and context.backend == "llm" and _llm_configured(context)
+        if cached is not None and context.controller_failures and asks_llm:
+            # The controller drove a timing the robot can follow and failed it: ask for a better one.
+            failed = (cached.code, _TRACKING_FAILURE + context.controller_failures[-1])
+            code, why_not = await self._llm_controller(context, library, key, failed)
+            if code is not None:
+                return _Chosen(code, "llm"), None
+            logger.info("no better LLM controller (%s); keeping the cached one", why_not)
         if cached is not None:
             await context.sink.record(
                 Attempt(
@@ -109,8 +123,10 @@ class ControllerStage:
             )
             return _Chosen(cached.code, "cache"), None
         why_not = None
-        if self.settings.use_llm and context.backend == "llm" and _llm_configured(context):
-            code, why_not = await self._llm_controller(context, library, key)
+        if asks_llm:
+            failed = (reference_code(), _TRACKING_FAILURE + context.controller_failures[-1]) if (
+                context.controller_failures) else None
+            code, why_not = await self._llm_controller(context, library, key, failed)
             if code is not None:
                 return _Chosen(code, "llm"), None
             if not self.settings.fallback_to_reference:
@@ -142,40 +158,38 @@ class ControllerStage:
         )
         return report
 
-    async def _llm_controller(self, context: PlanContext, library: CaseLibrary, key: str) -> tuple[str | None, str]:
+    async def _llm_controller(
+        self, context: PlanContext, library: CaseLibrary, key: str, refused: tuple[str, str] | None = None
+    ) -> tuple[str | None, str]:
+        """An LLM controller that passes the case library; `refused` is (code, why) of one to improve on."""
         settings = context.llm_settings.for_stage("controller", context.model)
-        refused: tuple[str, str] | None = None
         tries = context.budgets.controller_tries
         last = "no try was made"
         for _ in range(tries):
-            if context.llm_calls_left() <= 0:
-                if self.settings.fallback_to_reference:
-                    return None, f"the plan's LLM call budget ({context.budgets.max_llm_calls} calls) is spent"
-                raise BudgetExhausted(
-                    f"the plan's LLM call budget ({context.budgets.max_llm_calls} calls) is spent while writing a controller"
-                )
             messages = controller_messages(library, refused)
             started = time.perf_counter()
             try:
-                reply = await context.llm_client.request(messages, settings)
-            except LlmError as exc:
-                calls = list(getattr(exc, "calls", []))
+                asked = await request_within_budget(context, "controller", messages)
+            except BudgetExhausted as spent:
+                if self.settings.fallback_to_reference:
+                    return None, str(spent)
+                raise budget_spent(context, "writing a controller") from None
+            attempt = dict(stage="controller", index=0, **asked.attempt_fields())
+            attempt.pop("latency_s")
+            reply = asked.reply
+            if reply is None:
                 await context.sink.record(
-                    Attempt(
-                        stage="controller", index=0, backend="llm", model=settings.model, messages=messages,
-                        verdict="error", parse_error=f"the LLM could not be used: {exc.message}", calls=calls,
-                        latency_s=time.perf_counter() - started,
-                    )
+                    Attempt(**attempt, verdict="error", parse_error=asked.error, latency_s=time.perf_counter() - started)
                 )
-                return None, f"the LLM could not be used: {exc.message}"
+                return None, asked.error
             code = extract_code(reply.content)
-            attempt = dict(
-                stage="controller", index=0, backend="llm", model=reply.model, messages=reply.messages or messages,
-                raw_reply=reply.content, reasoning=reply.reasoning, calls=list(reply.calls),
-                prompt_tokens=reply.prompt_tokens, completion_tokens=reply.completion_tokens,
-            )
             if code is None:
                 last = "the reply contained no ```python code block with a Controller class"
+                if reply.finish_reason == "length":
+                    last += (
+                        f" (it was cut off at the token limit, max_tokens = {settings.max_tokens}: reason more "
+                        "briefly and give the whole code block)"
+                    )
                 await context.sink.record(
                     Attempt(**attempt, verdict="error", parse_error=last, latency_s=time.perf_counter() - started)
                 )
@@ -214,12 +228,13 @@ class ControllerStage:
         )
         if check.verdict == "error":
             result = TrajectoryResult(
-                passed=False, trajectory=check.trajectory, reason=check.explanation, kinematic_flags=check.flags
+                passed=False, trajectory=check.trajectory, reason=check.explanation, kinematic_flags=check.flags,
+                controller_source=chosen.source,
             )
         else:
             result = TrajectoryResult(
                 passed=check.verdict == "pass", trajectory=check.trajectory, rho=check.rho,
-                explanation=check.explanation, kinematic_flags=check.flags,
+                explanation=check.explanation, kinematic_flags=check.flags, controller_source=chosen.source,
             )
         await context.sink.record(
             Attempt(

@@ -14,6 +14,7 @@ from app.domain import (
     Attempt,
     Backend,
     Budgets,
+    ControllerSource,
     PlanOutcome,
     PlanRequest,
     PlanStatus,
@@ -65,6 +66,11 @@ class PlanResource(BaseModel):
         None,
         description="`seq` of the attempt `reason`, `rho` and `explanation` refer to: the final trajectory's "
         "on a success, the best one (furthest stage, then highest rho) on a failure; null while running",
+    )
+    controller_source: ControllerSource | None = Field(
+        None,
+        description="which controller drove the final trajectory: `llm` (written by the LLM for this plan), "
+        "`cache` (verified earlier) or `reference` (the bundled fallback); null before a trajectory ran",
     )
     llm_calls: int
     prompt_tokens: int
@@ -153,6 +159,7 @@ def plan_resource(
         rho=state.rho,
         reason=state.reason,
         explanation=outcome.explanation if outcome else None,
+        controller_source=outcome.controller_source if outcome else None,
         waypoints=shown.waypoints if shown else None,
         timed_waypoints=shown.timed_waypoints if shown else None,
         trajectory=shown.trajectory if shown else None,

@@ -62,7 +62,21 @@ def logical_verification(
     formula: Formula, scenario: Scenario, start: Pose, waypoints: Sequence[Waypoint], check: Check = "logical_relaxed"
 ) -> Verdict:
     """rho of the untimed `formula` on the densified waypoint path (index time) and, if it fails, why."""
-    return _judge(formula, path_signal(scenario, path_points(start, waypoints)), check)
+    points = path_points(start, waypoints)
+    signal = path_signal(scenario, points)
+    return _judge(formula, signal, check, waypoint_times=_path_point_samples(signal, points))
+
+
+def _path_point_samples(signal: Signal, points: Sequence[tuple[float, float]]) -> list[float]:
+    """The sample index of each path point (the start, then the waypoints) in its densified path, so the
+    explanation speaks of the planner's waypoint numbers. Path points are samples exactly, in order."""
+    xs, ys = signal.variable("x"), signal.variable("y")
+    found, index = [], 0
+    for x, y in points:
+        while index < len(xs) - 1 and not (xs[index] == x and ys[index] == y):
+            index += 1
+        found.append(float(index))
+    return found
 
 
 def temporal_verification(
@@ -96,7 +110,9 @@ def temporal_verification(
     if broken:
         return Verdict(False, max(-v_max, speed_margin), "Impossible times: " + "; ".join(problems) + ".", "temporal")
 
-    spec_verdict = _judge(formula, timed_path_signal(scenario, points), "temporal")
+    spec_verdict = _judge(
+        formula, timed_path_signal(scenario, points), "temporal", waypoint_times=[t for t, _, _ in points]
+    )
     rho = min(spec_verdict.rho, speed_margin)
     parts = [spec_verdict.explanation] if spec_verdict.explanation else []
     if problems:
@@ -114,11 +130,15 @@ def trajectory_verification(
         return Verdict(False, -math.inf, f"the trajectory could not be checked: {exc}", "trajectory")
 
 
-def _judge(formula: Formula, signal: Signal, check: Check, limit: int = _EXPLAINED_CLAUSES) -> Verdict:
+def _judge(
+    formula: Formula, signal: Signal, check: Check, limit: int = _EXPLAINED_CLAUSES,
+    waypoint_times: Sequence[float] | None = None,
+) -> Verdict:
+    """The verdict of `formula` on `signal`; an explanation names the planner's waypoints at `waypoint_times`."""
     rho = float(robustness(formula, signal))
     if rho >= 0:
         return Verdict(True, rho, "", check)
-    return Verdict(False, rho, explain(formula, signal, limit=limit).text, check)
+    return Verdict(False, rho, explain(formula, signal, limit=limit, waypoint_times=waypoint_times).text, check)
 
 
 def _speed_text(speed: float) -> str:
