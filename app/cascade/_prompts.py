@@ -21,6 +21,7 @@ from app.cascade._timing import legs
 from app.contracts import Feedback, PlanContext
 from app.core.paths import PROMPTS_DIR
 from app.domain import Waypoint
+from app.stl import horizon
 
 _SYSTEM = (
     "You are one stage of T3, a planner that turns instructions into robot trajectories verified "
@@ -228,5 +229,6 @@ def time_messages(
         stl=context.stl,
         waypoint_table="\n".join(rows),
         count=len(waypoints),
+        horizon=f"{horizon(context.spec, next_step=float(robot.dt)):g}",
     )
     return conversation(user, feedback, "time")

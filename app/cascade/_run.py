@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 import time
 from datetime import datetime, timedelta, timezone
 from collections.abc import Sequence
@@ -36,6 +37,7 @@ from app.verification import (
     logical_check,
     logical_spec,
     logical_verification,
+    held_timed_waypoints,
     path_points,
     temporal_verification,
 )
@@ -204,12 +206,20 @@ class _Cascade:
                 context.backend = planners.name
                 continue
             self.progress.stage = "controller"
+            # The robot waits at its last waypoint as long as the spec looks: that is what is driven and stored.
+            driven = held_timed_waypoints(context.spec, context.scenario, context.start, timed)
+            self.progress.timed_waypoints = driven
             try:
-                result = await self.trajectory_stage.run(context, timed)
+                result = await self.trajectory_stage.run(context, driven)
             except BudgetExhausted as exhausted:
                 return "failed", f"trajectory stage: {exhausted}", {}
             source = {"controller_source": result.controller_source}
             if result.passed and result.rho is not None and result.rho >= 0:
+                if not math.isfinite(result.rho):
+                    raise AssertionError(
+                        f"a trajectory judged on the held final state has infinite robustness ({result.rho}): "
+                        "the verdict would be vacuous"
+                    )
                 return "succeeded", None, {
                     "trajectory": result.trajectory, "rho": result.rho, "explanation": result.describe(), **source,
                 }

@@ -31,7 +31,7 @@ from app.core.paths import SCENARIOS_DIR
 from app.domain import Pose, TimedWaypoint, TrajectorySample
 from app.scenarios import load_scenario
 from app.stl import DEFAULT_MAX_STEP, Formula, parse
-from app.verification import TRAJECTORY_TAIL_S, trajectory_verification
+from app.verification import TRAJECTORY_TAIL_S, held_trajectory, trajectory_verification
 
 Verdict = Literal["pass", "fail", "error"]
 _FAILED_CASES_SHOWN = 4
@@ -194,7 +194,8 @@ def drive_plan(
     max_step: float = DEFAULT_MAX_STEP,
     tail_s: float = TRAJECTORY_TAIL_S,
 ) -> TrajectoryCheck:
-    """Drive `code` along the waypoints from `start` for their last time plus `tail_s`; check `spec`."""
+    """Drive `code` along the waypoints from `start` for their last time plus `tail_s`; check `spec` on the
+    trajectory held at its final pose as long as `spec` looks (the returned trajectory includes the wait)."""
     started = time.perf_counter()
     limits = robot
     waypoints = tuple((p.x, p.y, p.t) for p in timed_waypoints)
@@ -210,6 +211,7 @@ def drive_plan(
             "error", trajectory=samples, explanation=f"the controller failed on the plan: {why}", flags=flags
         )
     samples, flags = simulate(start, run.cases[0].controls, limits)
+    samples = held_trajectory(spec, samples, max_step, robot.dt)
     rho, why = _check(spec, samples, max_step)
     return TrajectoryCheck(
         "pass" if rho >= 0 else "fail", samples, rho, why or None, flags, time.perf_counter() - started

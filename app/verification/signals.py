@@ -16,12 +16,14 @@ import math
 from collections.abc import Sequence
 from app.domain import Check, Pose, TimedWaypoint, TrajectorySample, Waypoint
 from app.scenarios import Scenario
-from app.stl import DEFAULT_MAX_STEP, Formula, Signal, relax_untimed, untimed
+from app.stl import DEFAULT_MAX_STEP, Formula, Signal, StlError, held_end, relax_untimed, untimed
 
 CHECKS: tuple[Check, ...] = ("logical_relaxed", "logical_untimed", "temporal", "trajectory")
 
 _PATH_DENSITY = 0.5
 _TRAJECTORY_DENSITY = 0.25
+
+_TIME_TOLERANCE = 1e-9
 
 TRAJECTORY_TAIL_S = 1.0  # a final trajectory is driven for the last waypoint's time plus this
 
@@ -82,6 +84,43 @@ def trajectory_signal(samples: Sequence[TrajectorySample], max_step: float) -> S
     """A simulated trajectory, densified so consecutive points are at most `max_step` apart."""
     t, x, y = densified(samples, max_step)
     return Signal.from_samples(t, x, y)
+
+
+def held_timed_waypoints(
+    formula: Formula, scenario: Scenario, start: Pose, timed_waypoints: Sequence[TimedWaypoint]
+) -> list[TimedWaypoint]:
+    """The timed waypoints with a last one that waits at the final position until the time `formula`'s
+    verdict needs (when that is later than the last waypoint): the plan the trajectory stage drives."""
+    waypoints = list(timed_waypoints)
+    points = timed_path(start, waypoints)
+    signal = timed_path_signal(scenario, points)
+    try:
+        end = held_end(formula, signal)
+    except StlError:
+        return waypoints  # a horizon past any trace: temporal verification has refused it already
+    _, x, y = points[-1]
+    if end <= float(signal.t[-1]) + _TIME_TOLERANCE:  # the judged path already reaches that far
+        return waypoints
+    return waypoints + [TimedWaypoint(x=x, y=y, t=round(end, 9))]
+
+
+def held_trajectory(formula: Formula, samples: Sequence[TrajectorySample], max_step: float, dt: float) -> list[TrajectorySample]:
+    """The trajectory with the robot waiting at its final pose (v = w = 0), one sample every `dt`, until the
+    time `formula`'s verdict needs: the trajectory a plan stores is the one that was judged."""
+    samples = list(samples)
+    if not samples:
+        return samples
+    try:
+        end = held_end(formula, trajectory_signal(samples, max_step))
+    except StlError:
+        return samples  # a horizon past any trace: the verdict says so
+    last = samples[-1]
+    extra = max(0, math.ceil((end - last.t) / dt - _TIME_TOLERANCE))
+    held = [
+        TrajectorySample(t=round(last.t + k * dt, 9), x=last.x, y=last.y, theta=last.theta, v=0.0, w=0.0)
+        for k in range(1, extra + 1)
+    ]
+    return samples + held
 
 
 def densified(samples: Sequence[TrajectorySample], max_step: float) -> tuple[list[float], list[float], list[float]]:

@@ -12,6 +12,10 @@ worst speed margin (v_max - speed, m/s), so rho >= 0 exactly when both hold.
 Trajectory verification judges a simulated trajectory (a plan's, or a controller case's) on the
 densified trajectory. Each `Verdict` names the `check` that produced it; the signals come from
 `app.verification.signals`.
+
+Every verdict judges the robot that stays at its final pose when the plan ends: the signal is held to
+the formula's horizon (`app.stl.hold_to_horizon`) first, so a window the plan ends before is judged on
+the robot standing there, never met vacuously.
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from typing import Literal
 
 from app.domain import Pose, TimedWaypoint, TrajectorySample, Waypoint
 from app.scenarios import Scenario
-from app.stl import Formula, Signal, StlError, explain, robustness
+from app.stl import Formula, Signal, StlError, explain, hold_to_horizon, robustness
 from app.verification.signals import (
     Check,
     checked_formula,
@@ -130,15 +134,25 @@ def trajectory_verification(
         return Verdict(False, -math.inf, f"the trajectory could not be checked: {exc}", "trajectory")
 
 
+def judged_robustness(formula: Formula, signal: Signal) -> float:
+    """rho of `formula` on `signal` held to the formula's horizon: the value every verdict here is given."""
+    return float(robustness(formula, hold_to_horizon(formula, signal)))
+
+
 def _judge(
     formula: Formula, signal: Signal, check: Check, limit: int = _EXPLAINED_CLAUSES,
     waypoint_times: Sequence[float] | None = None,
 ) -> Verdict:
-    """The verdict of `formula` on `signal`; an explanation names the planner's waypoints at `waypoint_times`."""
-    rho = float(robustness(formula, signal))
+    """The verdict of `formula` on `signal` held to its horizon; an explanation names the planner's
+    waypoints at `waypoint_times`."""
+    try:
+        held = hold_to_horizon(formula, signal)
+    except StlError as exc:  # a horizon too far to hold the trace to: no plan can be judged on it
+        return Verdict(False, -math.inf, f"The specification cannot be judged: {exc}", check)
+    rho = float(robustness(formula, held))
     if rho >= 0:
         return Verdict(True, rho, "", check)
-    return Verdict(False, rho, explain(formula, signal, limit=limit, waypoint_times=waypoint_times).text, check)
+    return Verdict(False, rho, explain(formula, held, limit=limit, waypoint_times=waypoint_times).text, check)
 
 
 def _speed_text(speed: float) -> str:

@@ -76,7 +76,8 @@ async def test_run_plan_right_first_time_succeeds(household, llm_client, control
     assert outcome.trajectory and outcome.trajectory[-1].t >= 7.0
     assert outcome.rho == attempts[-1].rho
     assert outcome.best_attempt == len(attempts) - 1  # a success refers to its final trajectory attempt
-    assert [(w.x, w.y, w.t) for w in outcome.timed_waypoints] == [(3.5, 4.5, 3.0), (0.5, 1.0, 7.0)]
+    # eventually[0,20] looks to 20 s: the stored plan waits at its last waypoint until then
+    assert [(w.x, w.y, w.t) for w in outcome.timed_waypoints] == [(3.5, 4.5, 3.0), (0.5, 1.0, 7.0), (0.5, 1.0, 20.0)]
     assert_history_complete(outcome, attempts, server)
     assert outcome.prompt_tokens > 0 and outcome.completion_tokens > 0
     # Fresh messages per attempt: one system and one user message, never an earlier reply.
@@ -263,7 +264,8 @@ async def test_run_plan_trajectory_failure_restarts_at_the_task_planner(househol
     assert retime[-2] == {"role": "assistant", "content": RIGHT_TIMES}
     assert "stand-in failure" in retime[-1]["content"] and "Turns and tracking, leg by leg" in retime[-1]["content"]
     assert "needs at least" in retime[-1]["content"]
-    assert [run[-1].t for run in stage.runs] == [7.0, 8.0]  # the restart did not repeat the failed pass
+    assert [run[-2].t for run in stage.runs] == [7.0, 8.0]  # the restart did not repeat the failed pass
+    assert [run[-1].t for run in stage.runs] == [20.0, 20.0]  # each driven plan waits to the spec's horizon
     # 3 s and 7 s leave every leg its turn and drive: the controller failed a followable timing and is told so
     assert [len(seen) for seen in stage.controller_failures] == [0, 1]
     assert "stand-in failure" in stage.controller_failures[1][0]
