@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from datetime import datetime
 
 from app.scenarios import Scenario
-from app.viewer.replay import Track, Violation
+from app.viewer.replay import TIME_RAMP, Track, Violation
 from app.viewer.source import AttemptRecord, PlanRecord, PlanSummary
 
 _STAGE_OUTPUT = {
@@ -16,6 +16,7 @@ _STAGE_OUTPUT = {
     "controller": "controller (motional verification)", "trajectory": "simulated trajectory",
 }
 _MARK = {"pass": "PASS", "fail": "FAIL", "error": "ERROR"}
+LOADING_MARKDOWN = "### Loading the plan…"
 
 
 def rho_text(rho: float | str | None) -> str:
@@ -87,6 +88,9 @@ def details_markdown(
         f"- tokens: {plan.prompt_tokens} prompt + {plan.completion_tokens} completion",
         f"- created {plan.created_at:%Y-%m-%d %H:%M:%S} UTC; run time {_duration(plan.started_at, plan.finished_at)}",
     ]
+    explanation = attempt.explanation if attempt is not None else None
+    # a failed plan's reason quotes its best attempt's explanation: say it once
+    repeated = bool(plan.reason and explanation and explanation.strip() in plan.reason)
     if plan.reason:
         lines += [f"- reason: {_plain(plan.reason)}"]
     if attempt is None:
@@ -110,11 +114,36 @@ def details_markdown(
     for violation in violations:
         place = f"({violation.x:.2f}, {violation.y:.2f})"
         lines.append(f"- violation (red marker): **{_plain(violation.label)}** at {place}")
-    explanation = attempt.explanation
-    if explanation:
+    if explanation and repeated:
+        lines += ["**Verifier:** as the reason above"]
+    elif explanation:
         lines += ["**Verifier:**", *_lines(explanation)]
     return _markdown(lines)
 
 
 def cannot_draw_markdown(plan: PlanRecord, problem: Exception) -> str:
     return f"### Plan `{plan.id[:8]}`: {plan.status}\n\n**Cannot draw this plan:** {_plain(str(problem))}"
+
+
+def not_found_markdown(plan_id: str) -> str:
+    return (f"### Plan not found\n\nThere is no plan {_code(plan_id)} in this database. "
+            "Choose one in the Plan picker above.")
+
+
+def no_plans_markdown() -> str:
+    return "### No plans yet\n\nSubmit one (`POST /plans` or `t3 plan`); it appears here as it runs."
+
+
+def legend_html(track: Track | None) -> str:
+    """The key to the map: the path's time colours (with the track's span) and the grid's metre scale."""
+    stops = ", ".join(f"rgb({r:.0f},{g:.0f},{b:.0f})" for r, g, b in TIME_RAMP)
+    end = f"{track.duration:.2f} s" if track is not None else "end"
+    return (
+        '<div style="font-size:0.8em;line-height:1.5">'
+        '<div>Path colour = time</div>'
+        '<div style="display:flex;align-items:center;gap:0.4em"><span>0 s</span>'
+        f'<span style="flex:1;height:0.7em;border-radius:2px;background:linear-gradient(90deg, {stops})"></span>'
+        f'<span>{end}</span></div>'
+        '<div>Grid: 0.5 m squares, bold lines every 1 m; the bar under the map is to scale</div>'
+        '</div>'
+    )

@@ -77,16 +77,16 @@ class Track:
         return time_colours((mid - self.t[0]) / span)
 
 
-# viridis, five anchors: enough for a legend-free "dark = early, bright = late".
-_RAMP = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=float)
+# viridis, five anchors: "dark = early, bright = late" (the side panel's legend draws the same ramp)
+TIME_RAMP = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=float)
 
 
 def time_colours(fraction: np.ndarray) -> np.ndarray:
     """Colours on the time ramp for fractions in [0, 1]."""
-    fraction = np.clip(np.asarray(fraction, dtype=float), 0.0, 1.0) * (len(_RAMP) - 1)
-    low = np.floor(fraction).astype(int).clip(0, len(_RAMP) - 2)
+    fraction = np.clip(np.asarray(fraction, dtype=float), 0.0, 1.0) * (len(TIME_RAMP) - 1)
+    low = np.floor(fraction).astype(int).clip(0, len(TIME_RAMP) - 2)
     f = (fraction - low)[:, None]
-    return np.round(_RAMP[low] * (1 - f) + _RAMP[low + 1] * f).astype(np.uint8)
+    return np.round(TIME_RAMP[low] * (1 - f) + TIME_RAMP[low + 1] * f).astype(np.uint8)
 
 
 def _lerp_angle(a: float, b: float, f: float) -> float:

@@ -1,7 +1,8 @@
 """Drawing on a viser scene (the server's or one client's): the map, an attempt's path, the robot.
 
 Node names (stable, tests look them up): `/map/ground`, `/map/grid`, `/map/bounds`,
-`/map/regions/<Name>`, `/map/outlines/<Name>` (goal-type regions), `/map/labels/<Name>`, `/path/line`,
+`/map/regions/<Name>`, `/map/outlines/<Name>` (goal-type regions), `/map/labels/<Name>` (not for walls
+along the map's sides), `/map/scale/bar` and `/map/scale/label` (a metre scale), `/path/line`,
 `/path/waypoints/<i>`, `/robot` (a frame; its x axis is the heading) with `/robot/body` and
 `/robot/nose`, `/violations/<i>/marker` and `/violations/<i>/label` (worst first).
 The map is z = 0 seen from above; walls and obstacles stand up as dark blocks, every other region is a
@@ -70,10 +71,45 @@ def draw_map(scene: SceneApi, scenario: Scenario) -> None:
         "/map/bounds", _closed_segments(corners, 0.005), colors=(40, 40, 40), thickness=0.05,
     )
     for region in scenario.regions:
-        _draw_region(scene, region)
+        _draw_region(scene, region, labelled=not _is_outer_wall(region, b))
+    _draw_scale_bar(scene, b.x_min, b.y_min, max(width, height))
 
 
-def _draw_region(scene: SceneApi, region: Region) -> None:
+def _is_outer_wall(region: Region, bounds) -> bool:
+    """A wall or obstacle lying along one side of the map (a label there names nothing a user needs)."""
+    if region.kind not in SOLID_KINDS:
+        return False
+    x0, y0, x1, y1 = region.geometry.bounds
+    thin = 0.05 * max(bounds.x_max - bounds.x_min, bounds.y_max - bounds.y_min)
+    along_x = x1 - x0 >= 0.9 * (bounds.x_max - bounds.x_min) and y1 - y0 <= thin and (
+        y0 <= bounds.y_min + thin or y1 >= bounds.y_max - thin)
+    along_y = y1 - y0 >= 0.9 * (bounds.y_max - bounds.y_min) and x1 - x0 <= thin and (
+        x0 <= bounds.x_min + thin or x1 >= bounds.x_max - thin)
+    return along_x or along_y
+
+
+def scale_length(span: float) -> float:
+    """A round length (1, 2 or 5 times a power of ten metres) about a tenth of the map's span."""
+    power = 10.0 ** math.floor(math.log10(max(span, 1e-9) / 10))
+    return next(step * power for step in (1, 2, 5, 10) if step * power >= span / 10)
+
+
+def _draw_scale_bar(scene: SceneApi, x0: float, y0: float, span: float) -> None:
+    """A bar of `scale_length` metres with end ticks just below the map's lower left corner."""
+    length = scale_length(span)
+    y = y0 - 0.04 * span
+    tick = 0.015 * span
+    segments = np.array([
+        [[x0, y, 0.0], [x0 + length, y, 0.0]],
+        [[x0, y - tick, 0.0], [x0, y + tick, 0.0]],
+        [[x0 + length, y - tick, 0.0], [x0 + length, y + tick, 0.0]],
+    ])
+    scene.add_line_segments("/map/scale/bar", segments, colors=(30, 30, 30), thickness=0.06)
+    scene.add_label("/map/scale/label", f"{length:g} m", position=(x0 + length + 0.03 * span, y, 0.0),
+                    anchor="center-left", font_screen_scale=0.8)
+
+
+def _draw_region(scene: SceneApi, region: Region, labelled: bool = True) -> None:
     rgb = colour_of(region)
     thickness, top = _tile_height(region)
     solid = region.kind in SOLID_KINDS
@@ -96,6 +132,8 @@ def _draw_region(scene: SceneApi, region: Region) -> None:
         # a sibling, not a child: a child's points would be relative to the tile's centre
         scene.add_line_segments(f"/map/outlines/{region.name}", _closed_segments(outline, top + 0.005),
                                 colors=darker, thickness=0.06)
+    if not labelled:
+        return
     x, y = region.centre
     scene.add_label(
         f"/map/labels/{region.name}", region.name, position=(x, y, top + 0.05), anchor="center-center",
@@ -173,13 +211,25 @@ def draw_violations(scene: SceneApi, violations: Sequence[Violation]) -> None:
                         position=(violation.x, violation.y + 0.25, _PATH_Z + 0.3), anchor="bottom-center")
 
 
-def camera_for(scenario: Scenario) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """(position, look_at) of a top-down view of the whole map (+y up on screen).
+# the side panel at viser's "large" control width (24 em of 16 px) and its margins, on the right
+PANEL_PX = 24 * 16 + 2 * 16
 
-    The camera looks at a point right of the map's centre so the map sits left of the side panel.
-    """
+
+def camera_for(
+    scenario: Scenario, *, width_px: int, height_px: int, fov: float = math.radians(50), panel_px: int = PANEL_PX,
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """(position, look_at) of a top-down view (+y up on screen) fitting the map, scale bar included, into
+    the part of a `width_px` x `height_px` canvas left of the side panel; `fov` is the vertical field of view."""
     b = scenario.bounds
-    cx, cy = (b.x_min + b.x_max) / 2, (b.y_min + b.y_max) / 2
     span = max(b.x_max - b.x_min, b.y_max - b.y_min)
-    cx += 0.28 * span
-    return (cx, cy - 0.01 * span, 1.05 * span), (cx, cy, 0.0)
+    margin = 0.06 * span  # around the map, and room for the scale bar below it
+    x0, x1, y0, y1 = b.x_min - margin, b.x_max + margin, b.y_min - 2 * margin, b.y_max + margin
+    free_px = max(width_px - panel_px, 0.4 * width_px)  # a narrow window: the map may pass under the panel
+    per_px_for_height = (y1 - y0) / height_px
+    per_px_for_width = (x1 - x0) / free_px
+    metres_per_px = max(per_px_for_height, per_px_for_width)
+    height = metres_per_px * height_px / (2 * math.tan(fov / 2))  # the camera's height above the map
+    # the map's centre sits in the middle of the free part: left of the canvas centre by half the panel
+    shift = (width_px - free_px) / 2 * metres_per_px
+    cx, cy = (x0 + x1) / 2 + shift, (y0 + y1) / 2
+    return (cx, cy - 1e-3 * span, height), (cx, cy, 0.0)

@@ -127,13 +127,13 @@ class ViewerServer:
         return self._scenario(name)
 
     def _aim_initial_camera(self, server: viser.ViserServer) -> None:
-        # What a new tab sees before its session has aimed its own camera: the newest plan's map.
+        # What a new tab's camera starts from before its session aims it at its plan's map.
         newest = self.source.recent_plans(1)
         try:
             scenario = self.scenario(newest[0].scenario if newest else "household")
         except Exception:  # an unknown scenario name: leave viser's default camera
             return
-        position, look_at = camera_for(scenario)
+        position, look_at = camera_for(scenario, width_px=1280, height_px=800)
         server.initial_camera.position = position
         server.initial_camera.look_at = look_at
         server.initial_camera.up = (0.0, 0.0, 1.0)
@@ -145,17 +145,11 @@ class ViewerServer:
             log.exception("replay page: could not open a session for client %s", client.client_id)
 
     def _open_session(self, client: viser.ClientHandle) -> None:
-        session = ReplaySession(client, self.source, self.scenario)
-        session.refresh_plans()
-        session.show_plan(None)
+        session = ReplaySession(client, self.source, self.scenario)  # it says "loading" until `open`
         with self._sessions_lock:
             self._sessions[client.client_id] = session
-        requested = session.requested_plan()
-        if requested and requested != session.shown.plan_id and not session.show_plan(requested):
-            client.add_notification(
-                "Unknown plan", f"No plan {requested!r} in this database; showing the newest.",
-                color="red", auto_close_seconds=8.0,
-            )
+        # the link first: drawing the newest plan before knowing it would show a link the wrong plan
+        session.open(session.requested_plan())
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._sessions_lock:

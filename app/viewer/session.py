@@ -17,12 +17,16 @@ import viser
 
 from app.scenarios import Scenario, ScenarioError
 from app.viewer import scene as draw
-from app.viewer.panel import attempt_label, cannot_draw_markdown, details_markdown, plan_label
+from app.viewer.panel import (
+    LOADING_MARKDOWN, attempt_label, cannot_draw_markdown, details_markdown, legend_html, no_plans_markdown,
+    not_found_markdown, plan_label,
+)
 from app.viewer.replay import Track, Violation, start_pose, track_of, trajectory_track, violations_of
 from app.viewer.source import AttemptRecord, Changes, PlanRecord, PlanSource, PlanSummary
 
 SPEEDS = {"0.5x": 0.5, "1x": 1.0, "2x": 2.0, "4x": 4.0}
 NO_PLANS = "(no plans yet)"
+NO_PLAN_SHOWN = "(choose a plan)"
 NO_ATTEMPTS = "(no attempts yet)"
 OUTCOME = "final trajectory (outcome)"
 PLAN_LIMIT = 50
@@ -53,6 +57,7 @@ class ReplaySession:
         self._attempts: list[AttemptRecord] = []
         self._map_of: str | None = None
         self._follow_newest = True  # until the user picks an attempt, live updates show the newest one
+        self._follow_new_plans = False  # set by `open` for a tab without a ?plan= link
         self._own = threading.local()  # .updating: this thread is assigning GUI values, not the user
         self.shown = Shown(None, None, None, ())
         self.playing = False
@@ -60,6 +65,7 @@ class ReplaySession:
         self.closed = False  # the tab went away: nothing more is sent to it
         self._build_gui()
         draw.draw_robot(self.scene)
+        draw.place_robot(self.scene, 0.0, 0.0, 0.0, visible=False)
 
     # --- GUI ---------------------------------------------------------------------------------------
 
@@ -72,8 +78,10 @@ class ReplaySession:
             self.play_button = gui.add_button("Play", icon=viser.Icon.PLAYER_PLAY)
             self.speed_dropdown = gui.add_dropdown("Speed", tuple(SPEEDS), initial_value="1x")
             self.time_slider = gui.add_slider("Time (s)", min=0.0, max=1.0, step=0.05, initial_value=0.0)
-            self.time_text = gui.add_markdown("t = 0.00 s")
-        self.details = gui.add_markdown("No plan selected.")
+            self.time_text = gui.add_markdown("Nothing to replay yet.")
+            self.legend = gui.add_html(legend_html(None))
+        self.details = gui.add_markdown(LOADING_MARKDOWN)
+        self._enable_player(False)
 
         self.plan_dropdown.on_update(lambda _: self._user(lambda: self._pick_plan_label(self.plan_dropdown.value)))
         self.attempt_dropdown.on_update(lambda _: self._user(self._pick_attempt_label))
@@ -95,19 +103,48 @@ class ReplaySession:
         finally:
             self._own.updating = False
 
-    def _aim_camera(self, view: tuple) -> None:
-        # viser connects a tab only after its first camera report, so the camera can be moved from here on
-        self.client.camera.position, self.client.camera.look_at = view
-        self.client.camera.up_direction = (0.0, 0.0, 1.0)
+    def _aim_camera(self, scenario: Scenario) -> None:
+        # viser connects a tab only after its first camera report, so the camera and its canvas size are known
+        camera = self.client.camera
+        camera.position, camera.look_at = draw.camera_for(
+            scenario, width_px=camera.image_width, height_px=camera.image_height, fov=camera.fov,
+        )
+        camera.up_direction = (0.0, 0.0, 1.0)
+
+    def _enable_player(self, enabled: bool) -> None:
+        self.play_button.disabled = not enabled
+        self.time_slider.disabled = not enabled
 
     # --- plans and attempts --------------------------------------------------------------------------
+
+    def open(self, requested: str | None) -> None:
+        """The tab's first content: the linked plan, a not-found notice, or (no link) the newest plan.
+
+        Nothing is drawn before this, so a `?plan=<id>` link never shows another plan first.
+        """
+        self.refresh_plans()
+        with self._lock:
+            if requested is None:
+                self._follow_new_plans = True
+                if not self.show_plan(None):
+                    self.details.content = no_plans_markdown()
+            elif not self.show_plan(requested):
+                self.details.content = not_found_markdown(requested)
+                self.client.add_notification(
+                    "Plan not found", f"There is no plan {requested!r} in this database.", color="red",
+                    auto_close_seconds=8.0,
+                )
 
     def refresh_plans(self) -> list[PlanSummary]:
         plans = self._source.recent_plans(PLAN_LIMIT)
         with self._lock:
             self._plans = {plan_label(p): p.id for p in plans}
+            if self.shown.plan_id is not None and self.shown.plan_id not in self._plans.values() and self._plan:
+                self._plans[plan_label(self._plan)] = self._plan.id  # older than the list: keep it pickable
             current = next((label for label, pid in self._plans.items() if pid == self.shown.plan_id), None)
             options = tuple(self._plans) or (NO_PLANS,)
+            if current is None and self._plans:
+                options = (NO_PLAN_SHOWN, *options)  # no other plan's name in the picker before one is shown
             self._assign(self.plan_dropdown, options=options, value=current or options[0])
         return plans
 
@@ -123,11 +160,10 @@ class ReplaySession:
                 return False
             if plan_id not in self._plans.values():  # older than the picker's list: add it
                 self._plans[plan_label(plan)] = plan_id
-                self._assign(self.plan_dropdown, options=tuple(self._plans))
             self._follow_newest = True
             self._load(plan, self._source.attempts(plan_id))
             label = next(label for label, pid in self._plans.items() if pid == plan_id)
-            self._assign(self.plan_dropdown, value=label)
+            self._assign(self.plan_dropdown, options=tuple(self._plans), value=label)
             return True
 
     def show_attempt(self, seq: int | None) -> None:
@@ -157,7 +193,7 @@ class ReplaySession:
             with self.client.atomic():
                 draw.draw_map(self.scene, scenario)
             self._map_of = scenario.name
-            self._aim_camera(draw.camera_for(scenario))
+            self._aim_camera(scenario)
         options: dict[str, int | None] = {}
         for attempt in attempts:
             options[attempt_label(attempt)] = attempt.seq
@@ -179,6 +215,8 @@ class ReplaySession:
         self._attempt_options = {}
         self._assign(self.attempt_dropdown, options=(NO_ATTEMPTS,))
         self._set_playing(False)
+        self._enable_player(False)
+        self.legend.content = legend_html(None)
         self._show_time(0.0)
         self.details.content = cannot_draw_markdown(plan, problem)
 
@@ -222,6 +260,8 @@ class ReplaySession:
             duration = track.duration if track is not None else 0.0
             self._assign(self.time_slider, max=max(duration, 0.05), value=0.0)
             self._set_playing(False)
+            self._enable_player(duration > 0)
+            self.legend.content = legend_html(track)
             self._show_time(0.0)
         self.details.content = details_markdown(plan, attempt, track, violations, scenario)
 
@@ -234,7 +274,7 @@ class ReplaySession:
     def toggle_play(self) -> None:
         with self._lock:
             track = self.shown.track
-            if track is None:
+            if track is None or track.duration <= 0:
                 return
             if not self.playing and self.time >= track.duration - 1e-9:
                 self._assign(self.time_slider, value=0.0)
@@ -282,7 +322,7 @@ class ReplaySession:
         with self._lock:
             plan_id = self.shown.plan_id
             if plan_id is None:
-                if self._plans:
+                if self._plans and self._follow_new_plans:
                     self.show_plan(None)
                 return
             if plan_id in changes.plan_ids:

@@ -141,6 +141,30 @@ class Browser:
             shutil.rmtree(self._profile, ignore_errors=True)
 
 
+def virtual_time_screenshot(executable: str, url: str, budget_ms: int, width: int = 1280,
+                            height: int = 800) -> Image.Image:
+    """What a one-shot `chromium --headless=new --virtual-time-budget=... --screenshot` of `url` shows.
+
+    Virtual time runs ahead of the page's websocket, so the screenshot may catch the page at any
+    point of its start; that is the point: whatever it catches must be right.
+    """
+    with tempfile.TemporaryDirectory(prefix="t3-chromium-") as profile:
+        target = Path(profile) / "shot.png"
+        subprocess.run(
+            [executable, "--headless=new", *FLAGS[1:], f"--user-data-dir={profile}/profile",
+             f"--window-size={width},{height}", f"--virtual-time-budget={budget_ms}", f"--screenshot={target}", url],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=180, check=True,
+        )
+        return Image.open(target).convert("RGB")
+
+
+def magenta_fraction(image: Image.Image, box: tuple[int, int, int, int] | None = None) -> float:
+    """Share of strongly magenta pixels (the chip map's goal tiles; no household region has the colour)."""
+    pixels = np.asarray(image.crop(box) if box else image, dtype=int)
+    r, g, b = pixels[..., 0], pixels[..., 1], pixels[..., 2]
+    return float(((r > 150) & (g < 110) & (b > 130)).mean())
+
+
 def coloured_fraction(image: Image.Image, box: tuple[int, int, int, int] | None = None) -> float:
     """Share of pixels that are clearly coloured (not white, grey or black)."""
     pixels = np.asarray(image.crop(box) if box else image, dtype=int)

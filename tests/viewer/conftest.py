@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import re
 import threading
 from collections.abc import Iterator
 
@@ -10,6 +11,7 @@ import msgspec
 import pytest
 import viser
 import websockets
+import zstandard
 
 from app.storage import Database, upgrade
 from app.viewer import DatabasePlanSource, ViewerServer
@@ -41,15 +43,34 @@ def viewer(db) -> Iterator[ViewerServer]:
     server.stop()
 
 
+_PROBE_NONCE = re.compile(rb"t3-requested-plan', '([0-9a-f]{32}):'")
+
+
+def _requests_for_storage(message) -> Iterator[str]:
+    """The request ids of every localStorage read inside a decoded server message (batches nest)."""
+    if isinstance(message, dict):
+        if message.get("type") == "LocalStorageGetItemRequestMessage":
+            yield message["request_uuid"]
+        for value in message.values():
+            yield from _requests_for_storage(value)
+    elif isinstance(message, list):
+        for value in message:
+            yield from _requests_for_storage(value)
+
+
 class ProtocolTab:
     """A websocket client speaking viser's protocol just enough to be a connected tab (no rendering).
 
     viser counts a tab as connected after its first camera report; the tab then drains what the
-    server sends. Used to test the server side without a browser.
+    server sends, and answers the session's link probe as a browser at `?plan=<plan>` would (the
+    probe's script stores `<nonce>:<plan>`; the tab sends that back when the server reads it).
+    Used to test the server side without a browser.
     """
 
-    def __init__(self, port: int) -> None:
+    def __init__(self, port: int, plan: str | None = None) -> None:
         self.port = port
+        self.plan = plan
+        self._nonce: str | None = None
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._thread = threading.Thread(target=lambda: asyncio.run(self._run()), daemon=True)
@@ -66,9 +87,28 @@ class ProtocolTab:
             self._ready.set()
             while not self._stop.is_set():
                 try:
-                    await asyncio.wait_for(ws.recv(), 0.1)
+                    frame = await asyncio.wait_for(ws.recv(), 0.1)
                 except asyncio.TimeoutError:
-                    pass
+                    continue
+                if isinstance(frame, bytes):
+                    await self._answer_probe(ws, frame)
+
+    async def _answer_probe(self, ws, frame: bytes) -> None:
+        # viser's frame: [8 bytes size][8 bytes compressed size][zstd msgpack][binary buffers]
+        compressed = int.from_bytes(frame[8:16], "little")
+        inner = zstandard.ZstdDecompressor().decompress(frame[16:16 + compressed],
+                                                        max_output_size=int.from_bytes(frame[:8], "little"))
+        nonce = _PROBE_NONCE.search(inner)
+        if nonce:
+            self._nonce = nonce.group(1).decode()
+        if b"LocalStorageGetItemRequestMessage" not in inner:
+            return
+        for request_uuid in _requests_for_storage(msgspec.msgpack.decode(inner)):
+            value = f"{self._nonce}:{self.plan or ''}" if self._nonce else None
+            await ws.send(msgspec.msgpack.encode({
+                "type": "LocalStorageGetItemResponseMessage", "value": value, "error": None,
+                "request_uuid": request_uuid,
+            }))
 
     def __enter__(self) -> "ProtocolTab":
         self._thread.start()

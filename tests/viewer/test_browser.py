@@ -13,7 +13,9 @@ import pytest
 
 from app.storage import Database, upgrade
 from app.viewer import DatabasePlanSource, ViewerServer
-from tests.viewer.browser import Browser, coloured_fraction, difference, find_chromium
+from tests.viewer.browser import (
+    Browser, coloured_fraction, difference, find_chromium, magenta_fraction, virtual_time_screenshot,
+)
 from tests.viewer.plans import older, store_chip_plan, store_household_plan
 
 CHROMIUM = find_chromium()
@@ -132,3 +134,59 @@ def test_picking_another_attempt_redraws_the_path(page):
             break
         time.sleep(0.3)
     assert changed > 0.005, f"the drawn path did not change on screen ({changed:.4f} of the map area)"
+
+
+def _shows_chip(shot) -> bool:
+    return magenta_fraction(shot, MAP_AREA) > 0.002
+
+
+def _shows_a_map(shot) -> bool:
+    return coloured_fraction(shot, MAP_AREA) > 0.03
+
+
+def test_a_plan_link_never_shows_another_plan_first(page):
+    """Screenshots from the navigation on, as fast as they come: each shows nothing yet or the linked
+    (older, chip) plan, never the newest (household) one; the last shows the linked plan."""
+    browser, viewer, plans = page
+    browser.navigate("about:blank")  # nothing of an earlier test's page left on screen
+    browser.wait_for("document.URL === 'about:blank' && document.readyState === 'complete'")
+    browser.navigate(viewer.plan_url(plans["chip"]))
+    deadline = time.monotonic() + 40
+    shots = 0
+    while time.monotonic() < deadline:
+        try:
+            shot = browser.screenshot()
+        except RuntimeError:  # between the two documents there is no page to capture
+            time.sleep(0.05)
+            continue
+        shots += 1
+        if _shows_chip(shot):
+            break
+        assert not _shows_a_map(shot), f"screenshot {shots} of the link shows another plan"
+        time.sleep(0.1)
+    assert _shows_chip(shot), f"the linked plan was not drawn within 40 s ({shots} screenshots)"
+
+
+@pytest.mark.slow
+def test_a_virtual_time_screenshot_of_a_plan_link_shows_that_plan_or_loading(page):
+    """The issue's reproduction: one-off `chromium --headless=new --virtual-time-budget=N --screenshot`
+    runs of the chip plan's link. Virtual time runs ahead of the page's websocket, so a shot may catch
+    the page before anything is drawn (the panel says "Loading the plan"); whatever it catches must
+    not be another plan, and a drawn map must be the linked one."""
+    _, viewer, plans = page
+    caught = []
+    for budget_ms in (20_000, 60_000, 120_000):
+        shot = virtual_time_screenshot(CHROMIUM, viewer.plan_url(plans["chip"]), budget_ms, WIDTH, HEIGHT)
+        caught.append((budget_ms, round(coloured_fraction(shot, MAP_AREA), 4), round(magenta_fraction(shot, MAP_AREA), 4)))
+        assert _shows_chip(shot) or not _shows_a_map(shot), f"a shot shows another plan than the linked one: {caught}"
+        if _shows_chip(shot):
+            break
+
+
+def test_an_unknown_plan_link_says_so_and_draws_nothing(page):
+    browser, viewer, _ = page
+    browser.navigate(viewer.plan_url("doesnotexist"))
+    browser.wait_for("document.body.innerText.includes('Plan not found')", timeout=30)
+    assert "There is no plan doesnotexist" in browser.evaluate("document.body.innerText").replace("`", "")
+    time.sleep(1.5)  # a poll round: the page does not fall back to another plan
+    assert coloured_fraction(browser.screenshot(), (320, 160, 860, HEIGHT)) < 0.01, "a map was drawn"

@@ -272,3 +272,118 @@ def test_plans_written_by_another_process_appear(db, viewer, tab):
     plan_id = written.stdout.split()[-1]
     _wait(lambda: session.shown.plan_id == plan_id, timeout=10, what="the other process's plan shown")
     assert session.shown.attempt_seq == 5 and session.scene.get_handle_by_name("/path/line") is not None
+
+
+class RecordingSource(DatabasePlanSource):
+    """The database source, noting which plans' attempts the page loaded, in order."""
+
+    def __init__(self, db) -> None:
+        super().__init__(db)
+        self.loaded: list[str] = []
+
+    def attempts(self, plan_id):
+        self.loaded.append(plan_id)
+        return super().attempts(plan_id)
+
+
+def test_a_plan_link_draws_that_plan_first(db, stored):
+    source = RecordingSource(db)
+    with ViewerServer(source, port=0, poll_seconds=0.2) as viewer, ProtocolTab(viewer.port, plan=stored["chip"]):
+        session = viewer.wait_for_session()
+        _wait(lambda: session.shown.plan_id == stored["chip"], what="the linked (older) plan shown")
+        time.sleep(0.5)  # a poll round or two: nothing switches it to the newest
+        assert session.shown.plan_id == stored["chip"]
+        assert set(source.loaded) == {stored["chip"]}, "another plan was loaded for the tab"
+        assert "chip" in session.plan_dropdown.value and stored["chip"][:8] in session.plan_dropdown.value
+
+
+def test_a_tab_says_loading_until_its_plan_is_known(db, stored, viewer):
+    source = RecordingSource(db)
+    from app.viewer.session import ReplaySession
+
+    class Client:  # what a session reads of a tab before `open`: nothing is drawn on its scene yet
+        def __init__(self, server):
+            self.scene, self.gui = server.scene, server.gui
+
+    session = ReplaySession(Client(viewer.viser), source, viewer.scenario)
+    assert "Loading the plan" in session.details.content
+    assert session.shown.plan_id is None and source.loaded == []
+    assert session.play_button.disabled and session.time_slider.disabled
+    assert viewer.viser.scene.get_handle_by_name("/map/ground") is None
+
+
+def test_an_unknown_plan_link_says_not_found(db, stored, viewer):
+    with ProtocolTab(viewer.port, plan="doesnotexist"):
+        session = viewer.wait_for_session()
+        _wait(lambda: "Plan not found" in session.details.content, what="the not-found notice")
+        assert "doesnotexist" in session.details.content
+        time.sleep(0.5)
+        store_household = stored["household"]
+        assert session.shown.plan_id is None and session.scene.get_handle_by_name("/map/ground") is None
+        assert session.plan_dropdown.value == "(choose a plan)"
+        assert any(store_household[:8] in option for option in session.plan_dropdown.options)
+        assert session.play_button.disabled
+
+
+def test_a_failed_plan_without_a_track_cannot_be_played_and_says_its_reason_once(db, viewer):
+    from app.domain import Attempt, PlanOutcome
+    from app.storage import finish_plan
+
+    plan_id = queue_plan(db, PlanRequest(scenario="household", instruction="x", stl=HOUSEHOLD_STL))
+    lease = claim_next(db, "worker", lease_seconds=60).lease
+    why = "the formula cannot hold: in(Kitchen) and in(Bedroom) at once"
+    attempt = Attempt(stage="task", index=0, backend="solver", parsed=None, verdict="error", explanation=why)
+    asyncio.run(DatabaseSink(db, lease).record(attempt))
+    finish_plan(db, lease, PlanOutcome(status="failed", reason=f"task planner (solver): {why} (best attempt: #0)",
+                                       stl=HOUSEHOLD_STL))
+    with ProtocolTab(viewer.port):
+        session = viewer.wait_for_session()
+        _wait(lambda: session.shown.plan_id == plan_id, what="the failed plan shown")
+        assert session.shown.track is None
+        assert session.play_button.disabled and session.time_slider.disabled
+        session.toggle_play()
+        assert not session.playing
+        assert session.details.content.count("cannot hold") == 1, session.details.content
+
+
+def test_the_page_has_a_time_legend_and_a_metre_scale(viewer, stored, tab):
+    session = viewer.wait_for_session()
+    _wait(lambda: session.shown.attempt_seq == 5, what="the trajectory shown")
+    legend = session.legend.content
+    assert "Path colour = time" in legend and "0 s" in legend and "6.00 s" in legend
+    assert "rgb(68,1,84)" in legend and "rgb(253,231,37)" in legend  # the ramp the path is drawn with
+    assert not session.play_button.disabled
+    assert session.scene.get_handle_by_name("/map/scale/label").text == "1 m"
+    bar = np.asarray(session.scene.get_handle_by_name("/map/scale/bar").points)
+    assert np.isclose(bar[0, 1, 0] - bar[0, 0, 0], 1.0)  # the bar is one metre long on the map
+
+
+def test_walls_along_the_map_sides_have_no_labels(viewer, stored, tab):
+    session = viewer.wait_for_session()
+    assert session.show_plan(stored["chip"])
+    for outer in ("wall1", "wall2", "wall3", "wall4"):
+        assert session.scene.get_handle_by_name(f"/map/labels/{outer}") is None, outer
+        assert session.scene.get_handle_by_name(f"/map/regions/{outer}") is not None, outer
+    for inner in ("wall5", "wall9", "door1", "goal1"):
+        assert session.scene.get_handle_by_name(f"/map/labels/{inner}") is not None, inner
+
+
+@pytest.mark.parametrize("width, height", [(1400, 800), (1280, 800), (1920, 1080), (900, 900)])
+@pytest.mark.parametrize("name", ["household", "chip", "navigation"])
+def test_the_camera_fits_the_map_into_the_window_left_of_the_panel(name, width, height):
+    from app.viewer.scene import PANEL_PX, camera_for
+
+    scenario = load_scenario(name)
+    fov = np.radians(50)
+    (px, py, pz), (lx, ly, _) = camera_for(scenario, width_px=width, height_px=height, fov=fov)
+    metres_per_px = 2 * pz * np.tan(fov / 2) / height
+    b = scenario.bounds
+
+    def screen(x, y):  # top-down: +x right, +y up, the look-at point at the canvas centre
+        return width / 2 + (x - lx) / metres_per_px, height / 2 - (y - ly) / metres_per_px
+
+    left, top = screen(b.x_min, b.y_max)
+    right, bottom = screen(b.x_max, b.y_min)
+    free = width - PANEL_PX
+    assert 0 <= left and right <= free and 0 <= top and bottom <= height
+    assert max((right - left) / free, (bottom - top) / height) > 0.8, "the map leaves most of the window empty"
