@@ -5,6 +5,7 @@ from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
+from fastapi_offline import FastAPIOffline
 
 from app.api.catalog import ScenarioCatalog
 from app.api.limits import BodySizeLimit
@@ -44,7 +45,7 @@ def create_app(
         if owns_database:
             database.dispose()
 
-    app = FastAPI(
+    app = FastAPIOffline(  # /docs and /redoc from assets the package ships: they work without internet
         title="T3 planning service",
         version="0.1.0",
         description=DESCRIPTION,

@@ -18,9 +18,9 @@ class PlanCreate(PlanRequest):
     model_config = ConfigDict(
         extra="forbid",
         json_schema_extra={
-            "examples": [
-                {"scenario": "household", "instruction": "Visit the Kitchen, then the Bedroom within 20 s."},
+            "examples": [  # the first runs on a default set-up (no LLM: the solver backend); the second needs an LLM
                 {"scenario": "household", "stl": "eventually[0,20](in(Kitchen)) and always(not in(LivingRoom))"},
+                {"scenario": "household", "instruction": "Visit the Kitchen, then the Bedroom within 20 s."},
             ]
         },
     )
@@ -39,7 +39,7 @@ class Page(BaseModel, Generic[Item]):
     model_config = _PUBLIC
 
     data: list[Item]
-    count: int = Field(description="items on this page")
+    count: int = Field(description="items matching the query on all pages (not only this one)")
     next_cursor: str | None = Field(description="null on the last page")
 
 

@@ -63,8 +63,7 @@ def resolve_backend(request: PlanRequest, *, llm_settings: LlmSettings) -> Backe
         raise Problem(
             422,
             "stl-required",
-            "The solver backend plans from an STL formula: give `stl`, or choose backend 'translate+solver' "
-            "or 'llm' to have an LLM translate the instruction.",
+            stl_required_detail(request.scenario, llm_settings),
             title="STL formula required",
             field="stl",
         )
@@ -78,8 +77,45 @@ def resolve_backend(request: PlanRequest, *, llm_settings: LlmSettings) -> Backe
             raise Problem(
                 409,
                 "llm-not-configured",
-                f"This plan needs an LLM for its {stage} stage: {exc}.",
+                llm_missing_detail(stage, backend, request.scenario, exc, llm_settings),
                 title="LLM not configured",
                 stage=stage,
             ) from None
     return backend
+
+
+_CONFIGURE = "set T3_LLM_BASE_URL and T3_LLM_MODEL (any OpenAI-compatible endpoint; see `t3 llm show`)"
+
+
+def _send_stl(scenario: str) -> str:
+    return (
+        f"send `stl` instead, a formula over the scenario's regions (`GET /scenarios/{scenario}` lists them), "
+        'for example {"scenario": "' + scenario + '", "stl": "eventually[0,20](in(<Region>))"}; '
+        "with `backend` left out it runs on the LLM-free solver backend"
+    )
+
+
+def stl_required_detail(scenario: str, llm_settings: LlmSettings) -> str:
+    """Why the solver backend refuses an instruction without `stl`, and the two ways on."""
+    translate = (
+        "choose backend 'translate+solver' or 'llm' to have the configured LLM translate the instruction"
+        if llm_settings.stage_configured("translation")
+        else f"an instruction needs an LLM to translate it: {_CONFIGURE}, then choose backend 'translate+solver' or 'llm'"
+    )
+    return f"The solver backend plans from an STL formula and cannot read an instruction: {_send_stl(scenario)}; or {translate}."
+
+
+def llm_missing_detail(stage: str, backend: str, scenario: str, problem: Exception, llm_settings: LlmSettings) -> str:
+    """Why a plan needing an LLM stage cannot be queued, and what to change (configure one, or send STL)."""
+    if llm_settings.stage_configured(stage):  # configured but invalid: the settings' own words say what
+        return f"This plan needs an LLM for its {stage} stage and its settings are unusable: {problem}."
+    if stage == "translation":
+        return (
+            f"An instruction needs an LLM to translate it to STL, and none is configured: {_CONFIGURE}; "
+            f"or {_send_stl(scenario)}."
+        )
+    return (
+        f"Backend {backend!r} asks an LLM for the {stage} stage, and none is configured for it: {_CONFIGURE} "
+        f"(or T3_LLM_{stage.upper()}_BASE_URL and T3_LLM_{stage.upper()}_MODEL); or leave `backend` out to plan "
+        "the STL on the LLM-free solver backend."
+    )

@@ -153,11 +153,7 @@ def list_plans(
     limit: int = 50,
 ) -> tuple[list[Plan], PlanPosition | None]:
     """One page of plans, newest first, and the position to continue from (None on the last page)."""
-    query = select(Plan).where(_owned_by(owner_key_id))
-    if status is not None:
-        query = query.where(Plan.status == status)
-    if scenario is not None:
-        query = query.where(Plan.scenario == scenario)
+    query = select(Plan).where(*_plan_filters(owner_key_id, status, scenario))
     if after is not None:
         query = query.where(
             or_(
@@ -170,6 +166,22 @@ def list_plans(
         return rows, None
     page = rows[:limit]
     return page, PlanPosition(page[-1].created_at, page[-1].id)
+
+
+def _plan_filters(owner_key_id: str | None, status: str | None, scenario: str | None) -> list:
+    filters = [_owned_by(owner_key_id)]
+    if status is not None:
+        filters.append(Plan.status == status)
+    if scenario is not None:
+        filters.append(Plan.scenario == scenario)
+    return filters
+
+
+def count_plans(
+    session: Session, *, owner_key_id: str | None = None, status: str | None = None, scenario: str | None = None
+) -> int:
+    """How many plans `list_plans` pages through with these filters (all pages)."""
+    return session.scalar(select(func.count()).select_from(Plan).where(*_plan_filters(owner_key_id, status, scenario)))
 
 
 def cancel_plan(session: Session, plan_id: str, *, owner_key_id: str | None = None) -> Plan | None:
@@ -205,6 +217,14 @@ def list_attempts(
     if len(rows) <= limit:
         return rows, None
     return rows[:limit], rows[limit - 1].seq
+
+
+def count_attempts(session: Session, plan_id: str, *, stage: str | None = None) -> int:
+    """How many attempts `list_attempts` pages through for the plan (and stage)."""
+    query = select(func.count()).select_from(PlanAttempt).where(PlanAttempt.plan_id == plan_id)
+    if stage is not None:
+        query = query.where(PlanAttempt.stage == stage)
+    return session.scalar(query)
 
 
 def events_after(session: Session, plan_id: str, after_id: int = 0, *, limit: int = 100) -> list[PlanEvent]:

@@ -89,7 +89,7 @@ def test_list_plans_newest_first_with_cursor_pages(client):
     for expected_count in (2, 2, 1):
         params = {"limit": 2, **({"cursor": cursor} if cursor else {})}
         page = client.get("/plans", params=params).json()
-        assert page["count"] == expected_count == len(page["data"])
+        assert page["count"] == 5 and len(page["data"]) == expected_count  # count: all pages
         seen += [plan["id"] for plan in page["data"]]
         cursor = page["next_cursor"]
     assert cursor is None

@@ -30,6 +30,10 @@ IdempotencyKeyHeader = Annotated[
 ]
 
 
+_FINISHED_AS = {"succeeded": "has already succeeded", "failed": "has already failed",
+                "cancelled": "has already been cancelled"}
+
+
 def _not_found(plan_id: str) -> Problem:
     return Problem(404, "plan-not-found", f"There is no plan {plan_id!r} (for this API key).", title="Plan not found")
 
@@ -118,7 +122,8 @@ def list_plans(
     root_path = request.scope.get("root_path", "")
     data = [plan_public(row, settings, root_path=root_path, geometry=False) for row in rows]
     next_cursor = encode_cursor([position.created_at.isoformat(), position.plan_id]) if position else None
-    return PlansPublic(data=data, count=len(data), next_cursor=next_cursor)
+    total = store.count_plans(session, owner_key_id=caller.key_id, status=status, scenario=scenario)
+    return PlansPublic(data=data, count=total, next_cursor=next_cursor)
 
 
 @router.get("/{plan_id}", responses=problem_responses(401, 404))
@@ -147,7 +152,8 @@ def list_attempts(
     rows, last_seq = store.list_attempts(session, plan_id, stage=stage, after_seq=after_seq, limit=limit)
     data = [attempt_public(row) for row in rows]
     return AttemptsPublic(
-        data=data, count=len(data), next_cursor=encode_cursor([last_seq]) if last_seq is not None else None
+        data=data, count=store.count_attempts(session, plan_id, stage=stage),
+        next_cursor=encode_cursor([last_seq]) if last_seq is not None else None,
     )
 
 
@@ -218,7 +224,7 @@ def cancel_plan(
             raise Problem(
                 409,
                 "plan-finished",
-                f"Plan {plan_id} has already {plan.status}; only a queued or running plan can be cancelled.",
+                f"Plan {plan_id} {_FINISHED_AS[plan.status]}; only a queued or running plan can be cancelled.",
                 title="Plan already finished",
                 plan_status=plan.status,
             )
