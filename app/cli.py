@@ -4,6 +4,8 @@ import importlib
 
 import typer
 
+from app._help import PresentedGroup
+
 COMMAND_MODULES = [
     # one line per package that adds commands; keep this list sorted
     "app.api.cli",
@@ -20,6 +22,7 @@ COMMAND_MODULES = [
 
 cli = typer.Typer(
     name="t3",
+    cls=PresentedGroup,  # help text as written (no rich markup), plain metavars
     help="T3 planning service: natural-language instructions to STL-verified robot trajectories.",
     no_args_is_help=True,
     add_completion=False,
