@@ -39,6 +39,11 @@ def _load(model: str | None, stages: list[str], configured_only: bool = False) -
         raise typer.Exit(2) from None
 
 
+def _without_endpoint(error: str, settings: ModelSettings) -> str:
+    """The error without its leading "<model> at <base_url>": the check's line names the endpoint already."""
+    return error.removeprefix(f"{settings.model} at {settings.base_url} ")
+
+
 def _describe(settings: ModelSettings) -> dict:
     return {
         "base_url": settings.base_url,
@@ -79,7 +84,7 @@ def check(
                 try:
                     reply = await client.request(_CHECK_MESSAGES, settings, _CheckReply)
                 except LlmError as exc:
-                    result.update(ok=False, error=str(exc))
+                    result.update(ok=False, error=_without_endpoint(str(exc), settings))
                 else:
                     result.update(
                         ok=reply.parsed is not None, mode=reply.mode, latency_s=round(reply.latency_s, 3),

@@ -14,6 +14,9 @@ from app.scenarios._scenario import Scenario
 from app.scenarios._schema import format_number
 
 
+BOX_ORDER = "(x_min, x_max, y_min, y_max)"  # the order of a box's four numbers, as the YAML writes them
+
+
 def _summary(scenario: Scenario) -> dict:
     return {
         "name": scenario.name,
@@ -30,11 +33,11 @@ def _show(console: Console, scenario: Scenario) -> None:
     if scenario.description:
         console.print(scenario.description.strip())
     console.print(
-        f"bounds {scenario.bounds.to_text()}; robot {robot.kind} start ({format_number(robot.start.x)}, "
+        f"bounds {BOX_ORDER} {scenario.bounds.to_text()}; robot {robot.kind} start ({format_number(robot.start.x)}, "
         f"{format_number(robot.start.y)}, {format_number(robot.start.theta)} rad), v_max {format_number(robot.v_max)} m/s, "
         f"w_max {format_number(robot.w_max)} rad/s, dt {format_number(robot.dt)} s"
     )
-    regions = Table("region", "kind", "colour", "shape", title="regions")
+    regions = Table("region", "kind", "colour", f"shape: box {BOX_ORDER} or polygon [(x, y), ...]", title="regions")
     for region in scenario.regions:
         regions.add_row(region.name, region.kind, region.colour, region.shape.to_text())
     console.print(regions)
@@ -62,7 +65,7 @@ def scenarios(
             if as_json:
                 typer.echo(json.dumps([_summary(s) for s in found], indent=2))
                 return
-            table = Table("name", "title", "regions", "rules", "bounds")
+            table = Table("name", "title", "regions", "rules", f"bounds {BOX_ORDER}")
             for scenario in found:
                 row = _summary(scenario)
                 table.add_row(row["name"], row["title"], str(row["regions"]), str(row["rules"]), scenario.bounds.to_text())

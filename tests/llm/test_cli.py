@@ -56,6 +56,8 @@ def test_llm_check_reports_a_refused_key_without_showing_it():
     assert result.returncode == 1
     assert result.stdout.startswith("FAIL  translation, task, time, controller: m at ")
     assert "HTTP 401: Incorrect API key provided: [REDACTED]" in result.stdout
+    assert result.stdout.count(server.base_url) == 1, "the endpoint is named twice"
+    assert f"m at {server.base_url}  refused the request: HTTP 401" in result.stdout
     assert KEY not in result.stdout + result.stderr
 
 

@@ -41,3 +41,13 @@ def test_t3_scenarios_reads_the_folder_setting(scenario_folder):
     result = _t3("--json", env={"T3_SCENARIOS_DIR": str(scenario_folder.folder)})
     assert result.returncode == 0, result.stderr
     assert [s["name"] for s in json.loads(result.stdout)] == ["lab"]
+
+
+def test_t3_scenarios_tables_say_the_order_of_a_box(tmp_path):
+    wide = {"COLUMNS": "200"}
+    listed = _t3(env=wide)
+    assert listed.returncode == 0, listed.stderr
+    assert "bounds (x_min, x_max, y_min, y_max)" in listed.stdout
+    shown = _t3("chip", env=wide)
+    assert "shape: box (x_min, x_max, y_min, y_max) or polygon [(x, y), ...]" in shown.stdout
+    assert "bounds (x_min, x_max, y_min, y_max) (0, 8, 0, 8)" in shown.stdout
