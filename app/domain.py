@@ -36,6 +36,11 @@ class Pose(_Value):
     theta: float = 0.0
 
 
+def step_time(step: int, dt: float) -> float:
+    """The time of simulator step `step`: k * dt without float noise (3 * 0.1 is 0.30000000000000004)."""
+    return round(step * dt, 9)
+
+
 class TrajectorySample(_Value):
     """One simulator step: the state at time t and the (clipped) controls applied from t."""
 

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 from app.controller import unicycle
 from app.controller.sandbox import RobotLimits
-from app.domain import KinematicFlags, Pose, TrajectorySample
+from app.domain import KinematicFlags, Pose, TrajectorySample, step_time
 
 _SLACK = 1e-9  # a request equal to the limit up to float noise is not a violation
 
@@ -28,9 +28,9 @@ def simulate(start: Pose, controls: Sequence[tuple[float, float]], robot: RobotL
         v_exceeded += abs(v_requested) > robot.v_max * (1 + _SLACK)
         w_exceeded += abs(w_requested) > robot.w_max * (1 + _SLACK)
         v, w = unicycle.clip(v_requested, robot.v_max), unicycle.clip(w_requested, robot.w_max)
-        samples.append(TrajectorySample.model_construct(t=k * robot.dt, x=x, y=y, theta=theta, v=v, w=w))
+        samples.append(TrajectorySample.model_construct(t=step_time(k, robot.dt), x=x, y=y, theta=theta, v=v, w=w))
         x, y, theta = unicycle.advance(x, y, theta, v, w, robot.dt)
-    samples.append(TrajectorySample.model_construct(t=len(controls) * robot.dt, x=x, y=y, theta=theta, v=0.0, w=0.0))
+    samples.append(TrajectorySample.model_construct(t=step_time(len(controls), robot.dt), x=x, y=y, theta=theta, v=0.0, w=0.0))
     flags = KinematicFlags(
         steps=len(controls), v_exceeded=v_exceeded, w_exceeded=w_exceeded, worst_v=worst_v, worst_w=worst_w
     )

@@ -22,7 +22,7 @@ def reference_tracking(spec: Formula, scenario: Scenario, start: Pose) -> Callab
     from app.controller import TRAJECTORY_TAIL_S, densified, trajectory_step
     from app.controller.reference_controller import Controller
     from app.controller.unicycle import advance, clip, step_count
-    from app.domain import TrajectorySample
+    from app.domain import TrajectorySample, step_time
 
     robot = scenario.robot
     max_step = trajectory_step(scenario)
@@ -38,9 +38,9 @@ def reference_tracking(spec: Formula, scenario: Scenario, start: Pose) -> Callab
         for k in range(step_count(waypoints[-1][2] + TRAJECTORY_TAIL_S, dt)):
             v, w = controller.control((x, y, theta), k * dt, waypoints)
             v, w = clip(float(v), v_max), clip(float(w), w_max)
-            samples.append(TrajectorySample.model_construct(t=k * dt, x=x, y=y, theta=theta, v=v, w=w))
+            samples.append(TrajectorySample.model_construct(t=step_time(k, dt), x=x, y=y, theta=theta, v=v, w=w))
             x, y, theta = advance(x, y, theta, v, w, dt)
-        samples.append(TrajectorySample.model_construct(t=len(samples) * dt, x=x, y=y, theta=theta))
+        samples.append(TrajectorySample.model_construct(t=step_time(len(samples), dt), x=x, y=y, theta=theta))
         t, xs, ys = densified(samples, max_step)
         return float(robustness(spec, Signal.from_samples(t, xs, ys)))
 

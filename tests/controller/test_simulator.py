@@ -49,3 +49,9 @@ def test_densified_follows_the_straight_euler_path_between_samples():
 def test_step_count_covers_the_duration_without_float_noise():
     assert unicycle.step_count(0.3, 0.1) == 3
     assert unicycle.step_count(0.31, 0.1) == 4
+
+
+def test_sample_times_carry_no_float_noise():
+    samples, _ = simulate(Pose(x=0, y=0, theta=0), [(1.0, 0.0)] * 30, ROBOT)
+    assert [s.t for s in samples] == [k / 10 for k in range(31)]  # exactly 0.3, not 0.30000000000000004
+    assert samples[3].model_dump_json().startswith('{"t":0.3,')
