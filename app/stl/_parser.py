@@ -36,6 +36,7 @@ KEYWORDS = frozenset(
     {"and", "or", "not", "implies", "iff", "xor", "always", "eventually", "until", "next", "true", "false", "in"}
 )
 _UNARY_TEMPORAL = ("always", "eventually")
+_FORMULA_STARTS = frozenset({"in", "not", "always", "eventually", "next", "true", "false"})
 _MAX_DEPTH = 64
 _BINARY = {"xor": Xor, "iff": Iff, "implies": Implies}
 
@@ -94,6 +95,11 @@ class _Affine:
         for name, value in other.coefs.items():
             coefs[name] = coefs.get(name, 0.0) + sign * value
         return _Affine(coefs, self.const + sign * other.const)
+
+
+def _starts_operand(token) -> bool:
+    """Whether `token` can follow an operator's name: "(", a time bound's "[", or a formula keyword."""
+    return token.is_("(") or token.is_("[") or (token.kind == "name" and token.text in _FORMULA_STARTS)
 
 
 def _close(word: str, vocabulary) -> str:
@@ -231,7 +237,8 @@ class _Parser:
             self.depth -= 1
             self.expect(")")
             return inner
-        if token.kind == "name" and self.tokens[self.pos + 1].is_("(") and token.text not in KEYWORDS:
+        # a name before "(", "[" or a formula (`eventualy[0,5] in(A)`) is meant as an operator, not a signal
+        if token.kind == "name" and token.text not in KEYWORDS and _starts_operand(self.tokens[self.pos + 1]):
             suggestion = _close(token.text, KEYWORDS - {"true", "false", "and", "or", "implies", "iff", "xor", "until"})
             raise self.error(f"unknown operator {token.text!r}.{suggestion}".rstrip("."), token)
         if token.kind in ("number", "name") or token.is_("-"):

@@ -104,6 +104,8 @@ def test_parse_region_without_table_is_an_error():
         ("always[5, 2](x > 1)", 7, "time bound [5, 2] has its upper end below its lower end"),
         ("always[-1, 2](x > 1)", 8, "time bounds must not be negative"),
         ("eventualy(x > 1)", 1, "unknown operator 'eventualy'. Did you mean 'eventually'?"),
+        ("eventualy[0,5] x > 1", 1, "unknown operator 'eventualy'. Did you mean 'eventually'?"),
+        ("alwyas not x > 1", 1, "unknown operator 'alwyas'. Did you mean 'always'?"),
         ("x = 3", 3, "'=' is not supported: compare with < <= > >="),
         ("x * y > 1", 3, "product of two signals: only affine expressions are supported"),
         ("x > 1 & y > 2", 7, "unexpected character '&'"),
