@@ -41,7 +41,9 @@ from app.evaluation._run import (
     idempotency_key,
     run_eval,
 )
-from app.evaluation._sft import SftError, SftExample, SftExport, SftFilter, dataset_info, export_sft
+from app.evaluation._sft import (
+    NothingToExport, SftError, SftExample, SftExport, SftFilter, dataset_info, export_sft,
+)
 
 __all__ = [
     "DIFFICULTY_HEURISTIC",
@@ -59,6 +61,7 @@ __all__ = [
     "PlanRow",
     "Progress",
     "ReportError",
+    "NothingToExport",
     "SftError",
     "SftExample",
     "SftExport",

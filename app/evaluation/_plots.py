@@ -13,7 +13,9 @@ PLOT_FILES = (
     "wall_time_per_plan.png",
 )
 
-_GREEN, _RED, _BLUE, _GREY = "#2e7d32", "#c62828", "#1565c0", "#9e9e9e"
+LLM_CALL_PLOTS = ("calls_per_plan.png", "time_per_call.png")
+
+_GREEN, _RED, _BLUE = "#2e7d32", "#c62828", "#1565c0"
 
 
 def _pyplot():
@@ -26,8 +28,12 @@ def _pyplot():
 
 
 def write_plots(report: EvalReport, records: list[PlanRecord], folder: Path) -> list[str]:
-    """Write the plots into `folder`; returns their file names (relative to `folder`)."""
+    """Write the plots into `folder`; returns their file names (relative to `folder`).
+
+    A run without LLM calls (the solver backend) gets no LLM-call plots: they would be empty.
+    """
     plt = _pyplot()
+    with_calls = any(calls_of(r) for r in records)
     subtitle = f"{report.run} ({report.backend or 'default'} backend{', ' + report.model if report.model else ''})"
 
     figure, axes = plt.subplots(figsize=(6, 4))
@@ -43,7 +49,13 @@ def write_plots(report: EvalReport, records: list[PlanRecord], folder: Path) -> 
     derived = " (derived, not given)" if report.difficulty_source != "given" else ""
     axes.set_title(f"Success by difficulty{derived}\n{subtitle}", fontsize=10)
     _save(plt, figure, folder / PLOT_FILES[0])
+    if with_calls:
+        _plot_llm_calls(plt, report, records, folder, subtitle)
+    _plot_wall_times(plt, records, folder, subtitle)
+    return [name for name in PLOT_FILES if with_calls or name not in LLM_CALL_PLOTS]
 
+
+def _plot_llm_calls(plt, report: EvalReport, records: list[PlanRecord], folder: Path, subtitle: str) -> None:
     figure, axes = plt.subplots(figsize=(6, 4))
     succeeded = Counter(calls_of(r) for r in records if r.status == "succeeded")
     failed = Counter(calls_of(r) for r in records if r.status != "succeeded")
@@ -61,20 +73,15 @@ def write_plots(report: EvalReport, records: list[PlanRecord], folder: Path) -> 
 
     figure, axes = plt.subplots(figsize=(6, 4))
     latencies = call_latencies(records)
-    if latencies:
-        axes.hist(latencies, bins=min(30, max(5, len(latencies) // 3)), color=_BLUE)
-        axes.set_xlabel("latency of one LLM call (s)")
-        axes.set_ylabel("calls")
-        title = f"Time per LLM call (mean {sum(latencies) / len(latencies):.3f} s, {len(latencies)} calls)"
-    else:
-        axes.text(0.5, 0.5, "no LLM calls in this run", ha="center", va="center", fontsize=12, color=_GREY,
-                  transform=axes.transAxes)
-        axes.set_xticks([])
-        axes.set_yticks([])
-        title = "Time per LLM call"
+    axes.hist(latencies, bins=min(30, max(5, len(latencies) // 3)), color=_BLUE)
+    axes.set_xlabel("latency of one LLM call (s)")
+    axes.set_ylabel("calls")
+    title = f"Time per LLM call (mean {sum(latencies) / len(latencies):.3f} s, {len(latencies)} calls)"
     axes.set_title(f"{title}\n{subtitle}", fontsize=10)
     _save(plt, figure, folder / PLOT_FILES[2])
 
+
+def _plot_wall_times(plt, records: list[PlanRecord], folder: Path, subtitle: str) -> None:
     figure, axes = plt.subplots(figsize=(6, 4))
     walls = [r.wall_s for r in records if r.wall_s is not None]
     if walls:
@@ -83,7 +90,6 @@ def write_plots(report: EvalReport, records: list[PlanRecord], folder: Path) -> 
     axes.set_ylabel("plans")
     axes.set_title(f"Wall time per plan\n{subtitle}", fontsize=10)
     _save(plt, figure, folder / PLOT_FILES[3])
-    return list(PLOT_FILES)
 
 
 def _save(plt, figure, path: Path) -> None:

@@ -41,6 +41,10 @@ class SftError(ValueError):
     """An export that cannot be made as asked."""
 
 
+class NothingToExport(SftError):
+    """No attempt in the database is an example under the selection; nothing was written."""
+
+
 @dataclass(frozen=True)
 class SftFilter:
     scenarios: Sequence[str] = ()
@@ -213,9 +217,28 @@ def export_sft(
         raise
     for handle in handles.values():
         handle.close()
+    if export.examples == 0:  # empty files would look like a dataset: write nothing and say why
+        for f in formats:
+            partial[f].unlink(missing_ok=True)
+        raise NothingToExport(nothing_to_export_reason(selection, export.skipped, export.duplicates))
     for f in formats:
         partial[f].replace(paths[f])  # complete files only: an interrupted export leaves the old ones
     info.update(dataset_info(name, formats))
     info_path.write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
     export.files.append(info_path)
     return export
+
+
+def nothing_to_export_reason(selection: SftFilter, skipped: Counter, duplicates: int) -> str:
+    """Why an export found no example, and what would give one."""
+    plans = "succeeded plans" if selection.succeeded_plans_only else "plans"
+    narrowed = [f"{name} {', '.join(values)}" for name, values in (
+        ("scenario", selection.scenarios), ("stage", selection.stages), ("model", selection.models)) if values]
+    where = f" ({'; '.join(narrowed)})" if narrowed else ""
+    if not skipped and not duplicates:
+        more = "; --all-plans also takes plans that did not succeed" if selection.succeeded_plans_only else ""
+        return f"nothing to export: no verified attempt of an LLM stage in the database's {plans}{where}{more}"
+    left_out = ", ".join(f"{why}: {count}" for why, count in sorted(skipped.items()))
+    solver = (" (plans run on the solver backend have no LLM answers; run plans with backend 'llm' or "
+              "'translate+solver' for a dataset)") if skipped.get("not an LLM answer") else ""
+    return f"nothing to export: every verified attempt in the database's {plans}{where} was left out ({left_out}){solver}"

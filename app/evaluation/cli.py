@@ -280,7 +280,7 @@ def export_sft_command(
 ) -> None:
     """Export verified LLM answers (prompt, reasoning, answer) as a LLaMA-Factory SFT dataset."""
     from app.core.config import Settings
-    from app.evaluation import SftError, SftFilter, export_sft
+    from app.evaluation import NothingToExport, SftError, SftFilter, export_sft
     from app.llm import LlmSettings
     from app.storage import Database, current_revision, head_revision
 
@@ -298,6 +298,9 @@ def export_sft_command(
     db = Database.from_url(url)
     try:
         export = export_sft(db, out, selection, fmt=fmt, name=name, secrets=_configured_keys(LlmSettings()))
+    except NothingToExport as exc:  # not bad input: the database holds no example
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(1) from None
     except SftError as exc:
         _fail(str(exc))
     finally:

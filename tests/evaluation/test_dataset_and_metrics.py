@@ -213,3 +213,16 @@ def test_compare_reports_lists_metric_and_row_changes():
     assert changes["failures: task: no usable answer"].after == 0
     assert [(r.row_id, r.before, r.after) for r in comparison.rows] == [("c", "failed", "succeeded")]
     assert comparison.same_dataset
+
+
+def test_a_run_without_llm_calls_has_no_llm_call_plots(tmp_path):
+    solver_records = [record("s", "simple", "succeeded", [attempt("task", "pass"), attempt("trajectory", "pass")])]
+    report = make_report(solver_records, backend="solver", model=None)
+    files = write_report(report, solver_records, tmp_path / "out")
+    names = sorted(path.name for path in files if path.suffix == ".png")
+    assert names == ["success_by_difficulty.png", "wall_time_per_plan.png"]
+    assert not (tmp_path / "out" / "calls_per_plan.png").exists()
+    markdown = (tmp_path / "out" / "report.md").read_text()
+    assert "calls_per_plan.png" not in markdown and "time_per_call.png" not in markdown
+    with_calls = write_report(make_report(), RECORDS, tmp_path / "llm")
+    assert {"calls_per_plan.png", "time_per_call.png"} <= {path.name for path in with_calls}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from sqlalchemy import select
 
 from app.domain import Attempt
@@ -16,11 +17,11 @@ from tests.evaluation.conftest import API_KEY, REASONING, t3
 EXAMPLES = 9
 
 
-def export(finished_eval, out, *extra: str) -> str:
+def export(finished_eval, out, *extra: str, exit_code: int = 0) -> str:
     process = t3(["export-sft", "--data-dir", str(finished_eval.data_dir / "eval"), "--out", str(out), *extra],
                  {"T3_LLM_BASE_URL": "http://127.0.0.1:9/v1", "T3_LLM_MODEL": "m", "T3_LLM_API_KEY": API_KEY})
     output, _ = process.communicate(timeout=60)
-    assert process.returncode == 0, output
+    assert process.returncode == exit_code, output
     return output
 
 
@@ -86,10 +87,14 @@ def test_export_filters_by_stage_scenario_model_and_plan_status(finished_eval, t
     assert not (tmp_path / "task" / "t3_sft_sharegpt.jsonl").exists()
     assert list(json.loads((tmp_path / "task" / "dataset_info.json").read_text())) == ["t3_sft_alpaca"]
 
-    export(finished_eval, tmp_path / "chip", "--scenario", "chip")
-    assert lines(tmp_path / "chip" / "t3_sft_alpaca.jsonl") == []
-    export(finished_eval, tmp_path / "other", "--model", "another-model")
-    assert lines(tmp_path / "other" / "t3_sft_sharegpt.jsonl") == []
+    # nothing selected: no empty dataset files, a reason and exit 1
+    output = export(finished_eval, tmp_path / "chip", "--scenario", "chip", exit_code=1)
+    assert "nothing to export: no verified attempt of an LLM stage in the database's succeeded plans (scenario chip)" in output
+    assert not (tmp_path / "chip" / "t3_sft_alpaca.jsonl").exists()
+    assert not (tmp_path / "chip" / "dataset_info.json").exists()
+    output = export(finished_eval, tmp_path / "other", "--model", "another-model", exit_code=1)
+    assert "was left out (another model: " in output and "(model another-model)" in output
+    assert not (tmp_path / "other" / "t3_sft_sharegpt.jsonl").exists()
 
     # --all-plans adds the verified waypoints of the row whose times never passed (3 task tries).
     export(finished_eval, tmp_path / "all", "--all-plans", "--stage", "task")
@@ -127,3 +132,28 @@ def test_export_merges_an_existing_dataset_info(finished_eval, tmp_path):
     finally:
         db.dispose()
     assert set(json.loads((out / "dataset_info.json").read_text())) == {"mine", "t3_time_sharegpt"}
+
+
+def test_export_of_solver_plans_says_they_have_no_llm_answers(tmp_path):
+    from app.evaluation import NothingToExport
+    from app.storage import upgrade
+    from tests.viewer.plans import simulate, store_household_plan
+
+    url = f"sqlite:///{tmp_path / 't3.sqlite'}"
+    upgrade(url)
+    db = Database.from_url(url)
+    trajectory = [sample.model_dump() for sample in simulate([[0.5, 1.0, 2.0]])]
+    solver_attempts = [
+        Attempt(stage="task", index=0, backend="solver", verdict="pass", parsed=[[0.5, 1.0]]),
+        Attempt(stage="time", index=0, backend="solver", verdict="pass", parsed=[[0.5, 1.0, 2.0]]),
+        Attempt(stage="trajectory", index=0, backend="reference", verdict="pass", parsed=trajectory),
+    ]
+    try:
+        store_household_plan(db, attempts=solver_attempts)
+        with pytest.raises(NothingToExport) as refused:
+            export_sft(db, tmp_path / "out", SftFilter())
+    finally:
+        db.dispose()
+    assert "not an LLM answer: 2" in str(refused.value)
+    assert "plans run on the solver backend have no LLM answers" in str(refused.value)
+    assert sorted(path.name for path in (tmp_path / "out").iterdir()) == []
