@@ -4,8 +4,9 @@ name: navigation
 title: Navigation with charging
 description: >-
   A battery-powered robot in a cluttered 10 m x 10 m field. It must always avoid every obstacle and
-  must first charge at a charging station, staying inside it for 3 s, before it pursues any goal; it
-  should use the station nearest to it.
+  must first charge at a charging station, staying inside it for 3 s, before it pursues any goal. Any
+  of the stations C1, C2 and C3 will do: no rule asks for the nearest one, so an instruction that wants
+  a particular station must name it (for example always[0,3] in(C1)).
 bounds: [0, 10, 0, 10]
 robot:
   kind: unicycle

@@ -143,3 +143,13 @@ def test_load_scenario_reads_json_files_too(tmp_path):
     (tmp_path / "lab.yaml").write_text(json.dumps(VALID))
     with pytest.raises(ScenarioError, match="two files define scenario 'lab': lab.json and lab.yaml"):
         load_scenario("lab", tmp_path)
+
+
+def test_navigation_says_what_its_charging_rule_requires():
+    """The description promises nothing the rules do not check: any station satisfies the charging rule."""
+    navigation = load_scenario("navigation")
+    rule = next(rule for rule in navigation.rules if rule.name == "charge_before_goals")
+    assert "in(C1) or in(C2) or in(C3)" in rule.stl
+    text = " ".join(navigation.description.split())
+    assert "nearest" not in text.replace("no rule asks for the nearest one", "")
+    assert "Any of the stations C1, C2 and C3 will do" in text
