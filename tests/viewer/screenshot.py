@@ -31,6 +31,9 @@ def take(target: Path, seq: int | None = None, at: float = 3.0, width: int = 128
             try:
                 browser.navigate(viewer.plan_url(plan_id))
                 session = viewer.wait_for_session(30)
+                deadline = time.monotonic() + 30
+                while session.shown.plan_id != plan_id and time.monotonic() < deadline:  # the link is read first
+                    time.sleep(0.1)
                 if seq is not None:
                     session.show_attempt(seq)
                 session.time_slider.value = at
