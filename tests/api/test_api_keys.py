@@ -4,6 +4,8 @@ import hashlib
 import subprocess
 import sys
 
+import pytest
+
 from app.core.config import SQLITE_FILE_NAME
 from app.core.paths import REPO_ROOT
 from app.storage.plans import create_api_key, find_api_key
@@ -84,6 +86,7 @@ def test_require_api_keys_setting_refuses_anonymous_use(tmp_path, migrated_sqlit
         assert_problem(http.get("/plans"), 401, "api-key-required")
 
 
+@pytest.mark.slow
 def test_cli_api_key_create_prints_a_working_key(tmp_path, migrated_sqlite):
     settings = fresh_settings(tmp_path, migrated_sqlite)
     result = subprocess.run(

@@ -79,6 +79,7 @@ def t3_serve(data_dir: Path, *args: str, env: dict[str, str] | None = None) -> I
                 process.wait()
 
 
+@pytest.mark.slow
 def test_serve_migrates_answers_never_logs_keys_and_stops_on_sigterm(tmp_path):
     from app.core.config import Settings
     from app.storage import Database
@@ -108,6 +109,7 @@ def test_serve_migrates_answers_never_logs_keys_and_stops_on_sigterm(tmp_path):
     assert key not in output and wrong not in output and key[8:20] not in output
 
 
+@pytest.mark.slow
 def test_serve_no_migrate_on_an_empty_database_says_what_to_run(tmp_path):
     env = {key: value for key, value in os.environ.items() if not key.startswith(("T3_", "DATABASE_URL"))}
     result = subprocess.run(
@@ -143,6 +145,7 @@ def runner_keeping_its_database(settings, db=None) -> _DatabaseKeepingRunner:
     return _DatabaseKeepingRunner(db)
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(180)
 def test_serve_runs_a_plan_end_to_end_with_the_scripted_llm(tmp_path):
     from app.controller import reference_code
@@ -259,6 +262,7 @@ def test_serve_without_llm_runs_a_plan_offline_and_links_the_running_viewer(tmp_
     assert page.status_code == 200 and "<html" in page.text.lower()
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(180)
 def test_t3_plan_json_is_the_api_plan_resource_plus_its_attempts(tmp_path):
     """`t3 plan --json` in-process and GET /plans/{id} through `t3 serve`, on the same solver-backend
@@ -292,6 +296,7 @@ def test_t3_plan_json_is_the_api_plan_resource_plus_its_attempts(tmp_path):
     assert document["started_at"] <= document["data"][0]["created_at"] <= document["finished_at"]
 
 
+@pytest.mark.slow
 @pytest.mark.timeout(180)
 def test_serve_cancels_a_running_plan_through_its_worker(tmp_path):
     from app.llm import ScriptedLlmServer, ScriptedReply

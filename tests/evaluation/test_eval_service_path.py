@@ -21,6 +21,9 @@ from tests.evaluation.conftest import (
 )
 
 # The first plan to reach the trajectory stage asks for a controller twice (broken, then right).
+pytestmark = pytest.mark.slow  # every test here runs the scripted evaluation (about 25 s to set up)
+
+
 CONTROLLER_CALLS_FIRST_PLAN = 2
 
 

@@ -43,6 +43,7 @@ def stored_attempts(finished_eval) -> dict[tuple[str, int], tuple[str, str, str]
     return {(r.plan_id, r.seq): (r.verdict, r.stage, r.status) for r in rows}
 
 
+@pytest.mark.slow
 def test_export_writes_both_formats_with_only_verified_answers(finished_eval, tmp_path):
     out = tmp_path / "sft"
     output = export(finished_eval, out)
@@ -81,6 +82,7 @@ def test_export_writes_both_formats_with_only_verified_answers(finished_eval, tm
     assert API_KEY not in everything and API_KEY[:12] not in everything
 
 
+@pytest.mark.slow
 def test_export_filters_by_stage_scenario_model_and_plan_status(finished_eval, tmp_path):
     export(finished_eval, tmp_path / "task", "--stage", "task", "--format", "alpaca")
     assert {e["t3"]["stage"] for e in lines(tmp_path / "task" / "t3_sft_alpaca.jsonl")} == {"task"}
@@ -122,6 +124,7 @@ def test_export_redacts_keys_an_answer_echoed(tmp_path):
     assert example_from_attempt(reference, plan_id="p", scenario="household", seq=0)[0] is None
 
 
+@pytest.mark.slow
 def test_export_merges_an_existing_dataset_info(finished_eval, tmp_path):
     out = tmp_path / "merged"
     out.mkdir()

@@ -54,6 +54,7 @@ def outside_reports(tmp_path_factory):
     return dataset, base / "redacted", base / "kept"
 
 
+@pytest.mark.slow
 def test_a_dataset_outside_the_repository_is_reported_by_id_only(outside_reports):
     dataset, redacted, kept = outside_reports
     assert not load_dataset(dataset).in_repository
@@ -82,6 +83,7 @@ def test_a_dataset_outside_the_repository_is_reported_by_id_only(outside_reports
                 assert fragment not in text, fragment
 
 
+@pytest.mark.slow
 def test_the_reproduce_line_runs_from_the_repository_root(tmp_path):
     """Run from another folder, the report's command names our set as scenarios/instructions/...; typed in
     the repository root it runs (resuming the finished run) and gives the same report."""

@@ -3,6 +3,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from app.core.paths import REPO_ROOT
 from tests.scenarios.conftest import VALID
 
@@ -43,6 +45,7 @@ def test_t3_scenarios_reads_the_folder_setting(scenario_folder):
     assert [s["name"] for s in json.loads(result.stdout)] == ["lab"]
 
 
+@pytest.mark.slow
 def test_t3_scenarios_tables_say_the_order_of_a_box(tmp_path):
     wide = {"COLUMNS": "200"}
     listed = _t3(env=wide)

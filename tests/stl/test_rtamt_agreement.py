@@ -62,6 +62,7 @@ def _rows_rtamt_parses(rows):
             yield row["id"], field, row[field]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("period", [1.0, 0.5, 0.1])
 def test_agreement_with_rtamt_on_dev_rows(household_dev_rows, period):
     trajectories = _trajectories(period)

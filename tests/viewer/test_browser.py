@@ -186,7 +186,7 @@ def test_a_virtual_time_screenshot_of_a_plan_link_shows_that_plan_or_loading(pag
 def test_an_unknown_plan_link_says_so_and_draws_nothing(page):
     browser, viewer, _ = page
     browser.navigate(viewer.plan_url("doesnotexist"))
-    browser.wait_for("document.body.innerText.includes('Plan not found')", timeout=30)
+    browser.wait_for("!!document.body && document.body.innerText.includes('Plan not found')", timeout=30)
     assert "There is no plan doesnotexist" in browser.evaluate("document.body.innerText").replace("`", "")
     time.sleep(1.5)  # a poll round: the page does not fall back to another plan
     assert coloured_fraction(browser.screenshot(), (320, 160, 860, HEIGHT)) < 0.01, "a map was drawn"

@@ -112,6 +112,7 @@ def _runs_log(tmp_path: Path) -> list[list[str]]:
     return [line.split() for line in (tmp_path / "runs.log").read_text().splitlines()]
 
 
+@pytest.mark.slow
 def test_four_worker_processes_run_200_plans_each_exactly_once(db, spawn, tmp_path):
     plan_ids = add_plans(db, [_script(attempts=2, sleep=0.01) for _ in range(200)])
     workers = [spawn(f"worker-{n}") for n in range(4)]
