@@ -1,0 +1,32 @@
+"""The README's path for a new user: `t3` reachable after its set-up, its commands real, a fast subset."""
+
+import re
+import sys
+import tomllib
+from pathlib import Path
+
+import typer.main
+
+from app.cli import cli
+from app.core.paths import REPO_ROOT
+
+README = (REPO_ROOT / "README.md").read_text()
+
+
+def test_the_readme_says_how_to_reach_t3_after_its_setup():
+    assert "source .venv/bin/activate" in README and "`.venv/bin/t3 ...`" in README
+    # the install the README describes puts `t3` beside the interpreter, where it says
+    assert (Path(sys.executable).parent / "t3").exists()
+
+
+def test_every_t3_command_the_readme_shows_exists():
+    commands = typer.main.get_command(cli).commands
+    used = set(re.findall(r"(?:^|[`;(]\s*|\$ )t3 ([a-z][a-z-]+)", README, flags=re.MULTILINE))
+    assert {"serve", "plan", "llm", "verify", "scenarios", "view", "eval", "export-sft"} <= used
+    assert used <= set(commands), sorted(used - set(commands))
+
+
+def test_the_fast_subset_leaves_out_a_registered_slow_marker():
+    assert '.venv/bin/python -m pytest -m "not slow"' in README
+    markers = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]["markers"]
+    assert any(marker.startswith("slow:") for marker in markers)
