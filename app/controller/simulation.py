@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+from app.domain import KinematicFlags, Pose, TrajectorySample, step_time
 from app.robot import RobotKinematics, unicycle
-from app.domain import KinematicFlags, Pose, TrajectorySample
 
 _SLACK = 1e-9  # a request equal to the limit up to float noise is not a violation
 
@@ -26,9 +26,9 @@ def simulate(start: Pose, controls: Sequence[tuple[float, float]], robot: RobotK
         v_exceeded += abs(v_requested) > robot.v_max * (1 + _SLACK)
         w_exceeded += abs(w_requested) > robot.w_max * (1 + _SLACK)
         v, w = unicycle.clip(v_requested, robot.v_max), unicycle.clip(w_requested, robot.w_max)
-        samples.append(TrajectorySample.model_construct(t=k * robot.dt, x=x, y=y, theta=theta, v=v, w=w))
+        samples.append(TrajectorySample.model_construct(t=step_time(k, robot.dt), x=x, y=y, theta=theta, v=v, w=w))
         x, y, theta = unicycle.advance(x, y, theta, v, w, robot.dt)
-    samples.append(TrajectorySample.model_construct(t=len(controls) * robot.dt, x=x, y=y, theta=theta, v=0.0, w=0.0))
+    samples.append(TrajectorySample.model_construct(t=step_time(len(controls), robot.dt), x=x, y=y, theta=theta, v=0.0, w=0.0))
     flags = KinematicFlags(
         steps=len(controls), v_exceeded=v_exceeded, w_exceeded=w_exceeded, worst_v=worst_v, worst_w=worst_w
     )

@@ -41,7 +41,9 @@ from app.evaluation._run import (
     idempotency_key,
     run_eval,
 )
-from app.evaluation._sft import SftError, SftExample, SftExport, SftFilter, dataset_info, export_sft
+from app.evaluation._sft import (
+    NothingToExport, SftError, SftExample, SftExport, SftFilter, dataset_info, export_sft,
+)
 
 __all__ = [
     "DIFFICULTY_HEURISTIC",
@@ -54,6 +56,7 @@ __all__ = [
     "EvalReport",
     "EvalRow",
     "GroupMetrics",
+    "NothingToExport",
     "PaperRows",
     "PlanRecord",
     "PlanRow",

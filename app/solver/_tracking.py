@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from app.domain import Pose, TrajectorySample, Waypoint
+from app.domain import Pose, TrajectorySample, Waypoint, step_time
 from app.robot import Controller, advance, clip, step_count
 from app.scenarios import Scenario
 from app.stl import Formula, robustness
@@ -39,9 +39,9 @@ def reference_tracking(spec: Formula, scenario: Scenario, start: Pose) -> Callab
         for k in range(step_count(waypoints[-1][2] + TRAJECTORY_TAIL_S, dt)):
             v, w = controller.control((x, y, theta), k * dt, waypoints)
             v, w = clip(float(v), v_max), clip(float(w), w_max)
-            samples.append(TrajectorySample.model_construct(t=k * dt, x=x, y=y, theta=theta, v=v, w=w))
+            samples.append(TrajectorySample.model_construct(t=step_time(k, dt), x=x, y=y, theta=theta, v=v, w=w))
             x, y, theta = advance(x, y, theta, v, w, dt)
-        samples.append(TrajectorySample.model_construct(t=len(samples) * dt, x=x, y=y, theta=theta))
+        samples.append(TrajectorySample.model_construct(t=step_time(len(samples), dt), x=x, y=y, theta=theta))
         return float(robustness(spec, trajectory_signal(samples, max_step)))
 
     return check

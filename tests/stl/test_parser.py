@@ -108,6 +108,8 @@ def test_parse_region_without_table_is_an_error():
                       "trace; compare with < <= > >= or =="),
         ("x => 3", 4, "expected a signal or a number but found '>'"),
         ("eventually[infinity, 5](x > 1)", 12, "expected a number of seconds in a time bound but found 'infinity'"),
+        ("eventualy[0,5] x > 1", 1, "unknown operator 'eventualy'. Did you mean 'eventually'?"),
+        ("alwyas not x > 1", 1, "unknown operator 'alwyas'. Did you mean 'always'?"),
         ("x * y > 1", 3, "product of two signals: only affine expressions are supported"),
         ("x > 1 & y > 2", 7, "unexpected character '&'"),
         ("", 1, "the formula is empty"),

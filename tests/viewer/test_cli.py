@@ -36,7 +36,8 @@ def test_view_serves_the_page_until_terminated(tmp_path):
             assert response.status == 200 and "viser" in response.read().decode().lower()
     finally:
         process.send_signal(signal.SIGTERM)
-        assert process.wait(20) == 0
+        process.communicate(timeout=20)  # drains and closes the pipes
+    assert process.returncode == 0
 
 
 def test_view_refuses_a_database_without_schema(tmp_path):
