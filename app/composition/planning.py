@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import asyncio
 import json
+import sys
 from datetime import datetime, timezone
 from typing import Any, Optional
 
 import typer
+from pydantic import ValidationError
+from rich.console import Console
+from rich.status import Status
+from rich.table import Table
 
 from app.cascade import run_plan
-from app.composition.backend import planners_for
+from app.composition.backend import BACKENDS, FALLBACKS, planners_for
 from app.composition.configuration import load_configuration
 from app.composition.runner import trajectory_stage
 from app.contracts import MemorySink, PlanRefused
@@ -18,6 +23,7 @@ from app.domain import Attempt, PlanOutcome, PlanRequest
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
 from app.scenarios import ScenarioError, load_scenario
+from app.stl import StlSyntaxError
 
 
 def plan(
@@ -39,25 +45,33 @@ def plan(
         _fail("give --stl FORMULA or --instruction TEXT (or both)")
     if logical_mode not in ("relaxed", "untimed"):
         _fail(f"--logical-mode must be relaxed or untimed, not {logical_mode!r}")
+    if backend is not None and backend not in BACKENDS:
+        _fail(f"--backend must be one of {', '.join(BACKENDS)}, not {backend!r}")
+    if fallback not in (None, *FALLBACKS):
+        _fail(f"--fallback can only be {' or '.join(FALLBACKS)}, not {fallback!r}")
     try:
         request = PlanRequest(
             scenario=scenario, stl=stl, instruction=instruction, backend=backend, fallback=fallback, model=model
         )
-    except ValueError as exc:
-        _fail(str(exc))
+    except ValidationError as exc:
+        _fail("; ".join(f"--{'.'.join(map(str, error['loc']))}: {error['msg']}" for error in exc.errors()))
     configuration = load_configuration()
     try:
         loaded = load_scenario(scenario, configuration.service.scenarios_dir)
     except ScenarioError as exc:
         _fail(str(exc))
+    if stl is not None and stl.strip():
+        try:
+            loaded.parse(stl)
+        except StlSyntaxError as exc:
+            _fail(f"--stl does not parse:\n{exc}")
     try:
         planners = planners_for(request, configuration.llm)
     except PlanRefused as refused:
         _fail(str(refused))
     ran = request.model_copy(update={"backend": planners.name})
 
-    async def go() -> tuple[PlanOutcome, list[Attempt]]:
-        sink = MemorySink()
+    async def go(sink: MemorySink) -> tuple[PlanOutcome, list[Attempt]]:
         async with LlmClient.from_settings(configuration.llm) as client:
             outcome = await run_plan(
                 ran, scenario=loaded, planners=planners, trajectory_stage=trajectory_stage(configuration), sink=sink,
@@ -66,7 +80,11 @@ def plan(
         return outcome, sink.attempts
 
     started_at = datetime.now(timezone.utc)
-    outcome, attempts = asyncio.run(go())
+    if as_json or not sys.stderr.isatty():
+        outcome, attempts = asyncio.run(go(MemorySink()))
+    else:
+        with Console(stderr=True).status("planning: starting", spinner="dots") as status:
+            outcome, attempts = asyncio.run(go(_ProgressSink(status)))
     state = in_process_state(ran, outcome, attempts, started_at=started_at, finished_at=datetime.now(timezone.utc))
     document = _plan_document(plan_resource(ran, outcome, state), attempts)
     if as_json:
@@ -74,6 +92,21 @@ def plan(
     else:
         _print(document)
     raise typer.Exit(0 if outcome.status == "succeeded" else 1)
+
+
+class _ProgressSink(MemorySink):
+    """Keeps the attempts and shows the latest one on a spinner line while the plan runs."""
+
+    def __init__(self, status: Status) -> None:
+        super().__init__()
+        self._status = status
+
+    async def record(self, attempt: Attempt) -> None:
+        await super().record(attempt)
+        self._status.update(
+            f"planning: {attempt.stage} try {attempt.index + 1}: {attempt.verdict}, rho {_number(attempt.rho)} "
+            f"({len(self.attempts)} attempts so far)"
+        )
 
 
 def _plan_document(resource: PlanResource, attempts: list[Attempt]) -> dict[str, Any]:
@@ -87,9 +120,6 @@ def _plan_document(resource: PlanResource, attempts: list[Attempt]) -> dict[str,
 
 
 def _print(resource: dict[str, Any]) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
     console = Console()
     attempts = Table(title="Attempts", show_lines=False, expand=True)
     for column in ("#", "stage", "backend", "verdict", "rho", "calls", "latency s", "explanation / error"):

@@ -2,10 +2,12 @@
 
 import asyncio
 import contextlib
+import fcntl
 import logging
 import signal
+import socket
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, Annotated
+from typing import IO, TYPE_CHECKING, Annotated
 
 import typer
 import uvicorn
@@ -57,7 +59,34 @@ def _start_viewer(configuration: Configuration, database: Database, port: int) -
     return ViewerServer(source, host=settings.api_host, port=port, scenarios_folder=settings.scenarios_dir).start()
 
 
-async def _serve(server: _ApiServer, worker: Worker | None, announce: str) -> None:
+def _bind_api_socket(host: str, port: int) -> socket.socket:
+    """The API's socket, bound before the worker and the viewer start: a taken port is one clear line."""
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        typer.echo(
+            f"error: port {port} on {host} is in use ({exc.strerror}): pass --port N (or set T3_API_PORT; "
+            "0 picks a free port)", err=True,
+        )
+        raise typer.Exit(2) from None
+    return sock
+
+
+def _lock_sqlite_file(database: Database) -> IO[str] | None:
+    """An advisory lock beside a SQLite file; None when another `t3 serve` holds it (two writers on one file)."""
+    lock = open(f"{database.engine.url.database}.serve-lock", "a+")
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        lock.close()
+        return None
+    return lock
+
+
+async def _serve(server: _ApiServer, sock: socket.socket, worker: Worker | None, announce: str) -> None:
     loop = asyncio.get_running_loop()
     stopping = False
 
@@ -73,7 +102,7 @@ async def _serve(server: _ApiServer, worker: Worker | None, announce: str) -> No
 
     for signum in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(signum, stop)
-    api = asyncio.create_task(server.serve())
+    api = asyncio.create_task(server.serve(sockets=[sock]))
     working = asyncio.create_task(worker.run()) if worker is not None else None
     while not server.started and not api.done():
         await asyncio.sleep(0.02)
@@ -106,13 +135,19 @@ def serve(
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     configuration = load_configuration(data_dir=data_dir, api_host=host, api_port=port)
     settings = configuration.service
+    sock = _bind_api_socket(settings.api_host, settings.api_port)
     url = settings.sqlalchemy_url
     if migrate:
         upgrade(url)
     else:
         require_current_schema(url, "serve", fix="run `t3 migrate` or drop --no-migrate")
     database = Database.from_settings(settings)
-    database.log_library(other_writers=not worker)
+    lock = _lock_sqlite_file(database) if database.is_sqlite else None
+    if database.is_sqlite and lock is None:
+        logging.getLogger(__name__).warning(
+            "another `t3 serve` already uses %s: two processes write one SQLite file", database.engine.url.database
+        )
+    database.log_library(other_writers=not worker or (database.is_sqlite and lock is None))
     replay_page = None
     try:
         embedded = _load_worker(configuration, database, runner) if worker else None
@@ -134,10 +169,13 @@ def serve(
         parts.append(f"worker: {embedded.concurrency} plans at once" if embedded else "worker: none (--no-worker)")
         parts.append(f"replay page: {replay_page.url}" if replay_page else "replay page: none")
         parts.append(_llm_summary(configuration))
-        asyncio.run(_serve(_ApiServer(config), embedded, "; ".join(parts)))
+        asyncio.run(_serve(_ApiServer(config), sock, embedded, "; ".join(parts)))
     finally:
         if replay_page is not None:
             replay_page.stop()
         database.dispose()
+        sock.close()
+        if lock is not None:
+            lock.close()
 
 

@@ -153,7 +153,10 @@ def verify(
         signal = trace if finite_trace else hold_to_horizon(checked, trace)
         report = explain(checked, signal)
     except StlSyntaxError as exc:
-        typer.echo(f"error: bad formula: {exc}", err=True)
+        if scenario is None and "no region table was given" in exc.message:
+            typer.echo("error: in(Name) names a scenario's region: pass --scenario NAME (see `t3 scenarios`)", err=True)
+        else:
+            typer.echo(f"error: bad formula: {exc}", err=True)
         raise typer.Exit(2) from exc
     except (StlError, BadInput) as exc:
         typer.echo(f"error: {exc}", err=True)

@@ -324,3 +324,42 @@ def test_serve_cancels_a_running_plan_through_its_worker(tmp_path):
     assert rest[-1]["event"] == "finished" and rest[-1]["data"]["status"] == "cancelled"
     assert plan["status"] == "cancelled" and plan["reason"].startswith("cancelled")
     assert took < 30  # the 60 s LLM call did not hold the plan
+
+
+def test_serve_on_a_taken_port_says_so_in_one_line_before_starting_anything(tmp_path):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        clean = {key: value for key, value in os.environ.items() if not key.startswith(("T3_", "DATABASE_URL"))}
+        done = subprocess.run(
+            [sys.executable, "-m", "app", "serve", "--port", str(port), "--viewer-port", "0",
+             "--data-dir", str(tmp_path / "data")],
+            cwd=REPO_ROOT, env=clean, capture_output=True, text=True, timeout=60,
+        )
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        f"error: port {port} on 127.0.0.1 is in use (Address already in use): pass --port N "
+        "(or set T3_API_PORT; 0 picks a free port)"
+    ]
+    assert not (tmp_path / "data" / "t3.sqlite").exists()  # nothing started: no migration, no worker
+
+
+@pytest.mark.slow
+def test_serve_sigterm_lets_an_in_flight_plan_finish_in_its_grace_period(tmp_path):
+    """One SIGTERM: the embedded worker stops claiming and the running plan finishes; it is never released
+    (re-queued and redone) by a second stop."""
+    script = json.dumps({"attempts": 3, "sleep": 1.0})
+    with t3_serve(tmp_path / "data", "--runner", "tests.workers.runners:scripted") as served:
+        with httpx2.Client(base_url=served.url, timeout=10) as http:
+            plan_id = http.post("/plans", json={"scenario": "household", "instruction": script, "stl": "eventually(in(Kitchen))"}).json()["id"]
+            deadline = time.monotonic() + 30
+            while http.get(f"/plans/{plan_id}").json()["status"] != "running" and time.monotonic() < deadline:
+                time.sleep(0.1)
+        served.process.send_signal(signal.SIGTERM)
+        output, _ = served.process.communicate(timeout=30)
+    assert "stop again" not in output, output
+    database = sqlite3.connect(tmp_path / "data" / "t3.sqlite")
+    status, claims = database.execute("SELECT status, claims FROM plans WHERE id = ?", (plan_id,)).fetchone()
+    database.close()
+    assert (status, claims) == ("succeeded", 1), output

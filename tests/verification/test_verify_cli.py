@@ -170,3 +170,11 @@ def test_verify_scenario_regions_and_unknown_names(tmp_path):
     missing = t3("verify", "--stl", "x > 0", "--trajectory", str(leg), "--scenario", "kitchenette")
     assert missing.returncode == 2
     assert "kitchenette" in missing.stderr
+
+
+def test_a_region_without_a_scenario_says_pass_scenario(tmp_path):
+    trajectory = tmp_path / "t.json"
+    trajectory.write_text("[[0, 0, 0], [1, 1, 1]]")
+    result = t3("verify", "--stl", "eventually(in(Kitchen))", "--trajectory", str(trajectory))
+    assert result.returncode == 2
+    assert "pass --scenario NAME" in result.stderr
