@@ -7,14 +7,17 @@ One asyncio process runs up to `concurrency` plans at once. Per plan:
 
 - The heartbeat runs beside the runner, so a long LLM call never lets the lease lapse; no database
   transaction is open while the runner works (each write is its own short transaction, in a thread).
-- A cancel request sets the runner's `cancel_event`; a runner that has not returned `grace_seconds`
-  later is stopped and the plan finishes as cancelled.
+- A cancel request sets the runner's `cancel_event` within `cancel_poll_seconds` (one query per poll
+  for all of this worker's plans); a runner that has not returned `cancel_grace_seconds` later is
+  stopped. Either way the plan ends `cancelled` (`finish_plan` lets a requested cancel win).
 - LeaseLost (from the heartbeat, the sink or finish) means another worker owns the plan now: the
   runner is stopped and nothing more is written.
 - A runner crash fails the plan with the error as its reason; the worker goes on.
 - `stop()` (SIGTERM): claim nothing more; in-flight plans get until the grace period ends to finish,
   then they are released (re-queued, attempts kept) for another worker.
-- Every worker also reaps: plans whose lease expired (their worker died) go back to the queue.
+- Every worker also reaps: plans whose lease expired (their worker died) go back to the queue. At its
+  start it also ends the leases of dead worker processes of this host at once (`release_dead_local_leases`):
+  after a crash and restart their plans need not wait for the lease to expire.
 """
 
 import asyncio
@@ -22,7 +25,6 @@ import functools
 import logging
 import os
 import secrets
-import socket
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -33,9 +35,12 @@ from app.storage import (
     Database,
     DatabaseSink,
     LeaseLost,
+    cancels_requested,
     claim_next,
     finish_plan,
+    local_process_domain,
     reap_expired_leases,
+    release_dead_local_leases,
     release_plan,
     renew_lease,
 )
@@ -45,9 +50,14 @@ log = logging.getLogger(__name__)
 
 IDLE_POLL_MIN_SECONDS = 0.05
 
+# Worker ids of this process's running workers: a lease of this pid owned by another id is an earlier
+# incarnation's (see release_dead_local_leases).
+_RUNNING_HERE: set[str] = set()
+
 
 def default_worker_id() -> str:
-    return f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(3)}"
+    """`<host and pid namespace>:<pid>:<random tag>`: the form `release_dead_local_leases` reads."""
+    return f"{local_process_domain()}:{os.getpid()}:{secrets.token_hex(3)}"
 
 
 @dataclass
@@ -56,6 +66,7 @@ class _Run:
     cancel_event: asyncio.Event = field(default_factory=asyncio.Event)
     runner_task: asyncio.Task | None = None
     lease_lost: bool = False
+    cancel_deadline: float | None = None  # loop time after which a cancelled runner is stopped
     cancel_forced: bool = False
     released: bool = False
 
@@ -98,15 +109,38 @@ class Worker:
     async def run(self) -> None:
         """Claim and run plans until `stop()`; returns when every in-flight plan is finished or released."""
         log.info("worker %s started: concurrency %d", self.worker_id, self.concurrency)
-        reaper = asyncio.create_task(self._reap_forever())
+        _RUNNING_HERE.add(self.worker_id)
         try:
-            await self._claim_until_stopped()
-            await self._drain()
+            await self._release_dead_local_leases()
+            background = [asyncio.create_task(self._reap_forever()), asyncio.create_task(self._watch_cancels())]
+            try:
+                await self._claim_until_stopped()
+                await self._drain()
+            finally:
+                for task in background:
+                    task.cancel()
+                await asyncio.gather(*background, return_exceptions=True)
         finally:
-            reaper.cancel()
-            await asyncio.gather(reaper, return_exceptions=True)
+            _RUNNING_HERE.discard(self.worker_id)
             self._db_threads.shutdown(wait=False)
         log.info("worker %s stopped", self.worker_id)
+
+    async def _release_dead_local_leases(self) -> None:
+        domain = self.worker_id.split(":", 1)[0]
+        try:
+            report = await self._db_call(
+                functools.partial(
+                    release_dead_local_leases, self.db, domain=domain, live_owners=frozenset(_RUNNING_HERE),
+                    max_claims=self.settings.max_claims,
+                )
+            )
+        except Exception:
+            log.exception("worker %s: releasing the leases of dead local workers failed; they expire instead", self.worker_id)
+            return
+        for plan_id in report.requeued:
+            log.warning("plan %s: its worker process on this host is gone; re-queued", plan_id)
+        for plan_id in report.failed + report.cancelled:
+            log.warning("plan %s: its worker process on this host is gone; ended (see its reason)", plan_id)
 
     async def _claim_until_stopped(self) -> None:
         idle = IDLE_POLL_MIN_SECONDS
@@ -158,7 +192,7 @@ class Worker:
         lease = plan.lease
         run = _Run(plan)
         if plan.cancel_requested:
-            run.cancel_event.set()
+            self._cancel(run)
         self._runs[lease.plan_id] = run
         sink = DatabaseSink(self.db, lease, executor=self._db_threads)
         run.runner_task = asyncio.create_task(self.runner(plan, sink=sink, cancel_event=run.cancel_event))
@@ -166,8 +200,8 @@ class Worker:
         try:
             outcome = await self._outcome(run)
             if outcome is not None:
-                await self._db_call(finish_plan, self.db, lease, outcome)
-                log.info("plan %s %s (run %d): %s", lease.plan_id, outcome.status, lease.token, outcome.reason or "")
+                stored = await self._db_call(finish_plan, self.db, lease, outcome)
+                log.info("plan %s %s (run %d): %s", lease.plan_id, stored, lease.token, outcome.reason or "")
         except LeaseLost as lost:
             log.warning("%s", lost)
         except Exception:
@@ -195,7 +229,7 @@ class Worker:
             if run.cancel_forced:
                 return PlanOutcome(
                     status="cancelled",
-                    reason=f"cancelled by request (the run was stopped {self.settings.grace_seconds:g}s after the cancel)",
+                    reason=f"cancelled by request (the run was stopped {self.settings.cancel_grace_seconds:g}s after the cancel)",
                 )
             raise
         except Exception as exc:
@@ -212,10 +246,37 @@ class Worker:
         except Exception:
             log.exception("plan %s: release failed; its lease will expire and the reaper re-queues it", lease.plan_id)
 
+    def _cancel(self, run: _Run) -> None:
+        if run.cancel_event.is_set():
+            return
+        log.info("plan %s: cancel requested", run.plan.lease.plan_id)
+        run.cancel_event.set()
+        run.cancel_deadline = asyncio.get_running_loop().time() + self.settings.cancel_grace_seconds
+
+    async def _watch_cancels(self) -> None:
+        """Set the cancel event of every plan whose cancel was requested, and stop runners that do not
+        return within `cancel_grace_seconds` of it."""
+        loop = asyncio.get_running_loop()
+        while True:
+            await asyncio.sleep(self.settings.cancel_poll_seconds)
+            watched = [plan_id for plan_id, run in self._runs.items() if not run.cancel_event.is_set()]
+            try:
+                requested = await self._db_call(cancels_requested, self.db, watched)
+            except Exception:
+                log.exception("worker %s: reading cancel requests failed; retrying", self.worker_id)
+                requested = set()
+            for plan_id in requested:
+                run = self._runs.get(plan_id)
+                if run is not None:
+                    self._cancel(run)
+            for run in list(self._runs.values()):
+                overdue = run.cancel_deadline is not None and loop.time() >= run.cancel_deadline
+                if overdue and run.runner_task is not None and not run.runner_task.done() and not run.cancel_forced:
+                    run.cancel_forced = True
+                    run.runner_task.cancel()
+
     async def _heartbeat(self, run: _Run) -> None:
         lease = run.plan.lease
-        loop = asyncio.get_running_loop()
-        cancel_deadline: float | None = None
         while True:
             await asyncio.sleep(self.settings.heartbeat_seconds)
             try:
@@ -229,14 +290,8 @@ class Worker:
             except Exception:
                 log.exception("plan %s: heartbeat failed; retrying", lease.plan_id)
                 continue
-            if cancel_requested and not run.cancel_event.is_set():
-                log.info("plan %s: cancel requested", lease.plan_id)
-                run.cancel_event.set()
-            if run.cancel_event.is_set():
-                cancel_deadline = cancel_deadline or loop.time() + self.settings.grace_seconds
-                if loop.time() >= cancel_deadline and not run.runner_task.done():
-                    run.cancel_forced = True
-                    run.runner_task.cancel()
+            if cancel_requested:
+                self._cancel(run)
 
     async def _reap_forever(self) -> None:
         while True:

@@ -70,7 +70,8 @@ def get_caller(
                     headers={"WWW-Authenticate": "Bearer"},
                 )
             return Caller(key_id=None)
-        record = find_api_key(session, presented)
+        # A NUL byte cannot be in a key we issued (and PostgreSQL would refuse the lookup).
+        record = find_api_key(session, presented) if "\x00" not in presented else None
     if record is None:
         # Never echo the presented key: it may be a real secret meant for another service.
         raise Problem(

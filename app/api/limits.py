@@ -1,5 +1,7 @@
-"""Request body size limit: a declared Content-Length or a streamed (chunked) body over the limit
-gets 413 problem+json before any route sees it."""
+"""Request limits applied before any route sees a request: the body size (a declared Content-Length
+or a streamed (chunked) body over the limit gets 413 problem+json) and NUL characters in the URL (422)."""
+
+from urllib.parse import unquote_to_bytes
 
 from starlette.datastructures import Headers
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -63,3 +65,33 @@ class BodySizeLimit:
             headers={"Connection": "close"},
         )
         await response(scope, receive, send)
+
+
+class RefuseNulInUrl:
+    """ASGI middleware: a NUL character in the path or the query string is a 422 problem.
+
+    No route has a use for one, and PostgreSQL refuses NUL in text: without this, a NUL in a plan id or
+    a filter would reach the database and fail there.
+    """
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http":
+            where = None
+            if "\x00" in scope.get("path", ""):
+                where = "the URL path"
+            elif b"\x00" in unquote_to_bytes(scope.get("query_string", b"")):
+                where = "the query string"
+            if where is not None:
+                response = problem_response(
+                    scope.get("path", "").replace("\x00", "%00"),
+                    422,
+                    "nul-character",
+                    f"{where[0].upper()}{where[1:]} contains a NUL character (%00); no parameter of this API can hold one.",
+                    title="NUL character in the URL",
+                )
+                await response(scope, receive, send)
+                return
+        await self.app(scope, receive, send)

@@ -7,8 +7,8 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app.api.catalog import ScenarioCatalog
-from app.api.limits import BodySizeLimit
-from app.api.problems import install_problem_handlers
+from app.api.limits import BodySizeLimit, RefuseNulInUrl
+from app.api.problems import UnexpectedErrors, install_problem_handlers
 from app.api.router import api_router
 from app.core.config import Settings
 from app.llm import LlmSettings
@@ -57,5 +57,7 @@ def create_app(
     app.state.scenarios = ScenarioCatalog(settings.scenarios_dir)
     install_problem_handlers(app)
     app.include_router(api_router)
+    app.add_middleware(UnexpectedErrors)
     app.add_middleware(BodySizeLimit, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(RefuseNulInUrl)
     return app

@@ -6,11 +6,16 @@ Clients treat a cursor as an opaque string; one that does not decode is a 422 pr
 import base64
 import binascii
 import json
+from datetime import datetime
 from typing import Annotated, Any
 
 from fastapi import Query
 
 from app.api.problems import Problem
+
+# Row ids and sequence numbers are 32-bit integer columns: a larger number cannot be a position.
+MAX_ROW_NUMBER = 2**31 - 1
+PLAN_ID_MAX_LENGTH = 32
 
 LimitQuery = Annotated[int, Query(ge=1, le=500, description="items per page")]
 CursorQuery = Annotated[str | None, Query(max_length=512, description="`next_cursor` of the previous page")]
@@ -40,3 +45,34 @@ def invalid_cursor() -> Problem:
         "The cursor is not one this API issued: pass the `next_cursor` of a previous page unchanged.",
         title="Invalid cursor",
     )
+
+
+def decode_plan_cursor(cursor: str) -> tuple[datetime, str]:
+    """The (created_at, plan id) a plan-list cursor holds; `Problem` 422 unless both are well-formed:
+    an ISO timestamp with a time zone and a plan id string."""
+    created_at, plan_id = decode_cursor(cursor, 2)
+    if not isinstance(created_at, str) or not is_plan_id(plan_id):
+        raise invalid_cursor()
+    try:
+        when = datetime.fromisoformat(created_at)
+    except ValueError:
+        raise invalid_cursor() from None
+    if when.tzinfo is None:
+        raise invalid_cursor()
+    return when, plan_id
+
+
+def decode_seq_cursor(cursor: str) -> int:
+    """The attempt `seq` an attempts cursor holds; `Problem` 422 unless it is a row number."""
+    (seq,) = decode_cursor(cursor, 1)
+    if not is_row_number(seq):
+        raise invalid_cursor()
+    return seq
+
+
+def is_row_number(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= MAX_ROW_NUMBER
+
+
+def is_plan_id(value: Any) -> bool:
+    return isinstance(value, str) and 0 < len(value) <= PLAN_ID_MAX_LENGTH and "\x00" not in value

@@ -15,6 +15,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 PROBLEM_MEDIA_TYPE = "application/problem+json"
 PROBLEM_TYPE_BASE = "urn:t3:problem:"
@@ -124,23 +125,52 @@ async def _on_validation_error(request: Request, exc: Exception) -> JSONResponse
     )
 
 
-async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
-    logger.exception("unhandled error on %s %s", request.method, request.url.path)
-    return problem_response(
-        request.url.path, 500, "internal-error", "The server failed to handle this request; it has been logged."
-    )
+class UnexpectedErrors:
+    """ASGI middleware: an unhandled exception becomes a logged 500 problem, and the connection lives on.
+
+    Starlette's own catch-all handler answers and then re-raises, so the server drops the keep-alive
+    connection and the client's next request on it fails too; this one answers and returns. An error
+    after the response started cannot be answered any more: it is re-raised (the stream is cut).
+    """
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def tracking_send(message: Message) -> None:
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracking_send)
+        except Exception:
+            if started:
+                raise
+            logger.exception("unhandled error on %s %s", scope.get("method"), scope.get("path"))
+            response = problem_response(
+                scope.get("path", ""), 500, "internal-error",
+                "The server failed to handle this request; it has been logged.",
+            )
+            await response(scope, receive, send)
 
 
 def install_problem_handlers(app: FastAPI) -> None:
+    """The problem+json handlers; unexpected errors are `UnexpectedErrors`' (a middleware)."""
     app.add_exception_handler(Problem, _on_problem)
     app.add_exception_handler(StarletteHTTPException, _on_http_exception)
     app.add_exception_handler(RequestValidationError, _on_validation_error)
-    app.add_exception_handler(Exception, _on_unexpected)
 
 
 PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
     status: {"model": ProblemPublic, "content": {PROBLEM_MEDIA_TYPE: {}}, "description": HTTPStatus(status).phrase}
-    for status in (401, 404, 409, 413, 422, 503)
+    for status in (401, 404, 409, 413, 422, 429, 503)
 }
 """OpenAPI `responses=` entries documenting the problem+json bodies."""
 

@@ -2,21 +2,50 @@
 
 from typing import Any, Generic, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.cascade.resource import AttemptResource, PlanLinks, PlanResource
-from app.domain import PlanRequest
+from app.domain import Budgets, PlanRequest, Pose
 from app.scenarios import Box, Region, RobotModel, Rule
 
 _PUBLIC = ConfigDict(ser_json_inf_nan="strings")
 Item = TypeVar("Item")
 
 
+# NaN and +-Infinity (JSON literals or strings) are refused in every number of a request: stored they
+# become null, and nothing downstream can plan from them.
+_FINITE = ConfigDict(allow_inf_nan=False)
+
+
+class PoseCreate(Pose):
+    """A start pose as a client sends it: finite numbers only."""
+
+    model_config = _FINITE
+
+
+class BudgetsCreate(Budgets):
+    """Budgets as a client sends them: finite numbers only (operator maxima are checked at submission)."""
+
+    model_config = _FINITE
+
+
 class PlanCreate(PlanRequest):
     """A plan request: a scenario and an instruction and/or an STL formula over its regions."""
 
+    start: PoseCreate | None = None
+    budgets: BudgetsCreate = Field(default_factory=BudgetsCreate)
+
+    @field_validator("scenario", "instruction", "stl", "model")
+    @classmethod
+    def _no_nul_character(cls, value: str | None) -> str | None:
+        # PostgreSQL text cannot hold NUL; refused here on every database alike.
+        if value is not None and "\x00" in value:
+            raise ValueError(f"must not contain a NUL character (at index {value.index(chr(0))})")
+        return value
+
     model_config = ConfigDict(
         extra="forbid",
+        allow_inf_nan=False,
         json_schema_extra={
             "examples": [
                 {"scenario": "household", "instruction": "Visit the Kitchen, then the Bedroom within 20 s."},

@@ -7,14 +7,16 @@ is something to plan from, and a backend that can run it is configured.
 
 from app.api.catalog import ScenarioCatalog
 from app.api.problems import Problem
+from app.core.config import Settings
 from app.domain import Backend, PlanRequest
 from app.llm import LlmConfigError, LlmSettings, LlmStage
 from app.scenarios import UnknownScenario
 from app.stl import StlSyntaxError
 
 
-def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog) -> None:
-    """Raise a 422 `Problem` naming what is wrong with the request (scenario, STL, nothing to plan)."""
+def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog, settings: Settings) -> None:
+    """Raise a 422 `Problem` naming what is wrong with the request (scenario, STL, start, budgets,
+    nothing to plan)."""
 
     if not (request.instruction or "").strip() and not (request.stl or "").strip():
         raise Problem(
@@ -27,6 +29,19 @@ def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog) -> None
         scenario = scenarios.get(request.scenario)
     except UnknownScenario as exc:
         raise Problem(422, "unknown-scenario", exc.message, title="Unknown scenario", field="scenario") from None
+    _check_budgets(request, settings)
+    bounds = scenario.bounds
+    start = request.start
+    if start is not None and not (bounds.x_min <= start.x <= bounds.x_max and bounds.y_min <= start.y <= bounds.y_max):
+        raise Problem(
+            422,
+            "start-outside-bounds",
+            f"The start ({start.x:g}, {start.y:g}) lies outside the map bounds of scenario {scenario.name!r}: "
+            f"x in [{bounds.x_min:g}, {bounds.x_max:g}], y in [{bounds.y_min:g}, {bounds.y_max:g}].",
+            title="Start outside the map",
+            field="start",
+            bounds=bounds.as_dict(),
+        )
     if request.stl is not None and request.stl.strip():
         try:
             scenario.parse(request.stl)
@@ -40,6 +55,32 @@ def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog) -> None
                 column=exc.column,
                 caret=caret_text(exc.text, exc.column),
             ) from None
+
+
+def _check_budgets(request: PlanRequest, settings: Settings) -> None:
+    budgets = request.budgets
+    maxima = {
+        "translation_tries": ("max_stage_tries", settings.max_stage_tries),
+        "task_tries": ("max_stage_tries", settings.max_stage_tries),
+        "time_tries": ("max_stage_tries", settings.max_stage_tries),
+        "controller_tries": ("max_stage_tries", settings.max_stage_tries),
+        "restarts": ("max_restarts", settings.max_restarts),
+        "max_llm_calls": ("max_llm_calls", settings.max_llm_calls),
+        "deadline_s": ("max_deadline_s", settings.max_deadline_s),
+    }
+    for budget, (setting, maximum) in maxima.items():
+        asked = getattr(budgets, budget)
+        if asked > maximum:
+            raise Problem(
+                422,
+                "budget-over-maximum",
+                f"budgets.{budget} = {asked:g} is more than this service allows ({maximum:g}, set by the "
+                f"operator as T3_{setting.upper()}).",
+                title="Budget over the operator's maximum",
+                field=f"budgets.{budget}",
+                maximum=maximum,
+                setting=f"T3_{setting.upper()}",
+            )
 
 
 def caret_text(text: str, column: int) -> str:

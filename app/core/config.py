@@ -7,7 +7,7 @@ The database URL defaults to a SQLite file in the data folder; `T3_DATABASE_URL`
 from pathlib import Path
 from typing import Literal
 
-from pydantic import AliasChoices, Field, field_validator, model_validator
+from pydantic import AliasChoices, Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 SQLITE_FILE_NAME = "t3.sqlite"
@@ -49,6 +49,33 @@ class Settings(BaseSettings):
     viewer_url: str | None = Field(None, description="base URL of the replay page; a plan's link adds ?plan=<id>")
     events_poll_seconds: float = Field(0.5, gt=0, description="how often an open event stream checks for new events")
     events_heartbeat_seconds: float = Field(15.0, gt=0, description="idle time after which an event stream sends a comment")
+
+    # Operator maxima: a request asking for more is refused with a 422 naming the setting.
+    max_stage_tries: int = Field(5, ge=1, le=20, description="largest translation/task/time/controller tries a request may ask for")
+    max_restarts: int = Field(3, ge=0, le=10, description="largest `restarts` budget a request may ask for")
+    max_llm_calls: int = Field(60, ge=1, le=500, description="largest `max_llm_calls` budget a request may ask for")
+    max_deadline_s: float = Field(900.0, gt=0, le=86_400, description="largest `deadline_s` budget a request may ask for")
+    max_trajectory_samples: int = Field(
+        5_000, ge=10,
+        description="largest trajectory a plan may store; a longer one ends the plan as failed, naming this setting",
+    )
+
+    # Per-key quotas (anonymous callers share one): answered with 429 and Retry-After.
+    max_plans_in_flight_per_key: int = Field(20, ge=1, description="queued plus running plans one key may have")
+    max_plans_per_minute_per_key: int = Field(60, ge=1, description="plans one key may submit per minute")
+    max_event_streams_per_key: int = Field(20, ge=1, description="event streams one key may hold open at once in this process")
+
+    cancel_poll_seconds: float = Field(
+        0.25, gt=0, description="how often a worker checks its running plans for cancel requests"
+    )
+    cancel_grace_seconds: float = Field(
+        0.75, ge=0, description="time a cancelled plan's runner gets to stop at a checkpoint before it is stopped"
+    )
+
+    viewer_token_secret: SecretStr | None = Field(
+        None, description="HMAC secret signing the viewer token in a plan's viewer_url (unset: no token)"
+    )
+    viewer_token_seconds: float = Field(900.0, gt=0, description="how long a viewer token stays valid")
 
     @field_validator("database_url")
     @classmethod

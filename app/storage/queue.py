@@ -14,10 +14,13 @@ final status is announced by one `finished` event ({status, reason, rho}); other
 """
 
 import json
+import os
+import socket
+from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
-from sqlalchemy import and_, func, insert, literal, select, update
+from sqlalchemy import and_, func, insert, literal, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.domain import PlanOutcome, PlanRequest
@@ -138,9 +141,30 @@ def renew_lease(db: Database, lease: Lease, lease_seconds: float) -> bool:
     return bool(cancel_requested)
 
 
-def finish_plan(db: Database, lease: Lease, outcome: PlanOutcome) -> None:
-    """Store the outcome and end the run (fenced). The plan's counters are the sink's, kept across runs."""
+def finish_plan(db: Database, lease: Lease, outcome: PlanOutcome) -> str:
+    """Store the outcome and end the run (fenced); returns the status stored. The plan's counters are
+    the sink's, kept across runs.
+
+    A cancel requested before this write wins: the plan ends `cancelled` whatever the runner returned,
+    so a client that was told its cancel was accepted (202) never sees the plan succeed.
+    """
     now = utcnow()
+    with db.write() as session:
+        if _end_run(session, held_by(lease) & ~Plan.cancel_requested, outcome, now):
+            return outcome.status
+        cancelled = outcome if outcome.status == "cancelled" else outcome.model_copy(
+            update=dict(
+                status="cancelled",
+                reason=f"cancelled by request (the run ended as {outcome.status} after the cancel was requested)",
+                waypoints=None, timed_waypoints=None, trajectory=None, rho=None, explanation=None,
+            )
+        )
+        if _end_run(session, held_by(lease) & Plan.cancel_requested, cancelled, now):
+            return "cancelled"
+    raise LeaseLost(lease, f"finish the plan as {outcome.status}")
+
+
+def _end_run(session: Session, where, outcome: PlanOutcome, now: datetime) -> bool:
     values = dict(
         status=outcome.status,
         outcome=json.loads(outcome.model_dump_json()),
@@ -153,32 +177,35 @@ def finish_plan(db: Database, lease: Lease, outcome: PlanOutcome) -> None:
     )
     if outcome.stl is not None:
         values["stl"] = clean_text(outcome.stl)
-    with db.write() as session:
-        finished = session.execute(
-            update(Plan).where(held_by(lease)).values(**values).returning(Plan.id)
-            .execution_options(synchronize_session=False)
-        ).scalar()
-        if finished is None:
-            raise LeaseLost(lease, f"finish the plan as {outcome.status}")
-        announce(
-            session, lease.plan_id, "finished",
-            {"status": outcome.status, "reason": outcome.reason, "rho": outcome.rho}, at=now,
-        )
+    plan_id = session.execute(
+        update(Plan).where(where).values(**values).returning(Plan.id).execution_options(synchronize_session=False)
+    ).scalar()
+    if plan_id is None:
+        return False
+    announce(session, plan_id, "finished", {"status": outcome.status, "reason": outcome.reason, "rho": outcome.rho}, at=now)
+    return True
 
 
-def release_plan(db: Database, lease: Lease, why: str) -> None:
-    """Give the plan back to the queue (fenced), keeping its attempts; another worker runs it again."""
+def release_plan(db: Database, lease: Lease, why: str) -> str:
+    """Give the plan back to the queue (fenced), keeping its attempts; another worker runs it again.
+
+    A plan whose cancel was requested is not run again: it ends `cancelled`. Returns the status stored.
+    """
     now = utcnow()
     with db.write() as session:
         released = session.execute(
-            update(Plan).where(held_by(lease))
+            update(Plan).where(held_by(lease) & ~Plan.cancel_requested)
             .values(status="queued", lease_owner=None, lease_expires_at=None, updated_at=now)
             .returning(Plan.id)
             .execution_options(synchronize_session=False)
         ).scalar()
-        if released is None:
-            raise LeaseLost(lease, "release the plan")
-        announce(session, lease.plan_id, "status", {"status": "queued", "reason": why}, at=now)
+        if released is not None:
+            announce(session, lease.plan_id, "status", {"status": "queued", "reason": why}, at=now)
+            return "queued"
+        reason = f"cancelled by request (the run was stopped: {why})"
+        if _end_run(session, held_by(lease) & Plan.cancel_requested, PlanOutcome(status="cancelled", reason=reason), now):
+            return "cancelled"
+    raise LeaseLost(lease, "release the plan")
 
 
 def reap_expired_leases(db: Database, *, max_claims: int) -> ReapReport:
@@ -189,22 +216,103 @@ def reap_expired_leases(db: Database, *, max_claims: int) -> ReapReport:
     workers never double-handle a plan.
     """
     now = utcnow()
-    expired = and_(Plan.status == "running", Plan.lease_expires_at < now)
-    cleared = dict(lease_owner=None, lease_expires_at=None, updated_at=now)
     with db.write() as session:
-        cancel_reason = "cancelled: its worker was lost after the cancel was requested"
-        cancelled = _reap(session, expired & Plan.cancel_requested, "cancelled", cancel_reason, now, cleared)
-        fail_reason = f"failed: its worker was lost {max_claims} times (killed or stalled while running it)"
-        failed = _reap(session, expired & (Plan.claims >= max_claims), "failed", fail_reason, now, cleared)
-        requeued = list(
-            session.execute(
-                update(Plan).where(expired).values(status="queued", **cleared).returning(Plan.id)
-                .execution_options(synchronize_session=False)
-            ).scalars()
-        )
-        for plan_id in requeued:
-            announce(session, plan_id, "status", {"status": "queued", "reason": "lease expired"}, at=now)
+        return _reap_runs(session, (Plan.status == "running") & (Plan.lease_expires_at < now), max_claims, "lease expired", now)
+
+
+def _reap_runs(session: Session, lost, max_claims: int, why: str, now: datetime) -> ReapReport:
+    cleared = dict(lease_owner=None, lease_expires_at=None, updated_at=now)
+    cancel_reason = "cancelled: its worker was lost after the cancel was requested"
+    cancelled = _reap(session, lost & Plan.cancel_requested, "cancelled", cancel_reason, now, cleared)
+    fail_reason = f"failed: its worker was lost {max_claims} times (killed or stalled while running it)"
+    failed = _reap(session, lost & (Plan.claims >= max_claims), "failed", fail_reason, now, cleared)
+    requeued = list(
+        session.execute(
+            update(Plan).where(lost).values(status="queued", **cleared).returning(Plan.id)
+            .execution_options(synchronize_session=False)
+        ).scalars()
+    )
+    for plan_id in requeued:
+        announce(session, plan_id, "status", {"status": "queued", "reason": why}, at=now)
     return ReapReport(requeued=requeued, failed=failed, cancelled=cancelled)
+
+
+def local_process_domain() -> str:
+    """Where a process id means one process: this host's name plus its pid namespace (containers on
+    one host share the name's prefix but not their pid namespaces). Worker ids start with it."""
+    try:
+        namespace = os.readlink("/proc/self/ns/pid").removeprefix("pid:").strip("[]")
+    except OSError:
+        namespace = ""
+    host = socket.gethostname()
+    return f"{host}~{namespace}" if namespace else host
+
+
+def process_alive(pid: int) -> bool:
+    """Whether process `pid` exists here and is not a zombie (a killed child nobody has waited for)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as stat:
+            state = stat.read().rsplit(b")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return True
+    return state not in (b"Z", b"X")
+
+
+def release_dead_local_leases(
+    db: Database, *, domain: str, live_owners: Collection[str], max_claims: int
+) -> ReapReport:
+    """At a worker's start: end the leases of workers of this `domain` (see `local_process_domain`)
+    whose process is gone, at once instead of after the lease expires.
+
+    A lease owner is `<domain>:<pid>:<tag>`. Its process is dead when that pid does not run here any
+    more, or when it is this very process and the owner is not one of `live_owners` (an earlier
+    incarnation that had the same pid, e.g. pid 1 of a restarted container). A pid that was reused by
+    another process looks alive: that lease simply expires as before. Plans move as the reaper moves
+    them (re-queued, failed after max_claims, cancelled when asked), each fenced by its lease token.
+    """
+    now = utcnow()
+    prefix = domain + ":"
+    with db.write() as session:
+        rows = session.execute(
+            select(Plan.id, Plan.lease_owner, Plan.lease_token).where(
+                Plan.status == "running", Plan.lease_owner.startswith(prefix, autoescape=True)
+            )
+        ).all()
+        dead = [row for row in rows if _owner_dead(row.lease_owner[len(prefix):], row.lease_owner, live_owners)]
+        if not dead:
+            return ReapReport(requeued=[], failed=[], cancelled=[])
+        lost = (Plan.status == "running") & or_(
+            *(and_(Plan.id == row.id, Plan.lease_owner == row.lease_owner, Plan.lease_token == row.lease_token) for row in dead)
+        )
+        return _reap_runs(session, lost, max_claims, "its worker process is gone", now)
+
+
+def _owner_dead(rest: str, owner: str, live_owners: Collection[str]) -> bool:
+    pid_text, _, _tag = rest.partition(":")
+    if not pid_text.isdigit():
+        return False
+    pid = int(pid_text)
+    if pid == os.getpid():
+        return owner not in live_owners
+    return not process_alive(pid)
+
+
+def cancels_requested(db: Database, plan_ids: Collection[str]) -> set[str]:
+    """Which of these running plans have a cancel request (one query for all of a worker's plans)."""
+    if not plan_ids:
+        return set()
+    with db.read() as session:
+        return set(
+            session.scalars(
+                select(Plan.id).where(Plan.id.in_(list(plan_ids)), Plan.status == "running", Plan.cancel_requested)
+            )
+        )
 
 
 def _reap(session: Session, where, status: str, reason: str, now: datetime, cleared: dict) -> list[str]:
@@ -225,8 +333,9 @@ def _reap(session: Session, where, status: str, reason: str, now: datetime, clea
 def request_cancel(session: Session, plan_id: str) -> str | None:
     """Cancel a plan in the caller's write transaction; returns its status after, None if it does not exist.
 
-    A queued plan is cancelled at once. A running one gets `cancel_requested`; its worker sees it at the
-    next heartbeat, stops the cascade and finishes the plan as cancelled. A finished plan is unchanged.
+    A queued plan is cancelled at once. A running one gets `cancel_requested`; its worker sees it within
+    `cancel_poll_seconds`, stops the cascade, and whatever the run ends with is stored as cancelled
+    (`finish_plan`, `release_plan`, the reaper). A finished plan is unchanged.
     """
     now = utcnow()
     reason = "cancelled by request"

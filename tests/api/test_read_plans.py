@@ -176,9 +176,12 @@ def test_cancel_running_plan_asks_the_worker(llm_server):
         assert response.status_code == 202, response.text
         assert response.json()["status"] == "running" and response.json()["cancel_requested"] is True
         assert http.post(f"/plans/{plan_id}/cancel").status_code == 202  # asking twice is harmless
-        worker.succeed(llm_server.database, lease)
+        worker.succeed(llm_server.database, lease)  # the worker finished before it saw the cancel
         body = assert_problem(http.post(f"/plans/{plan_id}/cancel"), 409, "plan-finished")
-        assert body["plan_status"] == "succeeded"
+        assert body["plan_status"] == "cancelled"  # a 202 means the plan ends cancelled
+        plan = http.get(f"/plans/{plan_id}").json()
+    assert plan["trajectory"] is None and plan["rho"] is None
+    assert plan["reason"] == "cancelled by request (the run ended as succeeded after the cancel was requested)"
 
 
 def test_cancel_unknown_plan_is_404(client):

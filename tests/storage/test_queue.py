@@ -223,12 +223,14 @@ def test_request_cancel_ends_a_queued_plan_at_once_and_leaves_finished_ones(db):
     assert claim_next(db, "worker", lease_seconds=30) is None
 
 
-def test_claim_reports_a_cancel_requested_before_a_release(db):
+def test_release_of_a_plan_whose_cancel_was_requested_ends_it_cancelled(db):
     (plan_id,) = add_plans(db, [make_request()])
     lease = claim_next(db, "worker-a", lease_seconds=30).lease
     with db.write() as session:
         request_cancel(session, plan_id)
-    release_plan(db, lease, "shutting down")
 
-    assert claim_next(db, "worker-b", lease_seconds=30).cancel_requested is True
+    assert release_plan(db, lease, "shutting down") == "cancelled"
+    plan = _plan(db, plan_id)
+    assert (plan.status, plan.reason) == ("cancelled", "cancelled by request (the run was stopped: shutting down)")
+    assert claim_next(db, "worker-b", lease_seconds=30) is None
 

@@ -126,7 +126,7 @@ def test_runner_ignoring_a_cancel_is_stopped_after_the_grace_period(db, database
     (plan_id,) = add_plans(db, [_script(attempts=1, hang=True, ignore_cancel=True)])
     with db.write() as session:
         session.execute(update(Plan).where(Plan.id == plan_id).values(cancel_requested=True))
-    worker = Worker(db, _settings(database_url, grace_seconds=0.5), run_scripted)
+    worker = Worker(db, _settings(database_url, cancel_grace_seconds=0.5), run_scripted)
     _run(worker, lambda: _statuses(db)[plan_id] == "cancelled", timeout=10)
 
     with db.read() as session:

@@ -1,6 +1,5 @@
 """Plans: submit, read, list, follow, cancel."""
 
-from datetime import datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Request, Response
@@ -9,7 +8,15 @@ from starlette.concurrency import run_in_threadpool
 
 from app.api import events
 from app.api.deps import ApiKeyDep, DatabaseDep, ScenariosDep, SessionDep, SettingsDep
-from app.api.pagination import CursorQuery, LimitQuery, decode_cursor, encode_cursor, invalid_cursor
+from app.api.pagination import (
+    MAX_ROW_NUMBER,
+    CursorQuery,
+    LimitQuery,
+    decode_plan_cursor,
+    decode_seq_cursor,
+    encode_cursor,
+    is_plan_id,
+)
 from app.api.presenters import attempt_public, plan_path, plan_public
 from app.api.problems import Problem, problem_responses
 from app.api.schemas import AttemptsPublic, PlanCreate, PlanPublic, PlansPublic
@@ -35,7 +42,8 @@ def _not_found(plan_id: str) -> Problem:
 
 
 def _owned_plan(session, plan_id: str, key_id: str | None) -> Plan:
-    plan = store.get_plan(session, plan_id, owner_key_id=key_id)
+    # Not a plan id (too long, a NUL byte PostgreSQL would refuse): it names no plan, so do not ask.
+    plan = store.get_plan(session, plan_id, owner_key_id=key_id) if is_plan_id(plan_id) else None
     if plan is None:
         raise _not_found(plan_id)
     return plan
@@ -61,7 +69,7 @@ def create_plan(
 ) -> PlanPublic:
     """Submit a plan; it is validated now and queued for a worker (202, Location: the plan)."""
     plan_request = PlanRequest.model_validate(body.model_dump())
-    check_plan_request(plan_request, scenarios)
+    check_plan_request(plan_request, scenarios, settings)
     with database.write() as session:
         try:
             created = None
@@ -105,13 +113,7 @@ def list_plans(
     limit: LimitQuery = 50,
 ) -> PlansPublic:
     """List plans, newest first, filtered by status and scenario; cursor-paginated."""
-    after = None
-    if cursor is not None:
-        created_at, plan_id = decode_cursor(cursor, 2)
-        try:
-            after = store.PlanPosition(datetime.fromisoformat(created_at), str(plan_id))
-        except (TypeError, ValueError):
-            raise invalid_cursor() from None
+    after = store.PlanPosition(*decode_plan_cursor(cursor)) if cursor is not None else None
     rows, position = store.list_plans(
         session, owner_key_id=caller.key_id, status=status, scenario=scenario, after=after, limit=limit
     )
@@ -139,11 +141,7 @@ def list_attempts(
 ) -> AttemptsPublic:
     """A plan's retry history in order, optionally one stage only; cursor-paginated."""
     _owned_plan(session, plan_id, caller.key_id)
-    after_seq = None
-    if cursor is not None:
-        (after_seq,) = decode_cursor(cursor, 1)
-        if not isinstance(after_seq, int):
-            raise invalid_cursor()
+    after_seq = decode_seq_cursor(cursor) if cursor is not None else None
     rows, last_seq = store.list_attempts(session, plan_id, stage=stage, after_seq=after_seq, limit=limit)
     data = [attempt_public(row) for row in rows]
     return AttemptsPublic(
@@ -179,13 +177,15 @@ async def follow_plan(
     await run_in_threadpool(check)
     after = 0
     if last_event_id is not None and last_event_id.strip():
-        if not last_event_id.strip().isdigit():
+        text = last_event_id.strip()
+        if not (text.isascii() and text.isdigit() and len(text) <= 10 and int(text) <= MAX_ROW_NUMBER):
             raise Problem(
                 422,
                 "invalid-last-event-id",
-                f"Last-Event-ID must be an event id sent by this stream (a whole number), got {last_event_id[:40]!r}.",
+                "Last-Event-ID must be an event id sent by this stream (a whole number up to "
+                f"{MAX_ROW_NUMBER}), got {last_event_id[:40]!r}.",
             )
-        after = int(last_event_id.strip())
+        after = int(text)
     stream = events.plan_event_stream(
         database,
         plan_id,
@@ -215,15 +215,22 @@ def cancel_plan(
     with database.write() as session:
         plan = _owned_plan(session, plan_id, caller.key_id)
         if plan.status in FINAL_STATUSES:
-            raise Problem(
-                409,
-                "plan-finished",
-                f"Plan {plan_id} has already {plan.status}; only a queued or running plan can be cancelled.",
-                title="Plan already finished",
-                plan_status=plan.status,
-            )
+            raise _already_finished(plan_id, plan.status)
         plan = store.cancel_plan(session, plan_id, owner_key_id=caller.key_id)
         assert plan is not None  # it was found in this same transaction
+        # On PostgreSQL a worker may finish the plan between the read and the cancel: no 202 then.
+        if plan.status in FINAL_STATUSES and plan.status != "cancelled":
+            raise _already_finished(plan_id, plan.status)
         public = plan_public(plan, settings, root_path=request.scope.get("root_path", ""))
     response.status_code = 200 if public.status == "cancelled" else 202
     return public
+
+
+def _already_finished(plan_id: str, status: str) -> Problem:
+    return Problem(
+        409,
+        "plan-finished",
+        f"Plan {plan_id} has already {status}; only a queued or running plan can be cancelled.",
+        title="Plan already finished",
+        plan_status=status,
+    )
