@@ -25,15 +25,20 @@ import sys
 import traceback
 import types
 
+# The driver's own references, bound before any controller code runs: a controller that reaches the
+# builtins module and patches it (isinstance, str, ...) cannot change what the driver calls to report.
+isinstance, str, type, len, float, int, getattr = (
+    builtins.isinstance, builtins.str, builtins.type, builtins.len, builtins.float, builtins.int, builtins.getattr
+)
+
 CONTROLLER_FILE = "controller.py"
 ALLOWED_MODULES = frozenset({"math"})
 CAPTURED_OUTPUT_CHARS = 2000
 
 # Syscalls a pure-Python computation and this driver need once the interpreter is up.
 ALLOWED_SYSCALLS = (
-    "read", "write", "readv", "writev", "pread64", "pwrite64", "close", "lseek", "fstat", "newfstatat",
-    "stat", "lstat", "statx", "fcntl", "dup", "dup2", "dup3", "ioctl", "getdents64", "readlink",
-    "readlinkat", "getcwd", "brk", "mmap", "munmap", "mremap", "mprotect", "madvise", "futex",
+    "read", "write", "readv", "writev", "pread64", "pwrite64", "close", "lseek", "fstat", "fcntl", "dup",
+    "dup2", "dup3", "ioctl", "getdents64", "getcwd", "brk", "mmap", "munmap", "mremap", "mprotect", "madvise", "futex",
     "rt_sigaction", "rt_sigprocmask", "rt_sigreturn", "sigaltstack", "getpid", "gettid", "getppid",
     "getuid", "geteuid", "getgid", "getegid", "clock_gettime", "clock_getres", "gettimeofday", "time",
     "clock_nanosleep", "nanosleep", "getrandom", "sched_yield", "sched_getaffinity", "getrlimit", "sysinfo", "uname", "restart_syscall", "exit", "exit_group", "set_robust_list",
@@ -48,12 +53,24 @@ KILLED_SYSCALLS = (
     "init_module", "finit_module", "delete_module", "kexec_load", "reboot", "keyctl", "add_key",
     "request_key", "userfaultfd", "io_uring_setup", "memfd_create", "personality",
 )
-# Opening any file (read or write) after the filter is loaded fails with EACCES.
-REFUSED_FILE_SYSCALLS = ("open", "openat", "openat2", "creat", "open_by_handle_at", "name_to_handle_at")
+# Opening any file (read or write) after the filter is loaded fails with EACCES, and so does looking
+# one up by path (stat, readlink): without bubblewrap that hides the host's files and the parent's
+# /proc entries (its cwd, its command line) from a controller.
+REFUSED_FILE_SYSCALLS = (
+    "open", "openat", "openat2", "creat", "open_by_handle_at", "name_to_handle_at", "stat", "lstat",
+    "readlink", "readlinkat", "access", "faccessat", "faccessat2",
+)
+# fstat on an open descriptor is newfstatat / statx with AT_EMPTY_PATH (glibc): allowed; by path: refused.
+AT_EMPTY_PATH = 0x1000
+STAT_AT_FLAGS_ARGUMENT = {"newfstatat": 3, "statx": 2}
+
+
+_ENCODER = json.JSONEncoder(allow_nan=False)
 
 
 def emit(record: dict) -> None:
-    data = (json.dumps(record, allow_nan=False) + "\n").encode()
+    # iterencode(_one_shot) goes straight to the C encoder, which no patched builtin reaches.
+    data = ("".join(_ENCODER.iterencode(record, _one_shot=True)) + "\n").encode()
     while data:
         written = os.write(1, data)
         data = data[written:]
@@ -95,6 +112,9 @@ def build_filter(library_paths: dict, pyseccomp_path: str):
         _add_rule(seccomp, rules, seccomp.KILL_PROCESS, name)
     for name in REFUSED_FILE_SYSCALLS:
         _add_rule(seccomp, rules, seccomp.ERRNO(errno.EACCES), name)
+    for name, flags in STAT_AT_FLAGS_ARGUMENT.items():
+        _add_rule(seccomp, rules, seccomp.ALLOW, name, seccomp.Arg(flags, seccomp.MASKED_EQ, AT_EMPTY_PATH, AT_EMPTY_PATH))
+        _add_rule(seccomp, rules, seccomp.ERRNO(errno.EACCES), name, seccomp.Arg(flags, seccomp.MASKED_EQ, AT_EMPTY_PATH, 0))
     # Reading limits is fine; raising them is not (root keeps CAP_SYS_RESOURCE outside bubblewrap).
     _add_rule(seccomp, rules, seccomp.ALLOW, "prlimit64", seccomp.Arg(2, seccomp.EQ, 0))
     # Python raises signals at itself (abort); any other target is refused.
@@ -144,14 +164,43 @@ class BoundedText(io.TextIOBase):
 
 
 def describe_exception(exc: BaseException) -> dict:
-    """The error as the LLM should see it: type, message, and the controller line that raised it."""
-    frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename == CONTROLLER_FILE]
-    line = frames[-1].lineno if frames else getattr(exc, "lineno", None)
-    source = frames[-1].line if frames else None
-    message = str(exc)
+    """The error as the LLM should see it: type, message, and the controller line that raised it.
+
+    Never raises: an exception whose __str__ (or whose traceback) cannot be rendered is reported with
+    what can be said about it."""
+    name = exception_type_name(exc)
+    try:
+        frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename == CONTROLLER_FILE]
+        line = frames[-1].lineno if frames else None
+        source = frames[-1].line if frames else None
+    except BaseException:  # noqa: BLE001 - a controller-made object broke the traceback machinery
+        line, source = None, None
+    if line is None:
+        try:
+            lineno = getattr(exc, "lineno", None)  # a SyntaxError's
+        except BaseException:  # noqa: BLE001
+            lineno = None
+        line = lineno if type(lineno) is int else None
+    message = exception_message(exc)
     if isinstance(exc, OSError) and exc.errno in (errno.EACCES, errno.EPERM):
         message = f"{message} (the sandbox refuses files, network and processes to controllers)"
-    return {"type": type(exc).__name__, "message": message[:500], "line": line, "source": source}
+    return {"type": name, "message": message[:500], "line": line, "source": source if type(source) is str else None}
+
+
+def exception_type_name(exc: BaseException) -> str:
+    try:
+        name = type(exc).__name__
+    except BaseException:  # noqa: BLE001 - a metaclass's __name__ raised
+        name = None
+    return name if type(name) is str else "Exception"
+
+
+def exception_message(exc: BaseException) -> str:
+    try:
+        message = str(exc)
+    except BaseException as inner:  # noqa: BLE001 - its __str__ raised
+        return f"(the exception's message could not be shown: its __str__ raised {type(inner).__name__})"
+    return message if type(message) is str else "(the exception's message is not text)"
 
 
 def as_control(value) -> tuple[float, float]:
@@ -216,7 +265,18 @@ def main() -> None:
         emit({"event": "load_error", **describe_exception(exc), "output": output.take()})
         return
     for case in request["cases"]:
-        emit(run_case(controller_class, request["robot"], case, unicycle, output))
+        try:
+            record = run_case(controller_class, request["robot"], case, unicycle, output)
+            emit(record)
+        except BaseException as exc:  # noqa: BLE001 - the controller broke the driver's own reporting
+            emit({
+                "event": "case", "name": case["name"], "controls": [], "output": "",
+                "error": {
+                    "type": "SandboxError", "line": None, "source": None, "t": None,
+                    "message": "the controller broke the sandbox's reporting of this case "
+                    f"({exception_type_name(exc)}: {exception_message(exc)[:200]}); do not patch builtins or the driver",
+                },
+            })
 
 
 if __name__ == "__main__":

@@ -53,8 +53,12 @@ from app.controller import unicycle
 _PACKAGE_DIR = Path(__file__).resolve().parent
 _DRIVER = _PACKAGE_DIR / "_driver.py"
 _UNICYCLE = _PACKAGE_DIR / "unicycle.py"
-_STDOUT_CAP = 32 * 1024 * 1024
 _STDERR_CAP = 64 * 1024
+# What one case's JSON line may take: each control pair is two floats of at most 24 characters plus
+# punctuation; the rest (name, captured output, error) is bounded by the driver to a few kilobytes,
+# JSON escaping included. A line is refused the moment it grows past this, before it is parsed.
+_CONTROL_PAIR_BYTES = 56
+_CASE_LINE_OVERHEAD_BYTES = 64 * 1024
 
 BubblewrapMode = Literal["auto", "require", "off"]
 
@@ -156,16 +160,50 @@ def run_in_sandbox(
         "library_paths": _library_paths(),
     }
     started = time.monotonic()
+    line_caps = [_case_line_cap(case, robot.dt) for case in cases] or [_CASE_LINE_OVERHEAD_BYTES]
     with tempfile.TemporaryDirectory(prefix="t3-controller-") as workdir:
         argv, paths = _command(Path(workdir), use_bwrap)
         request.update(paths)
-        stdout, stderr, returncode, timed_out = _communicate(argv, workdir, json.dumps(request).encode(), settings.wall_s)
-    run = _parse(stdout, cases, robot.dt)
-    run.isolation = ("bubblewrap+" if use_bwrap else "") + "seccomp+rlimits"
+        output = _communicate(argv, workdir, json.dumps(request).encode(), settings.wall_s, line_caps)
+    run = _parse(output.lines, cases, robot.dt)
+    run.isolation = isolation_name(use_bwrap)
     run.wall_s = time.monotonic() - started
-    if timed_out or (run.stopped is None and run.load_error is None and len(run.cases) < len(cases)):
-        run.stopped = _why_stopped(returncode, timed_out, stderr, settings, use_bwrap)
+    if output.overflow and run.stopped is None and run.load_error is None:
+        run.stopped = output.overflow
+    elif output.timed_out or (run.stopped is None and run.load_error is None and len(run.cases) < len(cases)):
+        run.stopped = _why_stopped(output.returncode, output.timed_out, output.stderr, settings, use_bwrap)
     return run
+
+
+def isolation_name(use_bwrap: bool) -> str:
+    return ("bubblewrap+" if use_bwrap else "") + "seccomp+rlimits"
+
+
+def isolation_level(mode: BubblewrapMode) -> tuple[str, str | None]:
+    """The isolation generated controllers get under this bubblewrap mode here, and, when it is less
+    than bubblewrap, a warning saying why and what to do (for start-up logs and readiness probes)."""
+    if mode == "off":
+        return isolation_name(False), (
+            "generated controller code runs without bubblewrap (sandbox setting bubblewrap='off'): only seccomp "
+            "and rlimits isolate it; set T3_SANDBOX_BUBBLEWRAP=auto or require on a host with bubblewrap"
+        )
+    works, why = _probe_bubblewrap()
+    if works:
+        return isolation_name(True), None
+    if mode == "require":
+        return "unavailable", (
+            f"bubblewrap is required (T3_SANDBOX_BUBBLEWRAP=require) but cannot run here: {why}; plans needing "
+            "generated controllers will fail"
+        )
+    return isolation_name(False), (
+        f"generated controller code will run without bubblewrap ({why}): only seccomp and rlimits isolate it. "
+        "Install bubblewrap (`apt-get install -y bubblewrap`) on a host that allows user namespaces, or set "
+        "T3_SANDBOX_BUBBLEWRAP=require to refuse to run it unisolated"
+    )
+
+
+def _case_line_cap(case: SandboxCase, dt: float) -> int:
+    return unicycle.step_count(case.duration, dt) * _CONTROL_PAIR_BYTES + _CASE_LINE_OVERHEAD_BYTES
 
 
 def bubblewrap_available() -> tuple[bool, str]:
@@ -255,8 +293,56 @@ def _command(workdir: Path, use_bwrap: bool) -> tuple[list[str], dict[str, str]]
     return argv + [_interpreter(), "-I", "-S", inside.pop("driver")], inside
 
 
-def _communicate(argv: list[str], cwd: str, request: bytes, wall_s: float) -> tuple[bytes, bytes, int, bool]:
-    """Send the request, read both pipes with caps, kill the whole group at the deadline."""
+@dataclass
+class _ChildOutput:
+    lines: list[bytes]
+    overflow: str | None  # why reading stopped early: a line over its cap, or more lines than cases
+    stderr: bytes
+    returncode: int
+    timed_out: bool
+
+
+class _LineReader:
+    """Splits the child's stdout into lines, refusing each the moment it outgrows its cap."""
+
+    def __init__(self, caps: Sequence[int]) -> None:
+        self.caps = caps
+        self.lines: list[bytes] = []
+        self.partial = bytearray()
+        self.overflow: str | None = None
+
+    def feed(self, chunk: bytes) -> bool:
+        """Take a chunk; False once a line broke its cap (stop reading and kill the child)."""
+        while chunk:
+            if len(self.lines) >= len(self.caps):
+                self.overflow = f"the sandbox wrote more than the {len(self.caps)} result lines expected (one per case)"
+                return False
+            cap = self.caps[len(self.lines)]
+            end = chunk.find(b"\n")
+            piece = chunk if end < 0 else chunk[:end]
+            if len(self.partial) + len(piece) > cap:
+                self.overflow = (
+                    f"the sandbox wrote a result line of more than {cap} bytes for case {len(self.lines) + 1} "
+                    "(more than its controls can take); the host stopped reading it"
+                )
+                return False
+            self.partial += piece
+            if end < 0:
+                return True
+            self.lines.append(bytes(self.partial))
+            self.partial.clear()
+            chunk = chunk[end + 1:]
+        return True
+
+    def finish(self) -> list[bytes]:
+        if self.partial and self.overflow is None:
+            self.lines.append(bytes(self.partial))
+        return self.lines
+
+
+def _communicate(argv: list[str], cwd: str, request: bytes, wall_s: float, line_caps: Sequence[int]) -> _ChildOutput:
+    """Send the request, read stdout line by line within `line_caps` and stderr within its cap, kill
+    the whole group at the deadline or when a line breaks its cap."""
     proc = subprocess.Popen(
         argv, cwd=cwd, env={}, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
         start_new_session=True, close_fds=True,
@@ -265,13 +351,13 @@ def _communicate(argv: list[str], cwd: str, request: bytes, wall_s: float) -> tu
     # A thread writes the request so that a child which never reads cannot block the host past the deadline.
     writer = threading.Thread(target=_write_request, args=(proc.stdin, request), daemon=True)
     writer.start()
-    buffers = {proc.stdout: bytearray(), proc.stderr: bytearray()}
-    caps = {proc.stdout: _STDOUT_CAP, proc.stderr: _STDERR_CAP}
+    reader = _LineReader(line_caps)
+    stderr = bytearray()
     timed_out = False
     with selectors.DefaultSelector() as selector:
-        for stream in buffers:
+        for stream in (proc.stdout, proc.stderr):
             selector.register(stream, selectors.EVENT_READ)
-        while selector.get_map():
+        while selector.get_map() and reader.overflow is None:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 timed_out = True
@@ -280,10 +366,12 @@ def _communicate(argv: list[str], cwd: str, request: bytes, wall_s: float) -> tu
                 chunk = os.read(key.fileobj.fileno(), 65536)
                 if not chunk:
                     selector.unregister(key.fileobj)
-                    continue
-                buffer = buffers[key.fileobj]
-                buffer += chunk[: max(0, caps[key.fileobj] - len(buffer))]
-    if timed_out:
+                elif key.fileobj is proc.stdout:
+                    if not reader.feed(chunk):
+                        break
+                else:
+                    stderr += chunk[: max(0, _STDERR_CAP - len(stderr))]
+    if timed_out or reader.overflow:
         _kill_group(proc)
     try:
         returncode = proc.wait(timeout=max(0.1, deadline - time.monotonic()))
@@ -291,9 +379,9 @@ def _communicate(argv: list[str], cwd: str, request: bytes, wall_s: float) -> tu
         timed_out = True
         _kill_group(proc)
         returncode = proc.wait()
-    for stream in buffers:
-        stream.close()
-    return bytes(buffers[proc.stdout]), bytes(buffers[proc.stderr]), returncode, timed_out
+    proc.stdout.close()
+    proc.stderr.close()
+    return _ChildOutput(reader.finish(), reader.overflow, bytes(stderr), returncode, timed_out)
 
 
 def _write_request(stream, request: bytes) -> None:
@@ -311,10 +399,10 @@ def _kill_group(proc: subprocess.Popen) -> None:
         pass
 
 
-def _parse(stdout: bytes, cases: Sequence[SandboxCase], dt: float) -> SandboxRun:
+def _parse(lines: Sequence[bytes], cases: Sequence[SandboxCase], dt: float) -> SandboxRun:
     run = SandboxRun()
     expected = iter(cases)
-    for line in stdout.splitlines():
+    for line in lines:
         try:
             record = json.loads(line)
             event = record["event"]

@@ -17,6 +17,13 @@ _FORBIDDEN_CALLS = frozenset(
     {"eval", "exec", "compile", "open", "input", "breakpoint", "globals", "locals", "vars", "getattr",
      "setattr", "delattr", "__import__", "memoryview"}
 )
+# Attributes of generators, coroutines, async generators, tracebacks, frames and code objects: the way
+# from a controller's own objects to the driver's frames and their globals (os, ctypes).
+_INTERNAL_ATTRIBUTE_PREFIXES = ("gi_", "cr_", "ag_", "tb_")
+_INTERNAL_ATTRIBUTES = frozenset(
+    {"f_back", "f_builtins", "f_code", "f_globals", "f_locals", "f_lasti", "f_lineno", "f_trace",
+     "f_trace_lines", "f_trace_opcodes", "f_generator", "co_code", "co_consts", "co_names", "co_varnames"}
+)
 _CONTRACT_METHODS = {"__init__": ("v_max", "w_max", "dt"), "control": ("state", "t", "waypoints")}
 
 
@@ -66,11 +73,23 @@ def _node_issues(node: ast.AST) -> list[SyntaxIssue]:
         return []
     if isinstance(node, ast.Attribute) and node.attr.startswith("__") and node.attr.endswith("__"):
         return [SyntaxIssue(line, f"access to the special attribute {node.attr!r} is not allowed", column)]
+    if isinstance(node, ast.Attribute) and _is_internal(node.attr):
+        return [SyntaxIssue(line, f"access to the interpreter-internal attribute {node.attr!r} is not allowed", column)]
+    if isinstance(node, ast.MatchClass):  # `case C(gi_frame=f)` reads an attribute without a dot
+        return [
+            SyntaxIssue(line, f"matching on the attribute {name!r} is not allowed", column)
+            for name in node.kwd_attrs
+            if _is_internal(name) or (name.startswith("__") and name.endswith("__"))
+        ]
     if isinstance(node, ast.Name) and node.id in _FORBIDDEN_CALLS | {"__builtins__"}:
         return [SyntaxIssue(line, f"use of {node.id!r} is not allowed in a controller", column)]
     if isinstance(node, (ast.Global, ast.Nonlocal)):
         return [SyntaxIssue(line, "global/nonlocal state is not allowed; keep state on the controller instance")]
     return []
+
+
+def _is_internal(attribute: str) -> bool:
+    return attribute.startswith(_INTERNAL_ATTRIBUTE_PREFIXES) or attribute in _INTERNAL_ATTRIBUTES
 
 
 def _contract_issues(tree: ast.Module, class_name: str) -> list[SyntaxIssue]:

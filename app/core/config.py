@@ -66,10 +66,10 @@ class Settings(BaseSettings):
     max_event_streams_per_key: int = Field(20, ge=1, description="event streams one key may hold open at once in this process")
 
     cancel_poll_seconds: float = Field(
-        0.25, gt=0, description="how often a worker checks its running plans for cancel requests"
+        0.2, gt=0, description="how often a worker checks its running plans for cancel requests"
     )
     cancel_grace_seconds: float = Field(
-        0.75, ge=0, description="time a cancelled plan's runner gets to stop at a checkpoint before it is stopped"
+        0.5, ge=0, description="time a cancelled plan's runner gets to stop at a checkpoint before it is stopped"
     )
 
     viewer_token_secret: SecretStr | None = Field(

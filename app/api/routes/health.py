@@ -5,9 +5,10 @@ from fastapi import APIRouter, Request
 from sqlalchemy import text
 from sqlalchemy.exc import SQLAlchemyError
 
-from app.api.deps import DatabaseDep
+from app.api.deps import DatabaseDep, SettingsDep
 from app.api.problems import Problem, problem_responses
 from app.api.schemas import HealthPublic
+from app.controller.sandbox import isolation_level
 
 router = APIRouter(tags=["health"])
 
@@ -19,8 +20,9 @@ def healthz() -> HealthPublic:
 
 
 @router.get("/readyz", responses=problem_responses(503))
-def readyz(request: Request, database: DatabaseDep) -> HealthPublic:
-    """The database is reachable and migrated to the newest revision."""
+def readyz(request: Request, database: DatabaseDep, settings: SettingsDep) -> HealthPublic:
+    """The database is reachable and migrated to the newest revision; `detail.sandbox` says how generated
+    controllers are isolated here (`seccomp+rlimits` alone, without bubblewrap, comes with a warning)."""
     head = request.app.state.migration_head
     try:
         with database.engine.connect() as connection:
@@ -39,4 +41,8 @@ def readyz(request: Request, database: DatabaseDep) -> HealthPublic:
             revision=current,
             head=head,
         )
-    return HealthPublic(status="ready", detail={"revision": current, "database": database.engine.dialect.name})
+    isolation, warning = isolation_level(settings.sandbox_bubblewrap)
+    sandbox = {"isolation": isolation, "bubblewrap": settings.sandbox_bubblewrap, "warning": warning}
+    return HealthPublic(
+        status="ready", detail={"revision": current, "database": database.engine.dialect.name, "sandbox": sandbox}
+    )
