@@ -7,8 +7,10 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI
 
 from app.api.catalog import ScenarioCatalog
+from app.api.events import PlanEventHub
 from app.api.limits import BodySizeLimit, RefuseNulInUrl
 from app.api.problems import UnexpectedErrors, install_problem_handlers
+from app.api.quotas import PlanQuotas
 from app.api.router import api_router
 from app.core.config import Settings
 from app.llm import LlmSettings
@@ -38,9 +40,14 @@ def create_app(
     owns_database = database is None
     database = database or Database.from_settings(settings)
 
+    event_hub = PlanEventHub(
+        database, poll_seconds=settings.events_poll_seconds, max_streams_per_key=settings.max_event_streams_per_key
+    )
+
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         yield
+        await event_hub.close()
         if owns_database:
             database.dispose()
 
@@ -55,6 +62,8 @@ def create_app(
     app.state.llm_settings = llm_settings if llm_settings is not None else LlmSettings()
     app.state.migration_head = head_revision()
     app.state.scenarios = ScenarioCatalog(settings.scenarios_dir)
+    app.state.quotas = PlanQuotas(settings)
+    app.state.event_hub = event_hub
     install_problem_handlers(app)
     app.include_router(api_router)
     app.add_middleware(UnexpectedErrors)

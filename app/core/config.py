@@ -47,7 +47,7 @@ class Settings(BaseSettings):
     require_api_keys: bool = Field(False, description="refuse requests without a key even while no key exists")
     max_body_bytes: int = Field(65_536, ge=1024, description="largest request body the API accepts (413 above)")
     viewer_url: str | None = Field(None, description="base URL of the replay page; a plan's link adds ?plan=<id>")
-    events_poll_seconds: float = Field(0.5, gt=0, description="how often an open event stream checks for new events")
+    events_poll_seconds: float = Field(0.5, gt=0, description="how often the API checks the plans it streams for new events (one query for all of them)")
     events_heartbeat_seconds: float = Field(15.0, gt=0, description="idle time after which an event stream sends a comment")
 
     # Operator maxima: a request asking for more is refused with a 422 naming the setting.

@@ -172,6 +172,13 @@ def list_plans(
     return page, PlanPosition(page[-1].created_at, page[-1].id)
 
 
+def count_plans_in_flight(session: Session, *, owner_key_id: str | None) -> int:
+    """How many of this owner's plans are queued or running."""
+    return session.scalar(
+        select(func.count()).select_from(Plan).where(_owned_by(owner_key_id), Plan.status.in_(("queued", "running")))
+    ) or 0
+
+
 def cancel_plan(session: Session, plan_id: str, *, owner_key_id: str | None = None) -> Plan | None:
     """Cancel a queued plan at once, or ask the worker of a running one to stop; None if not found.
 
@@ -216,6 +223,18 @@ def events_after(session: Session, plan_id: str, after_id: int = 0, *, limit: in
         .limit(limit)
     )
     return list(session.scalars(query))
+
+
+def newest_event_ids(session: Session, plan_ids: list[str]) -> dict[str, int]:
+    """The id of each plan's newest event (plans without events are left out), in one query per 500."""
+    newest: dict[str, int] = {}
+    for start in range(0, len(plan_ids), 500):
+        chunk = plan_ids[start:start + 500]
+        rows = session.execute(
+            select(PlanEvent.plan_id, func.max(PlanEvent.id)).where(PlanEvent.plan_id.in_(chunk)).group_by(PlanEvent.plan_id)
+        )
+        newest.update({plan_id: event_id for plan_id, event_id in rows})
+    return newest
 
 
 def plan_status(session: Session, plan_id: str) -> str | None:

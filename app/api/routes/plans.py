@@ -4,6 +4,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Header, Request, Response
 from fastapi.responses import StreamingResponse
+from starlette.background import BackgroundTask
 from starlette.concurrency import run_in_threadpool
 
 from app.api import events
@@ -54,7 +55,7 @@ def _owned_plan(session, plan_id: str, key_id: str | None) -> Plan:
     status_code=202,
     responses={
         200: {"model": PlanPublic, "description": "Replay of an earlier request with the same Idempotency-Key"},
-        **problem_responses(401, 409, 413, 422),
+        **problem_responses(401, 409, 413, 422, 429),
     },
 )
 def create_plan(
@@ -77,6 +78,7 @@ def create_plan(
                 created = store.find_replay(session, plan_request, owner_key_id=caller.key_id, idempotency_key=idempotency_key)
             if created is None:
                 backend = resolve_backend(plan_request, llm_settings=request.app.state.llm_settings)
+                request.app.state.quotas.admit(session, caller.key_id)
                 created = store.create_plan(
                     session,
                     plan_request,
@@ -158,11 +160,12 @@ def list_attempts(
             "each `id:` is resumable with Last-Event-ID",
             "content": {"text/event-stream": {"schema": {"type": "string"}}},
         },
-        **problem_responses(401, 404, 422),
+        **problem_responses(401, 404, 422, 429),
     },
 )
 async def follow_plan(
     plan_id: str,
+    request: Request,
     caller: ApiKeyDep,
     database: DatabaseDep,
     settings: SettingsDep,
@@ -186,18 +189,23 @@ async def follow_plan(
                 f"{MAX_ROW_NUMBER}), got {last_event_id[:40]!r}.",
             )
         after = int(text)
+    hub: events.PlanEventHub = request.app.state.event_hub
+    slot = hub.open_stream(caller.key_id)
     stream = events.plan_event_stream(
         database,
+        hub,
         plan_id,
         after_id=after,
-        poll_seconds=settings.events_poll_seconds,
         heartbeat_seconds=settings.events_heartbeat_seconds,
         final_statuses=FINAL_STATUSES,
+        slot=slot,
     )
     return StreamingResponse(
         stream,
         media_type="text/event-stream",
         headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
+        # A stream cancelled before its first chunk never runs its generator's cleanup.
+        background=BackgroundTask(slot.release),
     )
 
 

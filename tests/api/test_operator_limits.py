@@ -1,0 +1,172 @@
+"""Issue 15, items 11, 12 and 15: operator maxima for budgets, per-key quotas (429 + Retry-After), one
+shared poller for event streams with a per-key stream cap, and the sandbox isolation in /readyz."""
+
+import threading
+import time
+
+import httpx2
+import pytest
+from sqlalchemy import event
+
+from app.storage.plans import create_api_key
+from tests.api.conftest import CONFIGURED_LLM, fresh_settings, live_server
+from tests.api.test_create_plan import STL, assert_problem
+
+PLAN = {"scenario": "household", "stl": STL}
+
+
+def serve(tmp_path, migrated_sqlite, **settings):
+    return live_server(fresh_settings(tmp_path, migrated_sqlite, **settings), llm_settings=CONFIGURED_LLM, migrate=False)
+
+
+@pytest.mark.parametrize(
+    "budgets, setting",
+    [
+        ({"task_tries": 20}, "T3_MAX_STAGE_TRIES"),
+        ({"controller_tries": 6}, "T3_MAX_STAGE_TRIES"),
+        ({"restarts": 10}, "T3_MAX_RESTARTS"),
+        ({"max_llm_calls": 500}, "T3_MAX_LLM_CALLS"),
+        ({"deadline_s": 86_400}, "T3_MAX_DEADLINE_S"),
+    ],
+)
+def test_budgets_over_the_operators_maxima_are_refused_naming_the_setting(client, budgets, setting):
+    body = assert_problem(client.post("/plans", json={**PLAN, "budgets": budgets}), 422, "budget-over-maximum")
+    (name,) = budgets
+    assert body["field"] == f"budgets.{name}" and body["setting"] == setting
+    assert setting in body["detail"]
+
+
+def test_operator_maxima_come_from_the_settings(tmp_path, migrated_sqlite):
+    with serve(tmp_path, migrated_sqlite, max_stage_tries=20, max_deadline_s=86_400) as live, live.client() as http:
+        response = http.post("/plans", json={**PLAN, "budgets": {"task_tries": 20, "deadline_s": 86_400}})
+    assert response.status_code == 202, response.text
+
+
+def test_plans_in_flight_per_key_are_capped_with_retry_after(tmp_path, migrated_sqlite):
+    with serve(tmp_path, migrated_sqlite, max_plans_in_flight_per_key=2) as live:
+        with live.database.write() as session:
+            alice, bob = create_api_key(session, "alice").raw_key, create_api_key(session, "bob").raw_key
+        with live.client(headers={"X-API-Key": alice}) as http:
+            first = http.post("/plans", json=PLAN).json()["id"]
+            assert http.post("/plans", json=PLAN).status_code == 202
+            refused = http.post("/plans", json=PLAN)
+            body = assert_problem(refused, 429, "too-many-plans-in-flight")
+            assert refused.headers["retry-after"] == "5" and body["limit"] == 2
+            assert "T3_MAX_PLANS_IN_FLIGHT_PER_KEY" in body["detail"]
+            assert http.post(f"/plans/{first}/cancel").status_code == 200  # one leaves the queue ...
+            assert http.post("/plans", json=PLAN).status_code == 202  # ... and there is room again
+        with live.client(headers={"X-API-Key": bob}) as http:
+            assert http.post("/plans", json=PLAN).status_code == 202  # another key has its own quota
+
+
+def test_plans_per_minute_per_key_are_rate_limited_and_replays_are_free(tmp_path, migrated_sqlite):
+    with serve(tmp_path, migrated_sqlite, max_plans_per_minute_per_key=3) as live, live.client() as http:
+        statuses = [http.post("/plans", json=PLAN, headers={"Idempotency-Key": f"k{n}"}).status_code for n in range(3)]
+        refused = http.post("/plans", json=PLAN)
+        replay = http.post("/plans", json=PLAN, headers={"Idempotency-Key": "k0"})
+    assert statuses == [202, 202, 202]
+    body = assert_problem(refused, 429, "too-many-plans-per-minute")
+    assert 1 <= int(refused.headers["retry-after"]) <= 60
+    assert body["limit"] == 3 and "T3_MAX_PLANS_PER_MINUTE_PER_KEY" in body["detail"]
+    assert replay.status_code == 200  # the same plan again: not a new one
+
+
+def _open_stream(live, plan_id: str, opened: threading.Event, stop: threading.Event) -> threading.Thread:
+    def follow() -> None:
+        with live.client() as http, http.stream("GET", f"/plans/{plan_id}/events", timeout=30) as response:
+            assert response.status_code == 200
+            opened.set()
+            try:
+                for _ in response.iter_lines():
+                    if stop.is_set():
+                        return
+            except httpx2.TransportError:
+                assert stop.is_set()  # the server went away at the end of the test, not before
+
+    thread = threading.Thread(target=follow, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_event_streams_per_key_are_capped_and_freed_when_closed(tmp_path, migrated_sqlite):
+    with serve(tmp_path, migrated_sqlite, max_event_streams_per_key=2, events_heartbeat_seconds=0.1) as live:
+        with live.client() as http:
+            plan_id = http.post("/plans", json=PLAN).json()["id"]
+        stop = threading.Event()
+        threads = []
+        for _ in range(2):
+            opened = threading.Event()
+            threads.append(_open_stream(live, plan_id, opened, stop))
+            assert opened.wait(5)
+        with live.client() as http:
+            refused = http.get(f"/plans/{plan_id}/events")
+            body = assert_problem(refused, 429, "too-many-event-streams")
+            assert refused.headers["retry-after"] and body["limit"] == 2
+            stop.set()
+            for thread in threads:
+                thread.join(5)
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline:
+                with http.stream("GET", f"/plans/{plan_id}/events") as response:
+                    if response.status_code == 200:
+                        break
+                time.sleep(0.1)
+            else:
+                raise AssertionError("closed streams were never released")
+
+
+def test_idle_event_streams_share_one_poller(tmp_path, migrated_sqlite):
+    with serve(tmp_path, migrated_sqlite, events_poll_seconds=0.05, events_heartbeat_seconds=30) as live:
+        with live.client() as http:
+            plan_id = http.post("/plans", json=PLAN).json()["id"]
+        stop = threading.Event()
+        threads = []
+        for _ in range(20):
+            opened = threading.Event()
+            threads.append(_open_stream(live, plan_id, opened, stop))
+            assert opened.wait(5)
+        time.sleep(0.3)  # every stream has sent what there is and waits
+        queries = []
+
+        def count(_conn, _cursor, statement, *_args) -> None:
+            if "plan_events" in statement:
+                queries.append(statement)
+
+        event.listen(live.database.engine, "before_cursor_execute", count)
+        time.sleep(1.0)
+        event.remove(live.database.engine, "before_cursor_execute", count)
+        stop.set()
+    # 20 streams polling on their own: 20 queries per 0.05 s, about 400 in this second; shared: about 20.
+    assert len(queries) <= 40, f"{len(queries)} event queries in one idle second"
+
+
+def test_an_event_reaches_every_idle_stream_through_the_shared_poller(tmp_path, migrated_sqlite):
+    from tests.api import worker_steps as worker
+    from tests.api.test_events import read_events
+
+    with serve(tmp_path, migrated_sqlite, events_poll_seconds=0.05, events_heartbeat_seconds=30) as live:
+        with live.client() as http:
+            plan_id = http.post("/plans", json=PLAN).json()["id"]
+        results: list[list[str]] = []
+
+        def follow() -> None:
+            with live.client() as http, http.stream("GET", f"/plans/{plan_id}/events", timeout=10) as response:
+                events, _ = read_events(response)
+                results.append([item["event"] for item in events])
+
+        threads = [threading.Thread(target=follow) for _ in range(5)]
+        for thread in threads:
+            thread.start()
+        time.sleep(0.3)
+        lease = worker.claim(live.database, plan_id)
+        worker.succeed(live.database, lease)
+        for thread in threads:
+            thread.join(10)
+    assert results == [["status", "status", "finished"]] * 5
+
+
+def test_readyz_shows_how_generated_code_is_isolated(tmp_path, migrated_sqlite):
+    with serve(tmp_path, migrated_sqlite, sandbox_bubblewrap="off") as live, live.client() as http:
+        sandbox = http.get("/readyz").json()["detail"]["sandbox"]
+    assert sandbox["isolation"] == "seccomp+rlimits" and sandbox["bubblewrap"] == "off"
+    assert "without bubblewrap" in sandbox["warning"]
