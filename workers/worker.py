@@ -204,6 +204,7 @@ class Worker:
         try:
             outcome = await self._outcome(run)
             if outcome is not None:
+                outcome = self._within_caps(outcome)
                 stored = await self._db_call(finish_plan, self.db, lease, outcome)
                 log.info("plan %s %s (run %d): %s", lease.plan_id, stored, lease.token, outcome.reason or "")
         except LeaseLost as lost:
@@ -214,6 +215,25 @@ class Worker:
             heartbeat.cancel()
             await asyncio.gather(heartbeat, return_exceptions=True)
             self._runs.pop(lease.plan_id, None)
+
+    def _within_caps(self, outcome: PlanOutcome) -> PlanOutcome:
+        """The outcome, or a failure naming the cap when its trajectory is larger than the operator allows.
+
+        The trajectory's length follows from the formula's horizon; once the STL package can tell the
+        horizon of a formula, the API refuses such requests at submission and this stays the backstop."""
+        samples = len(outcome.trajectory or ())
+        cap = self.settings.max_trajectory_samples
+        if samples <= cap:
+            return outcome
+        return outcome.model_copy(
+            update=dict(
+                status="failed",
+                reason=f"the trajectory has {samples} samples, more than this service stores "
+                f"({cap}, T3_MAX_TRAJECTORY_SAMPLES); shorten the formula's time bounds",
+                trajectory=None,
+                rho=None,
+            )
+        )
 
     async def _outcome(self, run: _Run) -> PlanOutcome | None:
         """The runner's outcome, or what to store instead; None when nothing may be stored."""

@@ -157,3 +157,35 @@ def test_a_worker_warns_at_start_when_generated_code_runs_without_bubblewrap(db,
         asyncio.run(main())
     warnings = [record.getMessage() for record in caplog.records if record.levelno == logging.WARNING]
     assert any("runs without bubblewrap" in message and "seccomp and rlimits" in message for message in warnings), warnings
+
+
+def _runner_returning(samples_per_plan: dict[str, int]):
+    from app.domain import TrajectorySample
+
+    async def runner(plan, *, sink, cancel_event) -> PlanOutcome:
+        samples = samples_per_plan[plan.lease.plan_id]
+        trajectory = [TrajectorySample(t=0.1 * step, x=1.0, y=1.0, theta=0.0) for step in range(samples)]
+        return PlanOutcome(status="succeeded", rho=0.2, trajectory=trajectory, stl="eventually in(Kitchen)")
+
+    return runner
+
+
+def test_a_trajectory_over_the_operators_cap_is_not_stored_and_the_plan_fails_naming_the_cap(db, database_url):
+    too_long, within = add_plans(db, [make_request(), make_request()])
+    runner = _runner_returning({too_long: 101, within: 100})
+
+    async def main() -> None:
+        worker = Worker(db, _settings(database_url, max_trajectory_samples=100), runner)
+        task = asyncio.create_task(worker.run())
+        await _wait_until(lambda: {_plan(db, p).status for p in (too_long, within)} <= {"succeeded", "failed"}, timeout=10)
+        worker.stop()
+        await asyncio.wait_for(task, 5)
+
+    asyncio.run(main())
+    plan = _plan(db, too_long)
+    assert (plan.status, plan.rho, plan.outcome["trajectory"]) == ("failed", None, None)
+    assert plan.reason == (
+        "the trajectory has 101 samples, more than this service stores (100, T3_MAX_TRAJECTORY_SAMPLES); "
+        "shorten the formula's time bounds"
+    )
+    assert _plan(db, within).status == "succeeded" and len(_plan(db, within).outcome["trajectory"]) == 100
