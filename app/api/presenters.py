@@ -4,6 +4,7 @@ from app.api.schemas import AttemptPublic, PlanLinks, PlanPublic
 from app.core.config import Settings
 from app.domain import Attempt, PlanOutcome, PlanRequest
 from app.storage.models import Plan, PlanAttempt
+from app.storage.viewer_tokens import issue_viewer_token
 
 _ATTEMPT_FIELDS = set(Attempt.model_fields)
 
@@ -12,11 +13,19 @@ def plan_path(plan_id: str, root_path: str = "") -> str:
     return f"{root_path}/plans/{plan_id}"
 
 
-def viewer_url(settings: Settings, plan_id: str) -> str | None:
+def viewer_url(settings: Settings, plan_id: str, owner_key_id: str | None) -> str | None:
+    """The replay page's link; with `T3_VIEWER_TOKEN_SECRET` set it carries a short-lived signed token
+    (`app.storage.viewer_tokens`) that lets the page show this plan, and only to holders of the link."""
     if not settings.viewer_url:
         return None
     separator = "&" if "?" in settings.viewer_url else "?"
-    return f"{settings.viewer_url}{separator}plan={plan_id}"
+    url = f"{settings.viewer_url}{separator}plan={plan_id}"
+    if settings.viewer_token_secret is not None:
+        token = issue_viewer_token(
+            settings.viewer_token_secret.get_secret_value(), plan_id, owner_key_id, valid_s=settings.viewer_token_seconds
+        )
+        url += f"&token={token}"
+    return url
 
 
 def plan_public(plan: Plan, settings: Settings, *, root_path: str = "", geometry: bool = True) -> PlanPublic:
@@ -52,7 +61,7 @@ def plan_public(plan: Plan, settings: Settings, *, root_path: str = "", geometry
         updated_at=plan.updated_at,
         started_at=plan.started_at,
         finished_at=plan.finished_at,
-        viewer_url=viewer_url(settings, plan.id),
+        viewer_url=viewer_url(settings, plan.id, plan.owner_key_id),
         links=PlanLinks(
             self=path, attempts=f"{path}/attempts", events=f"{path}/events", cancel=f"{path}/cancel"
         ),
