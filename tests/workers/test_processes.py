@@ -166,7 +166,8 @@ def test_sigkilled_worker_plan_is_requeued_and_finished_and_its_late_writes_reje
     plan = _plan(db, plan_id)
     assert (plan.claims, plan.lease_token, plan.attempts_count) == (2, 2, 4)
     assert _attempt_runs(db, plan_id) == [(0, 1), (1, 1), (2, 2), (3, 2)]  # the killed run's attempts are kept
-    assert "lease expired; re-queued" in rescuer.log
+    # Same host, dead pid: re-queued at the rescuer's start, not after the lease expired.
+    assert "its worker process on this host is gone; re-queued" in rescuer.log
 
     # What the killed run would still write, with its fencing token, is refused.
     killed_lease = Lease(plan_id, 1, owner)
