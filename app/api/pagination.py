@@ -6,7 +6,7 @@ Clients treat a cursor as an opaque string; one that does not decode is a 422 pr
 import base64
 import binascii
 import json
-from datetime import datetime
+from datetime import datetime, timezone
 from typing import Annotated, Any
 
 from fastapi import Query
@@ -59,6 +59,10 @@ def decode_plan_cursor(cursor: str) -> tuple[datetime, str]:
         raise invalid_cursor() from None
     if when.tzinfo is None:
         raise invalid_cursor()
+    try:
+        when = when.astimezone(timezone.utc)  # the form it is compared in; year 9999 + an offset overflows
+    except OverflowError:
+        raise invalid_cursor() from None
     return when, plan_id
 
 

@@ -51,6 +51,7 @@ def test_non_finite_numbers_are_refused_anywhere_in_the_request(client, body, lo
         ("/plans", ["2020-01-01T00:00:00", "f" * 32]),  # naive datetime
         ("/plans", [12, "f" * 32]),
         ("/plans", ["2020-01-01T00:00:00+00:00", "f" * 33]),
+        ("/plans", ["9999-12-31T23:59:59-23:59", "f" * 32]),  # beyond year 9999 in UTC
         ("/plans/{id}/attempts", [99999999999999999999999]),  # beyond any row number
         ("/plans/{id}/attempts", [2**31]),
         ("/plans/{id}/attempts", [True]),
