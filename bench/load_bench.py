@@ -1,0 +1,283 @@
+"""Load on the whole service over real HTTP: N plans at K in flight, on SQLite (`t3 serve` with its
+embedded worker) and on PostgreSQL (`t3 serve --no-worker` plus W `t3 worker` processes).
+
+Each plan is a solver-backend request (no LLM), submitted with its own Idempotency-Key (a retry after a
+dropped connection cannot duplicate it) and polled with GET /plans/{id} until it ends. Printed and
+written as JSON: plans/s, POST and GET p50/p95/p99, lost plans (submitted but not finished, or missing)
+and duplicated plans (more than one plan row, or more than one `finished` event, for one submission).
+`--kill-one` SIGKILLs one planning process halfway (PostgreSQL: one worker, not restarted; SQLite: the
+`t3 serve` process, restarted at once) to show recovery.
+
+    .venv/bin/python bench/load_bench.py --plans 500 --in-flight 50 [--setups sqlite postgres] [--workers 3]
+        [--kill-one] [--postgres-url postgresql+psycopg://postgres@127.0.0.1:5432/test] [--out FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import platform
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx2
+import sqlalchemy as sa
+
+ROOT = Path(__file__).resolve().parents[1]
+T3 = str(Path(sys.executable).with_name("t3"))
+STL = "eventually[0,30](in(Kitchen)) and always(not in(LivingRoom))"
+FINAL = {"succeeded", "failed", "cancelled"}
+
+
+@dataclass
+class Figures:
+    setup: str
+    plans: int
+    in_flight: int
+    killed: str | None = None
+    wall_s: float = 0.0
+    post_ms: list[float] = field(default_factory=list)
+    get_ms: list[float] = field(default_factory=list)
+    statuses: Counter = field(default_factory=Counter)
+    lost: int = 0
+    duplicated: int = 0
+    retried_requests: int = 0
+
+    def summary(self) -> dict:
+        return {
+            "setup": self.setup, "plans": self.plans, "in_flight": self.in_flight, "killed": self.killed,
+            "wall_s": round(self.wall_s, 2), "plans_per_s": round(self.plans / self.wall_s, 2) if self.wall_s else None,
+            "post_ms": _percentiles(self.post_ms), "get_ms": _percentiles(self.get_ms),
+            "statuses": dict(self.statuses), "lost": self.lost, "duplicated": self.duplicated,
+            "retried_requests": self.retried_requests,
+        }
+
+
+def _percentiles(values: list[float]) -> dict:
+    if not values:
+        return {}
+    ordered = sorted(values)
+    pick = lambda q: round(ordered[min(len(ordered) - 1, int(q * len(ordered)))], 1)  # noqa: E731
+    return {"p50": pick(0.50), "p95": pick(0.95), "p99": pick(0.99), "n": len(values)}
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+class Service:
+    """The processes of one setup; `kill_one` SIGKILLs a planning process (and restarts serve on SQLite)."""
+
+    def __init__(self, setup: str, env: dict[str, str], workers: int, log_dir: Path) -> None:
+        self.setup, self.env, self.workers, self.log_dir = setup, env, workers, log_dir
+        self.port = _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.serve: subprocess.Popen | None = None
+        self.worker_processes: list[subprocess.Popen] = []
+
+    def _spawn(self, name: str, argv: list[str]) -> subprocess.Popen:
+        log = open(self.log_dir / f"{name}.log", "ab")
+        return subprocess.Popen(argv, env=self.env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+
+    def start(self) -> None:
+        serve = [T3, "serve", "--port", str(self.port), "--no-viewer"]
+        if self.setup == "postgres":
+            serve.append("--no-worker")
+        self.serve = self._spawn("serve", serve)
+        if self.setup == "postgres":
+            self.worker_processes = [self._spawn(f"worker{n}", [T3, "worker"]) for n in range(self.workers)]
+        self.wait_ready()
+
+    def wait_ready(self, timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                if httpx2.get(f"{self.url}/readyz", timeout=2).status_code == 200:
+                    return
+            except httpx2.TransportError:
+                pass
+            time.sleep(0.2)
+        raise RuntimeError(f"{self.setup}: the API did not become ready within {timeout:.0f}s (see {self.log_dir})")
+
+    def kill_one(self) -> str:
+        if self.setup == "postgres":
+            victim = self.worker_processes[0]
+            victim.send_signal(signal.SIGKILL)
+            victim.wait()
+            return f"worker pid {victim.pid} (not restarted)"
+        assert self.serve is not None
+        self.serve.send_signal(signal.SIGKILL)
+        self.serve.wait()
+        killed = self.serve.pid
+        self.start()
+        return f"t3 serve pid {killed} (restarted)"
+
+    def stop(self) -> None:
+        for process in [*self.worker_processes, self.serve]:
+            if process is not None and process.poll() is None:
+                process.send_signal(signal.SIGTERM)
+        for process in [*self.worker_processes, self.serve]:
+            if process is not None:
+                try:
+                    process.wait(40)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()
+
+
+async def _request(client: httpx2.AsyncClient, figures: Figures, method: str, path: str, **kwargs) -> httpx2.Response:
+    """One request, retried on a dropped connection (the service may be restarting)."""
+    for attempt in range(120):
+        started = time.perf_counter()
+        try:
+            response = await client.request(method, path, **kwargs)
+        except httpx2.TransportError:
+            figures.retried_requests += 1
+            await asyncio.sleep(0.5)
+            continue
+        (figures.post_ms if method == "POST" else figures.get_ms).append((time.perf_counter() - started) * 1000)
+        return response
+    raise RuntimeError(f"{method} {path}: no answer after 120 tries")
+
+
+async def _drive(service: Service, figures: Figures, plan_timeout_s: float, kill_one: bool) -> dict[str, str]:
+    """Submit and follow every plan; returns idempotency key -> plan id."""
+    semaphore = asyncio.Semaphore(figures.in_flight)
+    ids: dict[str, str] = {}
+    submitted = 0
+    killed = asyncio.Event()
+
+    async def one(client: httpx2.AsyncClient, key: str) -> None:
+        nonlocal submitted
+        async with semaphore:
+            body = {"scenario": "household", "stl": STL, "backend": "solver"}
+            response = await _request(client, figures, "POST", "/plans", json=body, headers={"Idempotency-Key": key})
+            if response.status_code not in (200, 202):
+                raise RuntimeError(f"POST /plans answered {response.status_code}: {response.text[:300]}")
+            plan_id = ids[key] = response.json()["id"]
+            submitted += 1
+            if kill_one and submitted == figures.plans // 2 and not killed.is_set():
+                killed.set()
+                figures.killed = await asyncio.to_thread(service.kill_one)
+            deadline = time.monotonic() + plan_timeout_s
+            while time.monotonic() < deadline:
+                await asyncio.sleep(0.25)
+                status = (await _request(client, figures, "GET", f"/plans/{plan_id}")).json()["status"]
+                if status in FINAL:
+                    figures.statuses[status] += 1
+                    return
+            figures.statuses["unfinished"] += 1
+
+    limits = httpx2.Limits(max_connections=figures.in_flight + 10)
+    async with httpx2.AsyncClient(base_url=service.url, timeout=30, limits=limits) as client:
+        await asyncio.gather(*(one(client, uuid.uuid4().hex) for _ in range(figures.plans)))
+    return ids
+
+
+def _count_losses(database_url: str, ids: dict[str, str], figures: Figures) -> None:
+    engine = sa.create_engine(database_url)
+    with engine.connect() as connection:
+        rows = connection.execute(sa.text("SELECT idempotency_key, id, status FROM plans")).all()
+        finished = Counter(
+            plan_id for (plan_id,) in connection.execute(sa.text("SELECT plan_id FROM plan_events WHERE kind = 'finished'"))
+        )
+    engine.dispose()
+    per_key = Counter(key for key, _, _ in rows)
+    status = {plan_id: plan_status for _, plan_id, plan_status in rows}
+    figures.lost = sum(1 for plan_id in ids.values() if status.get(plan_id) not in FINAL) + (figures.plans - len(ids))
+    figures.duplicated = sum(1 for key in ids if per_key[key] > 1) + sum(1 for plan_id in ids.values() if finished[plan_id] > 1)
+
+
+def run_setup(setup: str, args: argparse.Namespace, work: Path) -> Figures:
+    env = {
+        **{name: value for name, value in os.environ.items() if not name.startswith("T3_LLM_")},
+        "T3_MAX_PLANS_IN_FLIGHT_PER_KEY": str(args.plans + 1),
+        "T3_MAX_PLANS_PER_MINUTE_PER_KEY": str(args.plans * 10 + 1),
+        "T3_LEASE_SECONDS": "10", "T3_HEARTBEAT_SECONDS": "2", "T3_REAPER_INTERVAL_SECONDS": "2",
+    }
+    schema = None
+    if setup == "sqlite":
+        data_dir = work / "sqlite"
+        env["T3_DATA_DIR"] = str(data_dir)
+        env.pop("DATABASE_URL", None)
+        env.pop("T3_DATABASE_URL", None)
+        database_url = f"sqlite:///{data_dir / 't3.sqlite'}"
+    else:
+        schema = f"t3bench_{uuid.uuid4().hex[:10]}"
+        admin = sa.create_engine(args.postgres_url)
+        with admin.begin() as connection:
+            connection.exec_driver_sql(f'CREATE SCHEMA "{schema}"')
+        admin.dispose()
+        separator = "&" if "?" in args.postgres_url else "?"
+        database_url = f"{args.postgres_url}{separator}options=-csearch_path%3D{schema}"
+        env["T3_DATABASE_URL"] = database_url
+        subprocess.run([T3, "migrate"], env=env, check=True, cwd=ROOT, capture_output=True)
+    log_dir = work / f"logs-{setup}"
+    log_dir.mkdir(parents=True)
+    service = Service(setup, env, args.workers, log_dir)
+    figures = Figures(setup=setup if setup == "sqlite" else f"postgres+{args.workers}w", plans=args.plans, in_flight=args.in_flight)
+    service.start()
+    try:
+        started = time.monotonic()
+        ids = asyncio.run(_drive(service, figures, args.plan_timeout, args.kill_one))
+        figures.wall_s = time.monotonic() - started
+    finally:
+        service.stop()
+    _count_losses(database_url, ids, figures)
+    if schema is not None:
+        admin = sa.create_engine(args.postgres_url)
+        with admin.begin() as connection:
+            connection.exec_driver_sql(f'DROP SCHEMA "{schema}" CASCADE')
+        admin.dispose()
+    return figures
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--plans", type=int, default=500)
+    parser.add_argument("--in-flight", type=int, default=50)
+    parser.add_argument("--setups", nargs="+", choices=["sqlite", "postgres"], default=["sqlite", "postgres"])
+    parser.add_argument("--workers", type=int, default=3, help="worker processes on PostgreSQL")
+    parser.add_argument("--kill-one", action="store_true", help="SIGKILL one planning process halfway")
+    parser.add_argument("--plan-timeout", type=float, default=600.0, help="seconds one plan may take to end")
+    parser.add_argument("--postgres-url", default=os.environ.get("T3_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"))
+    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "load_bench.json")
+    args = parser.parse_args()
+
+    results = []
+    with tempfile.TemporaryDirectory(prefix="t3-load-bench-") as work:
+        for setup in args.setups:
+            results.append(run_setup(setup, args, Path(work)).summary())
+
+    header = f"{'setup':<14} {'killed':<8} {'plans/s':>8} {'POST p50/p95/p99 ms':>22} {'GET p50/p95/p99 ms':>22} {'lost':>5} {'dup':>4}  statuses"
+    print(header)
+    for row in results:
+        post, get = row["post_ms"], row["get_ms"]
+        print(
+            f"{row['setup']:<14} {'yes' if row['killed'] else 'no':<8} {row['plans_per_s']:>8} "
+            f"{post['p50']:>7}/{post['p95']}/{post['p99']:<8} {get.get('p50', '-'):>7}/{get.get('p95', '-')}/{get.get('p99', '-'):<8} "
+            f"{row['lost']:>5} {row['duplicated']:>4}  {row['statuses']}"
+        )
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(
+        {"machine": {"python": platform.python_version(), "cpus": os.cpu_count()}, "argv": sys.argv[1:], "results": results},
+        indent=2,
+    ))
+    print(f"written {args.out}")
+
+
+if __name__ == "__main__":
+    main()
