@@ -130,11 +130,10 @@ class Worker:
         log.info("worker %s stopped", self.worker_id)
 
     async def _release_dead_local_leases(self) -> None:
-        domain = self.worker_id.split(":", 1)[0]
         try:
             report = await self._db_call(
                 functools.partial(
-                    release_dead_local_leases, self.db, domain=domain, live_owners=frozenset(_RUNNING_HERE),
+                    release_dead_local_leases, self.db, domain=local_process_domain(), live_owners=frozenset(_RUNNING_HERE),
                     max_claims=self.settings.max_claims,
                 )
             )

@@ -271,10 +271,11 @@ def release_dead_local_leases(
     whose process is gone, at once instead of after the lease expires.
 
     A lease owner is `<domain>:<pid>:<tag>`. Its process is dead when that pid does not run here any
-    more, or when it is this very process and the owner is not one of `live_owners` (an earlier
-    incarnation that had the same pid, e.g. pid 1 of a restarted container). A pid that was reused by
-    another process looks alive: that lease simply expires as before. Plans move as the reaper moves
-    them (re-queued, failed after max_claims, cancelled when asked), each fenced by its lease token.
+    more, or when it is this very process and the owner is not one of `live_owners` (an earlier worker
+    of this process, or an earlier process that had this pid). A pid that was reused by another
+    process looks alive: that lease simply expires as before, and so do leases of other hosts and of
+    other pid namespaces (a restarted container has a new one). Plans move as the reaper moves them
+    (re-queued, failed after max_claims, cancelled when asked), each fenced by its lease token.
     """
     now = utcnow()
     prefix = domain + ":"
