@@ -8,8 +8,10 @@ from fastapi import FastAPI
 from fastapi_offline import FastAPIOffline
 
 from app.api.catalog import ScenarioCatalog
-from app.api.limits import BodySizeLimit
-from app.api.problems import install_problem_handlers
+from app.api.events import PlanEventHub
+from app.api.limits import BodySizeLimit, RefuseNulInUrl
+from app.api.problems import UnexpectedErrors, install_problem_handlers
+from app.api.quotas import PlanQuotas
 from app.api.router import api_router
 from app.core.config import Settings
 from app.domain import Backend, PlanRequest
@@ -31,17 +33,24 @@ def create_app(
     settings: Settings,
     *,
     choose_backend: Callable[[PlanRequest], Backend],
+    sandbox_isolation: Callable[[], tuple[str, str | None]],
     database: Database | None = None,
 ) -> FastAPI:
     """The API app. `choose_backend(request)` names the backend a submitted plan runs on or raises
-    `app.contracts.PlanRefused` (answered as its problem); the composition root passes its rule.
-    `database` defaults to one built from `settings`, closed at shutdown."""
+    `app.contracts.PlanRefused` (answered as its problem); `sandbox_isolation()` says how generated
+    controllers are isolated here, and a warning when less than bubblewrap (for `/readyz`). The
+    composition root passes both. `database` defaults to one built from `settings`, closed at shutdown."""
     owns_database = database is None
     database = database or Database.from_settings(settings)
+
+    event_hub = PlanEventHub(
+        database, poll_seconds=settings.events_poll_seconds, max_streams_per_key=settings.max_event_streams_per_key
+    )
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         yield
+        await event_hub.close()
         if owns_database:
             database.dispose()
 
@@ -54,9 +63,14 @@ def create_app(
     app.state.settings = settings
     app.state.database = database
     app.state.choose_backend = choose_backend
+    app.state.sandbox_isolation = sandbox_isolation
     app.state.migration_head = head_revision()
     app.state.scenarios = ScenarioCatalog(settings.scenarios_dir)
+    app.state.quotas = PlanQuotas(settings)
+    app.state.event_hub = event_hub
     install_problem_handlers(app)
     app.include_router(api_router)
+    app.add_middleware(UnexpectedErrors)
     app.add_middleware(BodySizeLimit, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(RefuseNulInUrl)
     return app

@@ -9,6 +9,7 @@ from fastapi import FastAPI
 from app.api import create_app
 from app.composition.backend import choose_backend
 from app.composition.configuration import Configuration
+from app.controller.sandbox import isolation_level
 from app.storage import Database
 
 
@@ -16,4 +17,5 @@ def api_app(configuration: Configuration, database: Database | None = None) -> F
     """The API for `configuration`; `database` (None: one of its own, closed at shutdown) is shared with an
     embedded worker by `t3 serve`."""
     rule = functools.partial(choose_backend, llm=configuration.llm)
-    return create_app(configuration.service, choose_backend=rule, database=database)
+    isolation = functools.partial(isolation_level, configuration.sandbox.bubblewrap)
+    return create_app(configuration.service, choose_backend=rule, sandbox_isolation=isolation, database=database)

@@ -77,6 +77,7 @@ def t3_serve(data_dir: Path, *args: str, env: dict[str, str] | None = None) -> I
             except subprocess.TimeoutExpired:
                 process.kill()
                 process.wait()
+        process.stdout.close()
 
 
 @pytest.mark.slow
@@ -245,7 +246,7 @@ def test_serve_without_llm_runs_a_plan_offline_and_links_the_running_viewer(tmp_
             page = httpx2.get(plan["viewer_url"], timeout=10)
     assert plan["status"] == "succeeded", plan["reason"]
     assert plan["rho"] >= 0 and plan["trajectory"] and plan["stage"] == "trajectory"
-    assert plan["controller_source"] == "llm"  # the LLM's controller drove it, not the reference
+    assert plan["controller_source"] == "reference"  # no LLM: the bundled reference controller drove it
     assert plan["llm_calls"] == 0 and plan["prompt_tokens"] == 0
     assert [(a["stage"], a["backend"], a["verdict"]) for a in history] == [
         ("task", "solver", "pass"),

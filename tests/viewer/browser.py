@@ -138,6 +138,7 @@ class Browser:
             except subprocess.TimeoutExpired:
                 self._process.kill()
                 self._process.wait(5)
+            self._process.stderr.close()
             shutil.rmtree(self._profile, ignore_errors=True)
 
 
