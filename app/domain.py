@@ -142,6 +142,12 @@ class AttemptSink(Protocol):
     async def record(self, attempt: Attempt) -> None: ...
 
 
+# The operator's ceiling on what one request may ask of the LLM-free solver (effort units: plan
+# evaluations, paths planned, tracking checks; see docs/solver.md) and on its wall-clock safety cap.
+SOLVER_MAX_EFFORT = 400_000
+SOLVER_MAX_WALL_S = 600.0
+
+
 class Budgets(BaseModel):
     """Per-request limits; every loop of the cascade is bounded by one of these."""
 
@@ -154,6 +160,13 @@ class Budgets(BaseModel):
     restarts: int = Field(2, ge=0, le=10, description="times the cascade may restart at the task planner")
     max_llm_calls: int = Field(40, ge=1, le=500)
     deadline_s: float = Field(600.0, gt=0, le=86_400)
+    solver_effort: int | None = Field(
+        None, ge=1, le=SOLVER_MAX_EFFORT,
+        description="effort units per solver search (None: the solver's default); the same effort gives the same answer on any machine load",
+    )
+    solver_wall_s: float | None = Field(
+        None, gt=0, le=SOLVER_MAX_WALL_S, description="wall-clock safety cap per solver search, seconds (None: the default)"
+    )
 
 
 class PlanRequest(BaseModel):

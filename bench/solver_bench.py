@@ -9,14 +9,23 @@ final check is timed apart). Failures are listed by cause.
 
 Sets: `dev` = ../shared/data/household_dev.jsonl (150 rows, field `STL`, read in place, never copied:
 its results keep row ids and numbers, no formula text);
-`chip`, `navigation`, `household` = scenarios/instructions/<name>.jsonl (field `stl`).
+`chip`, `navigation`, `household` = scenarios/instructions/<name>.jsonl (field `stl`);
+`tuning-<scenario>`, `heldout-<scenario>` = bench/data/solver_<split>_<scenario>.jsonl, the generated
+rows of bench/solver_specs.py (each with a witness verified by app.stl): tune on `tuning-*` only.
 
-    .venv/bin/python bench/solver_bench.py [--sets dev,chip,navigation,household] [--budget 10] [--limit N]
+The solver's budget is effort (deterministic: the same outcome on any machine load); the wall clock is
+only a safety cap (`--wall-cap`). The digest is a hash of every row's (id, status, success, effort
+used): two runs with the same digest had the same per-spec outcomes. `--proofs` also times the
+table of impossible specs (`IMPOSSIBLE`), each of which must be proved unsatisfiable.
+
+    .venv/bin/python bench/solver_bench.py [--sets dev,chip,navigation,household] [--effort 40000]
+        [--wall-cap 120] [--limit N] [--proofs] [--json PATH]
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import platform
 import statistics
@@ -29,12 +38,39 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from app.controller import RobotKinematics, reference_code, trajectory_verification  # noqa: E402
 from app.core.paths import REPO_ROOT, SHARED_DIR  # noqa: E402
 from app.scenarios import load_instructions, load_scenario  # noqa: E402
-from app.solver import solve, stage_acceptance  # noqa: E402
+from app.solver import DEFAULT_EFFORT, solve, stage_acceptance  # noqa: E402
 from app.stl import DEFAULT_MAX_STEP, StlError  # noqa: E402
 
 DEV_SET = SHARED_DIR / "data" / "household_dev.jsonl"
 RESULTS = REPO_ROOT / "bench" / "results" / "solver_bench.json"
-TARGETS = {"dev": 0.95, "chip": 0.90, "navigation": 0.90, "household": 0.90}
+GENERATED = REPO_ROOT / "bench" / "data"
+TARGETS = {"dev": 0.95, "chip": 0.98, "navigation": 0.98, "household": 0.98}
+# Impossible specs (scenario, stl): each must be proved unsatisfiable (tests/solver/test_proofs.py asserts it).
+IMPOSSIBLE = [
+    ("household", "eventually in(Kitchen) and always (not in(Kitchen))"),
+    ("household", "eventually[0, 1] in(MasterBedroom)"),
+    ("household", "eventually[0, 2] in(MasterBedroom)"),
+    ("household", "eventually[1e300, 1e301] in(Kitchen)"),
+    ("household", "eventually[99990, 100000] in(Kitchen)"),
+    ("household", "eventually (in(LivingRoom) and in(Kitchen))"),
+    ("household", "always in(Bedroom)"),
+    ("household", "always (not (x > 4 and x < 6)) and eventually in(MasterBedroom)"),
+    ("household", "eventually[0, 1.5] (in(LivingRoom) and eventually[0, 0.5] in(MasterBedroom))"),
+    ("household", "always not (in(Kitchen) or in(Bedroom)) and eventually in(Bedroom)"),
+    ("household", "eventually in(Kitchen) and always (in(Kitchen) implies eventually in(MasterBedroom)) "
+                  "and always (in(MasterBedroom) implies eventually in(Kitchen))"),
+    ("household", "eventually in(LivingRoom) and always (in(LivingRoom) implies (always[0, 2] in(LivingRoom) "
+                  "and eventually[2, 7] in(ExerciseRoom)))"),
+    ("household", "(not in(Kitchen)) until[0, 0.5] in(RestRoom)"),
+    ("chip", "eventually[0, 1] in(goal1)"),
+    ("chip", "always not in(door2) and eventually in(goal2)"),
+    ("chip", "eventually in(wall5) "),
+    ("chip", "eventually[5000, 5001] in(key1)"),
+    ("navigation", "eventually[0, 2] in(G2)"),
+    ("navigation", "eventually in(O1)"),
+    ("navigation", "eventually[0, 1] always[0, 3] in(C3)"),
+    ("navigation", "always (not (in(C1) or in(C2) or in(C3))) and eventually in(G1) and eventually in(C2)"),
+]
 
 
 def rows_of(name: str) -> tuple[str, list[tuple[str, str]]]:
@@ -44,25 +80,33 @@ def rows_of(name: str) -> tuple[str, list[tuple[str, str]]]:
             raise SystemExit(f"{DEV_SET} is absent: the dev set lives in ../shared")
         rows = [json.loads(line) for line in DEV_SET.read_text().splitlines() if line.strip()]
         return "household", [(r["id"], r["STL"]) for r in rows]
+    if "-" in name:
+        split, scenario = name.split("-", 1)
+        path = GENERATED / f"solver_{split}_{scenario}.jsonl"
+        if not path.exists():
+            raise SystemExit(f"{path} is absent: run bench/solver_specs.py")
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        return scenario, [(r["id"], r["stl"]) for r in rows]
     return name, [(row.id, row.stl) for row in load_instructions(name)]
 
 
-def run_row(scenario, stl: str, budget: float) -> dict:
+def run_row(scenario, stl: str, effort: int, wall_cap: float) -> dict:
     try:
         spec = scenario.spec(stl)
     except StlError as exc:
         return {"status": "parse_error", "cause": "parse error", "reason": str(exc).splitlines()[0], "time_s": 0.0}
     start = scenario.robot.start
     started = time.perf_counter()
-    result = solve(spec, scenario, budget, start=start, accept=stage_acceptance(spec, scenario, start))
+    result = solve(spec, scenario, wall_cap, effort=effort, start=start, accept=stage_acceptance(spec, scenario, start))
     elapsed = time.perf_counter() - started
     row = {
         "status": result.status, "time_s": round(elapsed, 4), "rho_timed": result.rho,
         "rho_tracked": result.tracked_rho, "reason": result.reason,
         "evaluations": result.stats.get("evaluations"), "visits": result.stats.get("visits"),
+        "effort_used": result.stats.get("effort_used"), "stopped_by": result.stats.get("stopped_by"),
     }
     if not result.solved:
-        row["cause"] = "proved unsatisfiable" if result.status == "unsatisfiable" else "gave up at the budget"
+        row["cause"] = "proved unsatisfiable" if result.status == "unsatisfiable" else f"gave up ({result.stats.get('stopped_by')})"
         return row
     check_started = time.perf_counter()
     check = trajectory_verification(
@@ -86,28 +130,54 @@ def percentile(values: list[float], q: float) -> float:
     return ordered[index]
 
 
+def digest(results: list[dict]) -> str:
+    outcomes = sorted((r["id"], r["status"], bool(r.get("success")), r.get("effort_used")) for r in results)
+    return hashlib.sha256(json.dumps(outcomes).encode()).hexdigest()[:16]
+
+
+def prove_table() -> list[dict]:
+    """Each impossible spec solved once (untimed warm-up of the scenario excluded), with the proof time."""
+    table = []
+    scenarios = {}
+    for scenario_name, stl in IMPOSSIBLE:
+        scenario = scenarios.setdefault(scenario_name, load_scenario(scenario_name))
+        spec = scenario.spec(stl)
+        started = time.perf_counter()
+        result = solve(spec, scenario, 30.0, effort=DEFAULT_EFFORT)
+        elapsed = time.perf_counter() - started
+        table.append({"scenario": scenario_name, "stl": stl.strip(), "status": result.status,
+                      "ms": round(elapsed * 1000, 1), "reason": result.reason})
+    return table
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sets", default="dev,chip,navigation,household")
-    parser.add_argument("--budget", type=float, default=10.0, help="solver budget per row, seconds")
+    parser.add_argument("--effort", type=int, default=DEFAULT_EFFORT, help="solver effort budget per row (units)")
+    parser.add_argument("--wall-cap", type=float, default=120.0, help="wall-clock safety cap per row, seconds")
+    parser.add_argument("--proofs", action="store_true", help="also time the impossible-spec table")
     parser.add_argument("--limit", type=int, default=None, help="first N rows of each set")
     parser.add_argument("--json", type=Path, default=RESULTS)
     args = parser.parse_args()
 
     report = {
         "machine": {"python": platform.python_version(), "cpus": __import__("os").cpu_count()},
-        "budget_s": args.budget,
+        "effort": args.effort, "wall_cap_s": args.wall_cap,
+        "load_average_at_start": __import__("os").getloadavg(),
         "success_definition": "final simulated trajectory (reference controller, sandboxed) has rho >= 0",
         "sets": {},
     }
-    print(f"{'set':<11} {'rows':>4} {'success':>8} {'rate':>6} {'target':>6} {'median s':>9} {'p95 s':>7} {'max s':>7}")
+    print(
+        f"{'set':<20} {'rows':>4} {'success':>8} {'rate':>6} {'target':>6} {'unsat':>5} {'median s':>9} {'p95 s':>7} "
+        f"{'max s':>7}  digest"
+    )
     for name in args.sets.split(","):
         scenario_name, rows = rows_of(name)
         scenario = load_scenario(scenario_name)
         rows = rows[: args.limit] if args.limit else rows
         results = []
         for row_id, stl in rows:
-            outcome = run_row(scenario, stl, args.budget)
+            outcome = run_row(scenario, stl, args.effort, args.wall_cap)
             outcome["id"] = row_id
             if name == "dev":  # the authors' rows stay in ../shared: no formula text in our results
                 outcome.pop("reason", None)
@@ -122,17 +192,26 @@ def main() -> None:
                 causes.setdefault(r["cause"], []).append(r["id"])
         summary = {
             "scenario": scenario_name, "rows": len(results), "successes": successes,
-            "success_rate": successes / len(results) if results else 0.0, "target": TARGETS.get(name),
+            "success_rate": successes / len(results) if results else 0.0,
+            "target": TARGETS.get(name.split("-")[-1]),
+            "unsatisfiable": sum(r["status"] == "unsatisfiable" for r in results), "digest": digest(results),
             "median_s": statistics.median(times) if times else None, "p95_s": percentile(times, 0.95),
             "max_s": max(times) if times else None, "failures_by_cause": causes, "rows_detail": results,
         }
         report["sets"][name] = summary
         print(
-            f"{name:<11} {len(results):>4} {successes:>8} {summary['success_rate']:>6.1%} "
-            f"{(TARGETS.get(name) or 0):>6.0%} {summary['median_s']:>9.3f} {summary['p95_s']:>7.3f} {summary['max_s']:>7.2f}"
+            f"{name:<20} {len(results):>4} {successes:>8} {summary['success_rate']:>6.1%} "
+            f"{(summary['target'] or 0):>6.0%} {summary['unsatisfiable']:>5} {summary['median_s']:>9.3f} "
+            f"{summary['p95_s']:>7.3f} {summary['max_s']:>7.2f}  {summary['digest']}",
+            flush=True,
         )
         for cause, ids in causes.items():
             print(f"    {cause}: {len(ids)}  {', '.join(ids)}")
+    if args.proofs:
+        report["proofs"] = prove_table()
+        print(f"\n{'ms':>7}  {'status':<13} scenario    spec")
+        for row in report["proofs"]:
+            print(f"{row['ms']:>7.1f}  {row['status']:<13} {row['scenario']:<11} {row['stl']}")
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(report, indent=1, default=str) + "\n")
     print(f"wrote {args.json}")

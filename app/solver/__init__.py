@@ -1,6 +1,6 @@
 """The LLM-free backend: a search over region visits verified by the STL engine.
 
-    result = solve(scenario.spec(stl), scenario, budget_s=10)
+    result = solve(scenario.spec(stl), scenario, effort=40_000)   # budget_s: a wall-clock safety cap
     result.status            # "solved" | "unsatisfiable" | "gave_up"
     result.timed_waypoints   # after the start; rho >= 0 on the densified timed path when solved
 
@@ -8,12 +8,27 @@
 first use, so `solve` works without the cascade). Design: docs/solver.md.
 """
 
-from app.solver._solve import DEFAULT_BUDGET_S, AcceptCheck, SolverResult, SolverStatus, solve, solve_times
+from app.solver._solve import (
+    DEFAULT_BUDGET_S,
+    DEFAULT_EFFORT,
+    MAX_BUDGET_S,
+    MAX_EFFORT,
+    AcceptCheck,
+    ProgressCallback,
+    SolverResult,
+    SolverStatus,
+    solve,
+    solve_times,
+)
 from app.solver._tracking import reference_tracking, stage_acceptance
 
 __all__ = [
     "DEFAULT_BUDGET_S",
+    "DEFAULT_EFFORT",
+    "MAX_BUDGET_S",
+    "MAX_EFFORT",
     "AcceptCheck",
+    "ProgressCallback",
     "SolverResult",
     "SolverStatus",
     "SolverTaskPlanner",

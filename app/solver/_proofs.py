@@ -13,6 +13,15 @@ Necessary conditions, each derived syntactically from the formula and checked ge
    ends (two rooms that each demand a later visit to the other).
 4. Traps: `always (A implies (always[0,d] A and ...))` with A required keeps the robot in A at the last
    sample, where the rule's other demands must hold (a later `eventually` window is empty there).
+5. Contradictions of the untimed relaxation: a required region that lies wholly inside a region the
+   spec must always avoid (`eventually in(A) and always not in(A)`): rho <= 0 on every trace.
+6. Deadlines: `deadline_requirements` lists state formulas that must hold at some sample in an
+   absolute window [lo, hi] (eventually / until windows added up through nesting, `always[0, b]`,
+   conjunctions). One needed by `hi` whose every point lies farther from the start than
+   v_max * hi, measured around the always-avoided boxes (doors count as open, which only shortens
+   the way), cannot be met by a robot that never exceeds v_max.
+7. Horizon: one needed no earlier than `lo` > `MAX_PLAN_S` lies past the end of the longest plan the
+   solver makes (an hour of robot time).
 The geometry is checked on a 5 cm grid, so "cut off" means: no trajectory with a robustness margin
 above a few centimetres exists (a path along the zero-width seam between two touching obstacles has
 rho = 0 exactly and no controller can follow it). A spec that passes every check may still be
@@ -25,12 +34,15 @@ import math
 
 import numpy as np
 from scipy import ndimage
+from scipy.sparse.csgraph import dijkstra
 
 from app.solver._analysis import SpecInfo
+from app.solver._geometry import segments_hit
 from app.solver._ir import Box, Node, conjuncts, is_state
 
 INF = math.inf
 CELL = 0.05
+MAX_PLAN_S = 3600.0  # the longest plan (robot time) the solver makes: 36 000 samples at dt = 0.1
 
 
 def state_value(node: Node, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -188,8 +200,28 @@ def _box(box: Box) -> str:
     return "(" + " and ".join(parts) + ")" if parts else "everywhere"
 
 
-def unsatisfiable_reason(info: SpecInfo) -> str | None:
-    """Why the spec cannot hold from `info.start`, or None when neither necessary condition fails."""
+def deadline_requirements(node: Node, lo: float = 0.0, hi: float = 0.0) -> list[tuple[Node, float, float]]:
+    """(state formula, lo, hi): for `node` to hold at some time in [lo, hi], each state formula must hold
+    at some sample in its absolute window [lo, hi]. Only what is certain on a finite trace: an `always`
+    with a later window holds vacuously on a trace that ends first, so only `always[0, b]` counts."""
+    if is_state(node):
+        state = now(node)
+        return [(state, lo, hi)] if state is not None else []
+    op = node.op
+    if op == "and":
+        return [r for a in node.args for r in deadline_requirements(a, lo, hi)]
+    if op == "ev":
+        return deadline_requirements(node.args[0], lo + node.lo, hi + node.hi)
+    if op == "alw" and node.lo == 0:
+        return deadline_requirements(node.args[0], lo, hi)
+    if op == "until":
+        return deadline_requirements(node.args[1], lo + node.lo, hi + node.hi)
+    return []
+
+
+def unsatisfiable_reason(info: SpecInfo, v_max: float = INF) -> str | None:
+    """Why the spec cannot hold from `info.start` for a robot no faster than `v_max`, or None when no
+    necessary condition fails."""
     root = info.root
     sx, sy = info.start
     initial = now(root)
@@ -199,8 +231,26 @@ def unsatisfiable_reason(info: SpecInfo) -> str | None:
             failing = [c for c in conjuncts(initial) if float(state_value(c, np.array([sx]), np.array([sy]))[0]) < 0]
             what = describe(failing[0] if failing else initial, info.names)
             return f"at t = 0 the spec needs the robot to be {what}, but it starts at ({sx:g}, {sy:g})"
-    grid = _Grid(info)
+    windows = deadline_requirements(root)
+    for requirement, lo, _ in windows:
+        if lo > MAX_PLAN_S:
+            return (
+                f"the spec needs the robot to be {describe(requirement, info.names)} no earlier than t = {lo:g} s, "
+                f"past the end of the longest plan the solver makes ({MAX_PLAN_S:g} s)"
+            )
     requirements = sometime(root)
+    for requirement in requirements:
+        covering = _covered_by_obstacle(requirement, info)
+        if covering is not None:
+            return (
+                f"the spec needs the robot to be {describe(requirement, info.names)} at some time, but also never "
+                f"to be {describe(Node('box', box=covering), info.names)}, which covers all of it"
+            )
+    grid = _Grid(info)
+    if math.isfinite(v_max):
+        found = _too_far(windows, grid, info, v_max)
+        if found is not None:
+            return found
     for check in (_endless, _trapped):
         found = check(root, requirements, grid, info.names)
         if found is not None:
@@ -300,6 +350,114 @@ def _trapped(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str
     return None
 
 
+def _covered_by_obstacle(requirement: Node, info: SpecInfo) -> Box | None:
+    """A hard obstacle that contains every point where the box-shaped `requirement` holds."""
+    boxes = [requirement.box] if requirement.op == "box" else None
+    if requirement.op == "or" and all(a.op == "box" for a in requirement.args):
+        boxes = [a.box for a in requirement.args]
+    if requirement.op == "and":
+        boxes = [a.box for a in requirement.args if a.op == "box"][:1] or None
+    if not boxes:
+        return None
+    covering = None
+    for box in boxes:
+        region = box.clip(info.bounds, pad=2.0)
+        if region.empty:
+            continue
+        inside = next((h for h in info.hard if _contains(h, region)), None)
+        if inside is None:
+            return None
+        covering = covering or inside
+    return covering
+
+
+def _contains(outer: Box, inner: Box) -> bool:
+    return outer.x_lo <= inner.x_lo and outer.x_hi >= inner.x_hi and outer.y_lo <= inner.y_lo and outer.y_hi >= inner.y_hi
+
+
+def _too_far(windows: list[tuple[Node, float, float]], grid: _Grid, info: SpecInfo, v_max: float) -> str | None:
+    """A requirement needed by time `hi` whose every point is farther than v_max * hi from the start."""
+    due: dict[tuple, tuple[Node, float]] = {}
+    for requirement, _, hi in windows:  # hi = 0: the start itself, checked by `now`
+        if 0 < hi < INF and _box_built(requirement):  # other predicates: their cells are no safe stand-ins
+            key = signature(requirement)
+            if key not in due or hi < due[key][1]:
+                due[key] = (requirement, hi)
+    distance: _DistanceBound | None = None
+    for requirement, hi in sorted(due.values(), key=lambda item: item[1]):
+        xs, ys = grid.cells_of(requirement)
+        if not xs.size:
+            continue
+        reach = v_max * hi + CELL  # a region point is within a cell of a centre
+        if float(np.min(np.hypot(xs - info.start[0], ys - info.start[1]))) <= reach:
+            distance = distance or _DistanceBound(info)
+            if distance.lower_bound(xs, ys) <= reach:
+                continue
+        nearest = max(0.0, (distance.lower_bound(xs, ys) if distance else float(
+            np.min(np.hypot(xs - info.start[0], ys - info.start[1])))) - CELL)
+        return (
+            f"the spec needs the robot to be {describe(requirement, info.names)} by t = {hi:g} s, but every such "
+            f"point is at least {nearest:.2f} m from the start ({info.start[0]:g}, {info.start[1]:g}) around the "
+            f"regions it must always avoid: {nearest / v_max:.2f} s at the robot's top speed of {v_max:g} m/s"
+        )
+    return None
+
+
+def _box_built(node: Node) -> bool:
+    from app.solver._ir import walk
+
+    return all(n.op in ("box", "and", "or", "not", "const") for n in walk(node))
+
+
+class _DistanceBound:
+    """Lower bounds on the length of a path from the start that avoids the always-avoided boxes.
+
+    The boxes are shrunk by a millimetre; a shortest path among them bends only at their corners and
+    where their edges cross (the reflex corners of their union), so Dijkstra over those points, with
+    an edge wherever the straight segment misses every box's interior, gives exact geodesic distances
+    to them. A path to a point q either goes straight (|s - q|) or leaves its last bend c
+    (d(c) + |c - q|): the minimum over both, with visibility ignored, never exceeds the true length."""
+
+    SHRINK = 1e-3
+
+    def __init__(self, info: SpecInfo) -> None:
+        boxes = [b.inflate(-self.SHRINK) for b in info.hard]
+        boxes = [b for b in boxes if not b.empty]
+        points = [(x, y) for b in boxes for x in (b.x_lo, b.x_hi) for y in (b.y_lo, b.y_hi)]
+        for i, a in enumerate(boxes):
+            for b in boxes[i + 1 :]:
+                for x in (a.x_lo, a.x_hi):
+                    for y in (b.y_lo, b.y_hi):
+                        if a.y_lo <= y <= a.y_hi and b.x_lo <= x <= b.x_hi:
+                            points.append((x, y))
+                for x in (b.x_lo, b.x_hi):
+                    for y in (a.y_lo, a.y_hi):
+                        if b.y_lo <= y <= b.y_hi and a.x_lo <= x <= a.x_hi:
+                            points.append((x, y))
+        self.start = np.array(info.start, dtype=float)
+        nodes = np.array([info.start] + points, dtype=float)
+        box_array = np.array([[b.x_lo, b.x_hi, b.y_lo, b.y_hi] for b in boxes]) if boxes else np.zeros((0, 4))
+        n = len(nodes)
+        weights = np.zeros((n, n))
+        if n > 1:
+            ii, jj = np.triu_indices(n, 1)
+            free = ~segments_hit(nodes[ii], nodes[jj], box_array).any(axis=1)
+            lengths = np.linalg.norm(nodes[ii] - nodes[jj], axis=1)
+            weights[ii[free], jj[free]] = np.maximum(lengths[free], 1e-12)
+            weights = weights + weights.T
+        self.corners = nodes[1:]
+        self.corner_distance = dijkstra(weights, directed=False, indices=0)[1:] if n > 1 else np.zeros(0)
+
+    def lower_bound(self, xs: np.ndarray, ys: np.ndarray) -> float:
+        """The least path length from the start to any of the points (xs, ys), bounded from below."""
+        best = float(np.min(np.hypot(xs - self.start[0], ys - self.start[1])))
+        reached = np.isfinite(self.corner_distance)
+        for (cx, cy), d in zip(self.corners[reached], self.corner_distance[reached]):
+            if d < best:
+                best = min(best, float(d + np.min(np.hypot(xs - cx, ys - cy))))
+        return best
+
+
 def _window_text(node: Node) -> str:
     return f"{node.hi:g} s" if math.isfinite(node.hi) else "the rest of the plan"
 
@@ -325,6 +483,12 @@ class _Grid:
     def _cells(self, requirement: Node) -> np.ndarray:
         # a requirement met only on a boundary (rho = 0) still counts: accept cells within a cell of it
         return state_value(requirement, self.gx, self.gy) >= -CELL
+
+    def cells_of(self, requirement: Node) -> tuple[np.ndarray, np.ndarray]:
+        """Centres of the cells that stand for the requirement's region (every point of the region lies
+        within half a cell's diagonal of one of them, for box-built requirements)."""
+        mask = self._cells(requirement)
+        return self.gx[mask], self.gy[mask]
 
     def anywhere(self, requirement: Node) -> bool:
         return bool(self._cells(requirement).any())

@@ -8,6 +8,11 @@ dwell holds the robot at the target point. The search climbs the objective's sho
 `_score`), with moves that insert a visit (fetching the keys of the gates the leg needs first),
 delete, swap or retarget one, set a slack, a dwell or the final hold to a time the formula mentions,
 or change the pace. Plateaus are left by random kicks from the best plan.
+
+The search spends an `Effort` budget: per plan evaluated one unit plus one per `SAMPLES_PER_UNIT`
+samples of its signal (long, finely sampled paths cost more to verify), one per search step or kick,
+two per path planned and `TRACKING_COST` per acceptance check. Counting work instead of seconds makes the answer for a spec the same on any machine load; the
+wall clock is only a safety cap (and a cancel check), both polled between evaluations.
 """
 
 from __future__ import annotations
@@ -69,6 +74,42 @@ class Evaluation:
     shortfall: float  # 0 when every top-level conjunct meets the margin
 
 
+SAMPLES_PER_UNIT = 100
+TRACKING_COST = 25  # effort units of one acceptance check (a controller simulation and a verification)
+LADDER_TRIES = 6  # untracked candidates with rho >= 0 tried when the search stops without an accepted plan
+
+
+class Effort:
+    """A deterministic work budget with a wall-clock safety cap and a cancel check.
+
+    `spend(n)` counts work; `exhausted()` is true once the units are spent, the cap has passed or
+    `should_stop()` says so; `stopped_by` names which ("effort", "wall cap", "cancelled")."""
+
+    def __init__(self, units: int, wall_deadline: float, should_stop: Callable[[], bool] | None = None) -> None:
+        self.units = units
+        self.used = 0
+        self.wall_deadline = wall_deadline
+        self.should_stop = should_stop
+        self.stopped_by: str | None = None
+
+    def spend(self, units: int = 1) -> None:
+        self.used += units
+
+    def exhausted(self) -> bool:
+        if self.stopped_by is None:
+            if self.used >= self.units:
+                self.stopped_by = "effort"
+            elif time.monotonic() >= self.wall_deadline:
+                self.stopped_by = "wall cap"
+            elif self.should_stop is not None and self.should_stop():
+                self.stopped_by = "cancelled"
+        return self.stopped_by is not None
+
+    def interrupted(self) -> bool:
+        """Stopped by something other than spent effort: no further work at all, not even the ladder."""
+        return self.exhausted() and self.stopped_by != "effort"
+
+
 @dataclass
 class SearchStats:
     evaluations: int = 0
@@ -100,6 +141,8 @@ class Planner:
         self._evals: dict[tuple, Evaluation] = {}
         self.stats = SearchStats()
         self.margin = 0.25
+        self.effort = Effort(10**12, math.inf)  # replaced by the search's budget
+        self.found: dict[tuple, Evaluation] = {}  # plans with rho >= 0, by timed path: the margin ladder
 
     # --- geometry -------------------------------------------------------------------------------
     def _planner(self, obstacles: tuple[Box, ...], margin: float) -> PathPlanner:
@@ -120,6 +163,7 @@ class Planner:
         if key in self._paths:
             return self._paths[key]
         self.stats.paths += 1
+        self.effort.spend(2)
         closed = self.closed_boxes(open_gates)
         opened = [b for i, g in enumerate(self.info.gates) if i in open_gates for b in g.boxes]
         ends = [start, goal]
@@ -206,15 +250,19 @@ class Planner:
         if cached is not None:
             return cached
         self.stats.evaluations += 1
+        self.effort.spend()
         timeline = self.timeline(plan)
         if not timeline.feasible:
             result = Evaluation(plan, timeline, -1e9, -math.inf, -1e9)
         else:
             signal = self.signal(timeline.waypoints)
+            self.effort.spend(len(signal) // SAMPLES_PER_UNIT)
             score = self.objective.shortfall(signal, self.margin)
             rho = self.objective.rho(signal)
             total = timeline.waypoints[-1][2]
             result = Evaluation(plan, timeline, score - 1e-4 * total - 1e-3 * len(plan.visits), rho, score)
+            if rho >= 0:
+                self.found.setdefault((key, total), result)
         self._evals[key] = result
         return result
 
@@ -363,54 +411,94 @@ def _dedupe(waypoints: list[tuple[float, float, float]]) -> list[tuple[float, fl
 
 def local_search(
     planner: Planner,
-    deadline: float,
+    effort: Effort,
     rng: random.Random,
     accept=None,
     initial: list[Plan] | None = None,
     patience: int = 12,
+    progress: Callable[[dict], None] | None = None,
 ) -> tuple[Evaluation | None, Evaluation]:
-    """Climb until a plan meets the margin and `accept` (e.g. a tracking check) or the deadline passes.
+    """Climb until a plan meets the margin and `accept` (e.g. a tracking check) or the effort is spent.
 
-    The margin is a wish, not a requirement: after `patience` kicks without progress it is lowered
-    (down to 0, where only rho >= 0 is asked); a plan `accept` refuses raises it again.
+    The margin is a wish, not a requirement (a ladder, not a wall): after `patience` kicks without
+    progress it is lowered (down to 0, where only rho >= 0 is asked) and the most robust plan found so
+    far with rho >= 0 is tried; when the effort is spent, the best untried ones are (up to
+    `LADDER_TRIES` in all). A plan `accept` refuses raises the margin again.
     Returns (accepted evaluation or None, best evaluation seen).
     """
     stats = planner.stats
+    planner.effort = effort
     seeds = list(initial) if initial else [Plan()]
     current = max((planner.evaluate(p) for p in seeds), key=lambda e: e.score)
     best = current
     tabu: set[tuple] = {current.plan.signature()}
     rejected: set[tuple] = set()
+    ladder_tries = 0
     stale = 0
-    while time.monotonic() < deadline:
-        if current.shortfall >= 0 and (current.plan.signature(), planner.turn_allowance) not in rejected:
-            stats.candidates_verified += 1
-            if accept is None or accept(current):
+    best_rho = -math.inf
+
+    def tried(e: Evaluation) -> bool:
+        return (e.plan.signature(), e.timeline.waypoints[-1][2]) in rejected
+
+    def attempt(e: Evaluation) -> bool:
+        stats.candidates_verified += 1
+        effort.spend(TRACKING_COST)
+        if accept is None or accept(e):
+            return True
+        rejected.add((e.plan.signature(), e.timeline.waypoints[-1][2]))
+        return False
+
+    def ladder(limit: int) -> Evaluation | None:
+        """The most robust untried plans with rho >= 0 found so far, tracked in turn (at most `limit`)."""
+        nonlocal ladder_tries
+        found = sorted((e for e in planner.found.values() if not tried(e)), key=lambda e: -e.rho)
+        for e in found[:limit]:
+            if ladder_tries >= LADDER_TRIES or effort.interrupted():
+                break
+            ladder_tries += 1
+            if attempt(e):
+                return e
+        return None
+
+    def report() -> None:
+        nonlocal best_rho
+        if progress is not None and best.rho > best_rho:
+            best_rho = best.rho
+            progress({"effort_used": effort.used, "effort_budget": effort.units, "best_rho": best.rho})
+
+    while not effort.exhausted():
+        if current.shortfall >= 0 and current.timeline.feasible and not tried(current):
+            if attempt(current):
                 return current, best
-            rejected.add((current.plan.signature(), planner.turn_allowance))
             # refused (the controller could not follow it): ask for more margin and slower corners
             planner.turn_allowance = min(planner.turn_allowance * 1.5, 4.5)
             planner.reset_scores(planner.margin + 0.15)
             current = best = planner.evaluate(current.plan)
             stale = 0
         stats.steps += 1
-        improved = _best_neighbour(planner, current, rng, deadline)
+        effort.spend()
+        improved = _best_neighbour(planner, current, rng, effort)
         if improved is not None:
             current = improved
             tabu.add(current.plan.signature())
             if current.score > best.score:
                 best = current
                 stale = 0
+                report()
             continue
         stale += 1
         if stale >= patience and planner.margin > 0:
             planner.reset_scores(planner.margin * 0.4 if planner.margin > 0.05 else 0.0)
+            accepted = ladder(1)
+            if accepted is not None:
+                return accepted, best
             best = planner.evaluate(best.plan)
             current = planner.evaluate(current.plan)
             stale = 0
             continue
         # plateau: kick from the best plan (or the current one) with a few random moves
         stats.kicks += 1
+        effort.spend()
         plan = (best if stale % 3 else current).plan
         for _ in range(rng.randint(1, 3)):
             moves = planner.neighbours(plan, planner.evaluate(plan))
@@ -422,22 +510,26 @@ def local_search(
                     chosen = candidate
                     if candidate.signature() not in tabu:
                         break
-            if chosen is None or time.monotonic() >= deadline:
+            if chosen is None or effort.exhausted():
                 break
             plan = chosen
         current = planner.evaluate(plan)
         tabu.add(plan.signature())
-    return None, best
+    if current.shortfall >= 0 and current.timeline.feasible and not tried(current) and not effort.interrupted():
+        if attempt(current):
+            return current, best
+    accepted = ladder(LADDER_TRIES)
+    return accepted, best
 
 
-def _best_neighbour(planner: Planner, current: Evaluation, rng: random.Random, deadline: float) -> Evaluation | None:
+def _best_neighbour(planner: Planner, current: Evaluation, rng: random.Random, effort: Effort) -> Evaluation | None:
     """The best improving neighbour among a random sample: stop early once one improves and enough were seen."""
     moves = planner.neighbours(current.plan, current)
     rng.shuffle(moves)
     enough = max(24, len(moves) // 3)
     improved = None
     for count, move in enumerate(moves, start=1):
-        if time.monotonic() >= deadline:
+        if effort.exhausted():
             break
         plan = move()
         if plan is None:

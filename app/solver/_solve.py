@@ -10,19 +10,25 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
 from app.cascade import verification_step
-from app.domain import Pose, TimedWaypoint, Waypoint
+from app.domain import SOLVER_MAX_EFFORT, SOLVER_MAX_WALL_S, Pose, TimedWaypoint, Waypoint
 from app.solver._analysis import SpecInfo, Target, analyse
 from app.solver._ir import Box, to_ir
 from app.solver._proofs import unsatisfiable_reason
 from app.solver._score import Objective
-from app.solver._search import Evaluation, Plan, Planner, Visit, local_search
+from app.solver._search import Effort, Evaluation, Plan, Planner, Visit, local_search
 from app.stl import Formula, Signal, StlError, explain, robustness
 
 if TYPE_CHECKING:
     from app.scenarios import Scenario
 
 SolverStatus = Literal["solved", "unsatisfiable", "gave_up"]
-DEFAULT_BUDGET_S = 10.0
+# The search's budget is effort (plan evaluations, paths planned, 25 per tracking check): the same spec
+# gets the same answer on any machine load. The wall clock is only a safety cap.
+DEFAULT_EFFORT = 40_000
+MAX_EFFORT = SOLVER_MAX_EFFORT  # the most a request may ask for (Budgets.solver_effort)
+DEFAULT_BUDGET_S = 60.0  # the wall-clock safety cap
+MAX_BUDGET_S = SOLVER_MAX_WALL_S
+ProgressCallback = Callable[[dict], None]
 
 # accept(timed_path) -> rho of whatever extra check the caller wants (e.g. tracking by a controller);
 # timed_path is [(t, x, y), ...] starting with the start at t = 0.
@@ -83,21 +89,26 @@ def solve(
     scenario: Scenario,
     budget_s: float = DEFAULT_BUDGET_S,
     *,
+    effort: int = DEFAULT_EFFORT,
     start: Pose | None = None,
     accept: AcceptCheck | None = None,
     seed: int = 0,
     margin: float = 0.25,
     avoid: Sequence[Sequence[TimedWaypoint]] = (),
+    should_stop: Callable[[], bool] | None = None,
+    progress: ProgressCallback | None = None,
 ) -> SolverResult:
     """Search for timed waypoints satisfying `spec` (the full spec, standing rules included).
 
     Returns `solved` only for waypoints whose densified timed path has rho >= 0 and that `accept`
     (when given) scores >= 0; `unsatisfiable` with the reason when a necessary condition fails;
-    `gave_up` when `budget_s` runs out (with the best rho seen). `avoid` lists earlier answers a
-    caller refused (they are not returned again).
+    `gave_up` when the `effort` budget is spent, the `budget_s` wall-clock safety cap passes or
+    `should_stop()` turns true (with the best rho seen). `avoid` lists earlier answers a caller
+    refused (they are not returned again). `progress` gets {effort_used, effort_budget, best_rho}
+    whenever the best plan improves.
     """
     started = time.monotonic()
-    deadline = started + max(budget_s, 0.0)
+    budget = Effort(max(int(effort), 1), started + max(budget_s, 0.0), should_stop)
     start = start or scenario.robot.start
     root = to_ir(spec)
     info = analyse(root, scenario_bounds(scenario), (start.x, start.y), region_names(scenario))
@@ -111,7 +122,7 @@ def solve(
         path_rho(spec, scenario, [(0.0, start.x, start.y), (1.0, start.x, start.y)])
     except StlError as exc:
         return finish("gave_up", reason=f"the solver cannot evaluate this spec on a path: {exc}")
-    reason = unsatisfiable_reason(info)
+    reason = unsatisfiable_reason(info, float(scenario.robot.v_max))
     if reason is not None:
         return finish("unsatisfiable", reason=reason)
 
@@ -134,7 +145,8 @@ def solve(
         verdicts.update(rho=rho, tracked=tracked)
         return rho >= 0 and (tracked is None or tracked >= 0)
 
-    accepted, best = local_search(planner, deadline, random.Random(seed), accept=check)
+    accepted, best = local_search(planner, budget, random.Random(seed), accept=check, progress=progress)
+    stats.update(_effort_stats(budget))
     stats.update(
         evaluations=planner.stats.evaluations,
         steps=planner.stats.steps,
@@ -161,7 +173,7 @@ def solve(
     return finish(
         "gave_up",
         reason=(
-            f"no plan met the spec within the {budget_s:g} s budget (the best plan found has robustness "
+            f"no plan met the spec {_stopped_text(budget, budget_s)} (the best plan found has robustness "
             f"{_fmt(best_rho)}{closest}); the spec may be unsatisfiable, e.g. through what it requires at the "
             "end of the plan"
         ),
@@ -175,14 +187,18 @@ def solve_times(
     waypoints: Sequence[Waypoint],
     budget_s: float = DEFAULT_BUDGET_S,
     *,
+    effort: int = DEFAULT_EFFORT,
     start: Pose | None = None,
     accept: AcceptCheck | None = None,
     seed: int = 0,
     margin: float = 0.25,
+    should_stop: Callable[[], bool] | None = None,
+    progress: ProgressCallback | None = None,
 ) -> SolverResult:
-    """One time per given waypoint (straight legs between them) so that the timed path satisfies `spec`."""
+    """One time per given waypoint (straight legs between them) so that the timed path satisfies `spec`
+    (budgets as for `solve`)."""
     started = time.monotonic()
-    deadline = started + max(budget_s, 0.0)
+    budget = Effort(max(int(effort), 1), started + max(budget_s, 0.0), should_stop)
     start = start or scenario.robot.start
     root = to_ir(spec)
     info = analyse(root, scenario_bounds(scenario), (start.x, start.y), region_names(scenario))
@@ -210,8 +226,11 @@ def solve_times(
         return rho >= 0 and (tracked is None or tracked >= 0)
 
     initial = Plan(tuple(Visit(i) for i in range(len(waypoints))), hold=0.0)
-    accepted, best = local_search(planner, deadline, random.Random(seed), accept=check, initial=[initial])
+    accepted, best = local_search(
+        planner, budget, random.Random(seed), accept=check, initial=[initial], progress=progress
+    )
     stats = {
+        **_effort_stats(budget),
         "evaluations": planner.stats.evaluations,
         "steps": planner.stats.steps,
         "kicks": planner.stats.kicks,
@@ -225,7 +244,7 @@ def solve_times(
     best_rho = path_rho(spec, scenario, timed_path(start, times_of(best))) if best.timeline.feasible else None
     return SolverResult(
         "gave_up",
-        reason=f"no timing of these waypoints met the spec within the {budget_s:g} s budget (best robustness {_fmt(best_rho)})",
+        reason=f"no timing of these waypoints met the spec {_stopped_text(budget, budget_s)} (best robustness {_fmt(best_rho)})",
         rho=best_rho,
         stats=stats,
     )
@@ -240,6 +259,18 @@ def to_timed(evaluation: Evaluation, info: SpecInfo) -> list[TimedWaypoint]:
     return [TimedWaypoint(x=round(x, 6), y=round(y, 6), t=round(t, 6)) for x, y, t in points]
 
 
+def _effort_stats(budget: Effort) -> dict:
+    return {"effort_used": budget.used, "effort_budget": budget.units, "stopped_by": budget.stopped_by}
+
+
+def _stopped_text(budget: Effort, budget_s: float) -> str:
+    if budget.stopped_by == "cancelled":
+        return f"before the solve was cancelled ({budget.used} of {budget.units} effort units spent)"
+    if budget.stopped_by == "wall cap":
+        return f"before its {budget_s:g} s wall-clock cap ({budget.used} of {budget.units} effort units spent)"
+    return f"within its effort budget of {budget.units} units (plan evaluations, paths, tracking checks)"
+
+
 def _fmt(value: float | None) -> str:
     if value is None:
         return "none: no feasible path"
@@ -248,4 +279,15 @@ def _fmt(value: float | None) -> str:
     return f"{value:.3g}"
 
 
-__all__ = ["DEFAULT_BUDGET_S", "AcceptCheck", "SolverResult", "SolverStatus", "solve", "solve_times"]
+__all__ = [
+    "DEFAULT_BUDGET_S",
+    "DEFAULT_EFFORT",
+    "MAX_BUDGET_S",
+    "MAX_EFFORT",
+    "AcceptCheck",
+    "ProgressCallback",
+    "SolverResult",
+    "SolverStatus",
+    "solve",
+    "solve_times",
+]
