@@ -16,7 +16,7 @@ rows of bench/solver_specs.py (each with a witness verified by app.stl): tune on
 The solver's budget is effort (deterministic: the same outcome on any machine load); the wall clock is
 only a safety cap (`--wall-cap`). The digest is a hash of every row's (id, status, success, effort
 used): two runs with the same digest had the same per-spec outcomes. `--proofs` also times the
-table of impossible specs (`IMPOSSIBLE`), each of which must be proved unsatisfiable.
+table of impossible specs (bench/data/impossible_specs.jsonl), each of which must be proved unsatisfiable.
 
     .venv/bin/python bench/solver_bench.py [--sets dev,chip,navigation,household] [--effort 40000]
         [--wall-cap 120] [--limit N] [--proofs] [--json PATH]
@@ -45,32 +45,7 @@ DEV_SET = SHARED_DIR / "data" / "household_dev.jsonl"
 RESULTS = REPO_ROOT / "bench" / "results" / "solver_bench.json"
 GENERATED = REPO_ROOT / "bench" / "data"
 TARGETS = {"dev": 0.95, "chip": 0.98, "navigation": 0.98, "household": 0.98}
-# Impossible specs (scenario, stl): each must be proved unsatisfiable (tests/solver/test_proofs.py asserts it).
-IMPOSSIBLE = [
-    ("household", "eventually in(Kitchen) and always (not in(Kitchen))"),
-    ("household", "eventually[0, 1] in(MasterBedroom)"),
-    ("household", "eventually[0, 2] in(MasterBedroom)"),
-    ("household", "eventually[1e300, 1e301] in(Kitchen)"),
-    ("household", "eventually[99990, 100000] in(Kitchen)"),
-    ("household", "eventually (in(LivingRoom) and in(Kitchen))"),
-    ("household", "always in(Bedroom)"),
-    ("household", "always (not (x > 4 and x < 6)) and eventually in(MasterBedroom)"),
-    ("household", "eventually[0, 1.5] (in(LivingRoom) and eventually[0, 0.5] in(MasterBedroom))"),
-    ("household", "always not (in(Kitchen) or in(Bedroom)) and eventually in(Bedroom)"),
-    ("household", "eventually in(Kitchen) and always (in(Kitchen) implies eventually in(MasterBedroom)) "
-                  "and always (in(MasterBedroom) implies eventually in(Kitchen))"),
-    ("household", "eventually in(LivingRoom) and always (in(LivingRoom) implies (always[0, 2] in(LivingRoom) "
-                  "and eventually[2, 7] in(ExerciseRoom)))"),
-    ("household", "(not in(Kitchen)) until[0, 0.5] in(RestRoom)"),
-    ("chip", "eventually[0, 1] in(goal1)"),
-    ("chip", "always not in(door2) and eventually in(goal2)"),
-    ("chip", "eventually in(wall5) "),
-    ("chip", "eventually[5000, 5001] in(key1)"),
-    ("navigation", "eventually[0, 2] in(G2)"),
-    ("navigation", "eventually in(O1)"),
-    ("navigation", "eventually[0, 1] always[0, 3] in(C3)"),
-    ("navigation", "always (not (in(C1) or in(C2) or in(C3))) and eventually in(G1) and eventually in(C2)"),
-]
+IMPOSSIBLE = GENERATED / "impossible_specs.jsonl"  # (scenario, stl) rows, each must be proved unsatisfiable
 
 
 def rows_of(name: str) -> tuple[str, list[tuple[str, str]]]:
@@ -139,7 +114,8 @@ def prove_table() -> list[dict]:
     """Each impossible spec solved once (untimed warm-up of the scenario excluded), with the proof time."""
     table = []
     scenarios = {}
-    for scenario_name, stl in IMPOSSIBLE:
+    for line in IMPOSSIBLE.read_text().splitlines():
+        scenario_name, stl = json.loads(line)["scenario"], json.loads(line)["stl"]
         scenario = scenarios.setdefault(scenario_name, load_scenario(scenario_name))
         spec = scenario.spec(stl)
         started = time.perf_counter()

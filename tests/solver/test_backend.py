@@ -1,10 +1,21 @@
 """The solver behind the cascade's stage interfaces: a whole plan offline, through the real trajectory stage."""
 
+import asyncio
+import threading
+import time
+
 import pytest
+from pydantic import ValidationError
 
 from app.cascade import MemorySink, TaskPlanner, TimePlanner, run_plan
-from app.domain import Budgets, PlanRequest
+from app.domain import SOLVER_MAX_EFFORT, Budgets, PlanRequest
 from app.solver import SolverTaskPlanner, SolverTimePlanner
+
+# unsatisfiable but for rho = 0 exactly, and not provably so: the solver searches until its budget ends
+SEAM = (
+    "eventually[0, 6] in(Bedroom) and always (in(Bedroom) implies eventually[0, 12] in(RestRoom2)) "
+    "and always (in(RestRoom2) implies eventually[0, 20] in(Bedroom))"
+)
 
 pytestmark = pytest.mark.anyio
 
@@ -54,18 +65,60 @@ async def test_an_unsatisfiable_spec_fails_the_plan_with_the_proof(household, co
     assert outcome.trajectory is None
 
 
-async def test_the_plan_deadline_bounds_the_solver(household, controller_stage):
-    seam = (  # unsatisfiable but for rho = 0 exactly, and not provably so: the solver searches until the deadline
-        "eventually[0, 6] in(Bedroom) and always (in(Bedroom) implies eventually[0, 12] in(RestRoom2)) "
-        "and always (in(RestRoom2) implies eventually[0, 20] in(Bedroom))"
+async def test_the_plan_deadline_bounds_the_solver_and_its_message_says_so(household, controller_stage):
+    request = PlanRequest(
+        scenario="household", stl=SEAM, backend="solver", budgets=Budgets(deadline_s=2, solver_effort=10**5)
     )
-    request = PlanRequest(scenario="household", stl=seam, backend="solver", budgets=Budgets(deadline_s=3.5))
     outcome = await run_plan(
         request, scenario=household, llm_client=None, llm_settings=None, trajectory_stage=controller_stage,
         sink=MemorySink(),
     )
     assert outcome.status == "failed"
-    assert "budget" in outcome.reason
+    assert "wall-clock cap" in outcome.reason and "deadline_s of 2 s" in outcome.reason
+
+
+async def test_the_request_sets_the_solver_effort_within_the_operator_maximum(household, controller_stage):
+    with pytest.raises(ValidationError):
+        Budgets(solver_effort=SOLVER_MAX_EFFORT + 1)
+    sink = MemorySink()
+    request = PlanRequest(scenario="household", stl=SEAM, backend="solver", budgets=Budgets(solver_effort=300))
+    outcome = await run_plan(
+        request, scenario=household, llm_client=None, llm_settings=None, trajectory_stage=controller_stage, sink=sink,
+    )
+    assert outcome.status == "failed" and "effort budget of 300 units" in outcome.reason
+    stats = sink.attempts[0].solver_stats
+    assert stats["effort_budget"] == 300 and stats["stopped_by"] == "effort" and stats["effort_used"] >= 300
+
+
+async def test_a_cancelled_solver_plan_is_cancelled_within_a_second(household, controller_stage, monkeypatch):
+    from app.solver import _backend
+
+    searched = threading.Event()
+    real_solve = _backend.solve
+
+    def solve_and_tell(*args, **kwargs):
+        try:
+            return real_solve(*args, **kwargs)
+        finally:
+            searched.set()
+
+    monkeypatch.setattr(_backend, "solve", solve_and_tell)
+    cancel = asyncio.Event()
+    request = PlanRequest(
+        scenario="household", stl=SEAM, backend="solver", budgets=Budgets(solver_effort=SOLVER_MAX_EFFORT, solver_wall_s=600)
+    )
+    plan = asyncio.ensure_future(run_plan(
+        request, scenario=household, llm_client=None, llm_settings=None, trajectory_stage=controller_stage,
+        sink=MemorySink(), cancel_event=cancel,
+    ))
+    await asyncio.sleep(1.5)
+    assert not searched.is_set() and not plan.done()  # the solver is still searching
+    cancel.set()
+    cancelled_at = time.monotonic()
+    outcome = await plan
+    assert outcome.status == "cancelled"
+    assert time.monotonic() - cancelled_at < 1.0
+    assert await asyncio.to_thread(searched.wait, 1.0 - (time.monotonic() - cancelled_at))  # the search stopped too
 
 
 async def test_a_plan_that_waits_at_the_start_keeps_its_wait(household, controller_stage):

@@ -74,15 +74,44 @@ def test_a_response_that_can_end_is_not_claimed_impossible(household):
     assert solve(spec, household, budget_s=10).status == "solved"
 
 
-@pytest.mark.parametrize("budget", [0.3, 1.5])
-def test_the_budget_is_respected(household, budget):
+def test_the_wall_clock_cap_is_respected(household):
     started = time.monotonic()
-    result = solve(household.spec(SEAM), household, budget_s=budget)
+    result = solve(household.spec(SEAM), household, budget_s=0.3, effort=10**6)
     elapsed = time.monotonic() - started
     assert result.status == "gave_up"
-    assert elapsed < budget + 1.0
-    assert "budget" in result.reason and result.timed_waypoints == []
-    assert result.stats["evaluations"] > 0
+    assert elapsed < 0.3 + 1.0
+    assert result.stats["stopped_by"] == "wall cap" and "0.3 s wall-clock cap" in result.reason
+    assert result.timed_waypoints == [] and result.stats["evaluations"] > 0
+
+
+def test_an_effort_budget_gives_the_same_answer_every_time(household):
+    first, second = (solve(household.spec(SEAM), household, budget_s=120, effort=1500) for _ in range(2))
+    for result in (first, second):
+        assert result.status == "gave_up" and result.stats["stopped_by"] == "effort"
+        assert "effort budget of 1500 units" in result.reason
+    assert first.stats["effort_used"] == second.stats["effort_used"] >= 1500
+    assert first.stats["evaluations"] == second.stats["evaluations"] and first.rho == second.rho
+
+
+def test_progress_reports_effort_and_the_best_robustness(household):
+    reports = []
+    solve(household.spec(SEAM), household, effort=800, progress=reports.append)
+    assert reports
+    assert all(set(r) == {"effort_used", "effort_budget", "best_rho"} for r in reports)
+    rhos = [r["best_rho"] for r in reports]
+    assert rhos == sorted(rhos) and reports[-1]["effort_used"] <= 800 + 100
+
+
+def test_a_stop_request_ends_the_search_at_once(household):
+    calls = []
+
+    def stop() -> bool:
+        calls.append(1)
+        return len(calls) > 50
+
+    result = solve(household.spec(SEAM), household, effort=10**6, should_stop=stop)
+    assert result.status == "gave_up" and result.stats["stopped_by"] == "cancelled"
+    assert "cancelled" in result.reason
 
 
 @pytest.mark.parametrize(
@@ -104,10 +133,10 @@ def test_success_only_with_a_verified_nonnegative_rho(household, stl):
         assert result.timed_waypoints == [] and result.reason
 
 
-def test_an_impossible_deadline_is_not_reported_solved(household):
+def test_an_impossible_deadline_is_proved_from_the_distance(household):
     result = solve(household.spec("eventually[0, 2] in(MasterBedroom)"), household, budget_s=1.0)
-    assert result.status == "gave_up"
-    assert result.rho is None or result.rho < 0
+    assert result.status == "unsatisfiable"
+    assert "MasterBedroom by t = 2 s" in result.reason and "3 m/s" in result.reason
 
 
 def test_a_spec_over_a_signal_paths_lack_is_refused_clearly(household):

@@ -1,0 +1,126 @@
+"""Proofs of unsatisfiability: every impossible spec of the table is proved, no spec with a witness ever is."""
+
+import json
+import math
+import random
+from pathlib import Path
+
+import pytest
+
+from app.scenarios import load_instructions, load_scenario
+from app.solver import solve
+from app.solver._analysis import analyse
+from app.solver._ir import to_ir
+from app.solver._proofs import unsatisfiable_reason
+from app.solver._solve import region_names, scenario_bounds
+from app.stl import Signal, robustness
+
+DATA = Path(__file__).resolve().parents[2] / "bench" / "data"
+IMPOSSIBLE = [json.loads(line) for line in (DATA / "impossible_specs.jsonl").read_text().splitlines()]
+SCENARIOS = ("household", "chip", "navigation")
+
+
+@pytest.fixture(scope="module")
+def scenarios():
+    return {name: load_scenario(name) for name in SCENARIOS}
+
+
+def proof(scenario, stl: str, start: tuple[float, float] | None = None) -> str | None:
+    """The solver's proof of unsatisfiability for `stl` (with the standing rules), or None."""
+    start = start or (scenario.robot.start.x, scenario.robot.start.y)
+    info = analyse(to_ir(scenario.spec(stl)), scenario_bounds(scenario), start, region_names(scenario))
+    return unsatisfiable_reason(info, float(scenario.robot.v_max))
+
+
+@pytest.mark.parametrize("row", IMPOSSIBLE, ids=[f"{r['scenario']}: {r['stl'][:50]}" for r in IMPOSSIBLE])
+def test_every_impossible_spec_of_the_table_is_proved_unsatisfiable(scenarios, row):
+    scenario = scenarios[row["scenario"]]
+    result = solve(scenario.spec(row["stl"]), scenario, effort=200)
+    assert result.status == "unsatisfiable", result.reason
+    assert result.reason and result.timed_waypoints == []
+
+
+def test_the_table_covers_every_proof_class():
+    assert len(IMPOSSIBLE) >= 15
+    stls = " ".join(r["stl"] for r in IMPOSSIBLE)
+    for shape in ("1e300", "99990", "eventually[0, 1]", "always (not in(Kitchen))", "until", "implies"):
+        assert shape in stls, shape
+
+
+def _witness_rows():
+    for name in SCENARIOS:
+        for row in load_instructions(name):
+            yield name, row.id, row.stl, [(t, x, y) for x, y, t in row.witness]
+        for split in ("tuning", "heldout"):
+            for line in (DATA / f"solver_{split}_{name}.jsonl").read_text().splitlines():
+                row = json.loads(line)
+                yield name, row["id"], row["stl"], [(t, x, y) for x, y, t in row["witness"]]
+
+
+def test_no_spec_with_a_stored_witness_is_proved_unsatisfiable(scenarios):
+    claimed = []
+    count = 0
+    for name, row_id, stl, witness in _witness_rows():
+        count += 1
+        reason = proof(scenarios[name], stl)
+        if reason is not None:
+            claimed.append(f"{row_id}: {reason}")
+    assert count >= 500
+    assert not claimed
+
+
+def _random_formula(rng: random.Random, regions: list[str], depth: int = 0) -> str:
+    atom = f"in({rng.choice(regions)})"
+    if depth >= 2 or rng.random() < 0.25:
+        return atom if rng.random() < 0.8 else f"not {atom}"
+    a, b = sorted(rng.uniform(0, 12) for _ in range(2))
+    window = rng.choice(["", f"[0, {b:.1f}]", f"[{a:.1f}, {b:.1f}]"])
+    inner = _random_formula(rng, regions, depth + 1)
+    other = _random_formula(rng, regions, depth + 1)
+    return rng.choice([
+        f"eventually{window} ({inner})",
+        f"always{window} ({inner})",
+        f"({inner}) and ({other})",
+        f"({inner}) or ({other})",
+        f"({inner}) until{window} ({other})",
+        f"always (({atom}) implies eventually{window} ({inner}))",
+        f"always not {atom}",
+    ])
+
+
+def _random_path(rng: random.Random, scenario) -> list[tuple[float, float, float]]:
+    """A timed path from the start through random region points, no faster than v_max."""
+    start = scenario.robot.start
+    boxes = [r.box for r in scenario.regions if r.box is not None and r.kind not in ("wall", "obstacle", "door")]
+    path = [(0.0, start.x, start.y)]
+    for _ in range(rng.randint(1, 4)):
+        box = rng.choice(boxes)
+        x, y = rng.uniform(box.x_min, box.x_max), rng.uniform(box.y_min, box.y_max)
+        t, px, py = path[-1]
+        speed = rng.uniform(0.5, 1.0) * scenario.robot.v_max
+        path.append((t + math.hypot(x - px, y - py) / speed + rng.choice([0.0, 0.0, 2.0]), x, y))
+        if rng.random() < 0.5:
+            path.append((path[-1][0] + rng.uniform(0.5, 4), x, y))
+    path.append((path[-1][0] + 1.0, path[-1][1], path[-1][2]))
+    return path
+
+
+def test_random_specs_that_a_random_path_satisfies_are_never_proved_unsatisfiable(scenarios):
+    """A fuzz over the grammar: whenever the path is a witness (rho >= 0), no proof may apply."""
+    rng = random.Random(14)
+    scenario = scenarios["household"]
+    regions = [r.name for r in scenario.regions]
+    witnessed = 0
+    wrongly_proved = []
+    for _ in range(600):
+        stl = _random_formula(rng, regions)
+        path = _random_path(rng, scenario)
+        spec = scenario.spec(stl)
+        rho = float(robustness(spec, Signal.from_timed_waypoints(path, period=scenario.robot.dt, max_step=0.05)))
+        if rho >= 0:
+            witnessed += 1
+            reason = proof(scenario, stl)
+            if reason is not None:
+                wrongly_proved.append(f"{stl}: {reason}")
+    assert witnessed >= 100
+    assert not wrongly_proved
