@@ -74,7 +74,7 @@ class Evaluation:
     shortfall: float  # 0 when every top-level conjunct meets the margin
 
 
-SAMPLES_PER_UNIT = 100
+SAMPLES_PER_UNIT = 500
 TRACKING_COST = 25  # effort units of one acceptance check (a controller simulation and a verification)
 LADDER_TRIES = 6  # untracked candidates with rho >= 0 tried when the search stops without an accepted plan
 
@@ -125,8 +125,11 @@ class Planner:
     def __init__(
         self, info: SpecInfo, objective: Objective, v_max: float, period: float,
         timing_only: bool = False, w_max: float = math.inf, heading: float = 0.0, max_step: float | None = None,
+        tail_s: float = 0.0,
     ) -> None:
-        """`timing_only`: the visits are given waypoints joined by straight legs; only times are searched."""
+        """`timing_only`: the visits are given waypoints joined by straight legs; only times are searched.
+        `tail_s`: how long the final trajectory goes on after the last waypoint (the robot holding there)."""
+        self.tail_s = tail_s
         self.info = info
         self.objective = objective
         self.timing_only = timing_only
@@ -241,8 +244,14 @@ class Planner:
         return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True)
 
     def signal(self, waypoints: list[tuple[float, float, float]]) -> Signal:
-        """The timed path as temporal verification samples it (thin regions are not stepped over)."""
-        return Signal.from_timed_waypoints([(t, x, y) for x, y, t in waypoints], self.period, self.max_step)
+        """The timed path as temporal verification samples it (thin regions are not stepped over), held at
+        its end for `tail_s` as the final trajectory is: a window the plan ends before holds vacuously on
+        the path but not on the trajectory, so the search scores what the trajectory will show."""
+        txy = [(t, x, y) for x, y, t in waypoints]
+        if self.tail_s > 0:
+            t, x, y = txy[-1]
+            txy.append((t + self.tail_s, x, y))
+        return Signal.from_timed_waypoints(txy, self.period, self.max_step)
 
     def evaluate(self, plan: Plan) -> Evaluation:
         key = plan.signature()
@@ -354,11 +363,40 @@ class Planner:
 
             return build
 
+        def insert_after_waiting(k: int, target: Target) -> Callable[[], Plan | None]:
+            """Insert, and move every wait before it onto the new visit: a late window is best met by
+            waiting just before the visit it is about (and a key chain before the wait still opens doors)."""
+
+            def build() -> Plan | None:
+                inserted = self.reach(self.position_before(plan, k), self.open_gates_before(plan, k), target)
+                if inserted is None:
+                    return None
+                moved = sum(v.slack + max(0.0, v.dwell - self.key_dwell(info.targets[v.target])) for v in visits[:k])
+                if moved <= 0:
+                    return None
+                earlier = [replace(v, slack=0.0, dwell=min(v.dwell, self.key_dwell(info.targets[v.target]))) for v in visits[:k]]
+                last = k + len(inserted) - 1
+                draft = replace(plan, visits=tuple(earlier + inserted + visits[k:]))
+                timeline = self.timeline(draft)
+                if not timeline.feasible:
+                    return None
+                base = timeline.earliest[last]
+                # arrive where the moved wait would land, or at the nearest time the formula names after it
+                goals = [c + TIME_MARGIN for c in info.times if c + TIME_MARGIN >= base]
+                arrive = min(goals, key=lambda g: abs(g - (base + moved)), default=base + moved)
+                new_visits = list(draft.visits)
+                new_visits[last] = replace(new_visits[last], slack=round(arrive - base, 3))
+                return replace(plan, visits=tuple(new_visits))
+
+            return build
+
         if not self.timing_only:
             for k in range(n + 1):
                 for target in info.targets:
                     if not (k > 0 and visits[k - 1].target == target.index):
                         out.append(insert(k, target))
+                        if k > 0:
+                            out.append(insert_after_waiting(k, target))
             for k in range(n):
                 out.append(with_visits(visits[:k] + visits[k + 1 :]))
                 if k + 1 < n:
