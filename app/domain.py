@@ -144,7 +144,7 @@ class AttemptSink(Protocol):
 
 # The operator's ceiling on what one request may ask of the LLM-free solver (effort units: plan
 # evaluations, paths planned, tracking checks; see docs/solver.md) and on its wall-clock safety cap.
-SOLVER_MAX_EFFORT = 400_000
+SOLVER_MAX_EFFORT = 2_000_000
 SOLVER_MAX_WALL_S = 600.0
 
 

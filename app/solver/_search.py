@@ -9,9 +9,11 @@ dwell holds the robot at the target point. The search climbs the objective's sho
 delete, swap or retarget one, set a slack, a dwell or the final hold to a time the formula mentions,
 or change the pace. Plateaus are left by random kicks from the best plan.
 
-The search spends an `Effort` budget: per plan evaluated one unit plus one per `SAMPLES_PER_UNIT`
-samples of its signal (long, finely sampled paths cost more to verify), one per search step or kick,
-two per path planned and `TRACKING_COST` per acceptance check. Counting work instead of seconds makes the answer for a spec the same on any machine load; the
+The search spends an `Effort` budget: per plan evaluated one unit plus its signal's samples times the
+formula's temporal work (`temporal_work`: 1 per eventually / always, 3 per until, whose windows cost
+most) over `SAMPLE_WORK_PER_UNIT` (a chip spec with five door rules costs about ten times what a
+household reach does, as it takes), one per search step or kick, two per path planned and
+`TRACKING_COST` per acceptance check. Counting work instead of seconds makes the answer for a spec the same on any machine load; the
 wall clock is only a safety cap (and a cancel check), both polled between evaluations.
 """
 
@@ -27,7 +29,7 @@ import numpy as np
 
 from app.solver._analysis import SpecInfo, Target
 from app.solver._geometry import PathPlanner, segments_hit
-from app.solver._ir import Box
+from app.solver._ir import Box, Node, walk
 from app.solver._score import Objective
 from app.stl import Signal
 
@@ -74,9 +76,14 @@ class Evaluation:
     shortfall: float  # 0 when every top-level conjunct meets the margin
 
 
-SAMPLES_PER_UNIT = 500
+SAMPLE_WORK_PER_UNIT = 1000
 TRACKING_COST = 25  # effort units of one acceptance check (a controller simulation and a verification)
 LADDER_TRIES = 6  # untracked candidates with rho >= 0 tried when the search stops without an accepted plan
+
+
+def temporal_work(root: Node) -> int:
+    """How much verifying one sample of the formula costs, in eventually/always-equivalents."""
+    return max(1, sum(3 if n.op == "until" else 1 for n in walk(root) if n.op in ("ev", "alw", "until")))
 
 
 class Effort:
@@ -125,11 +132,10 @@ class Planner:
     def __init__(
         self, info: SpecInfo, objective: Objective, v_max: float, period: float,
         timing_only: bool = False, w_max: float = math.inf, heading: float = 0.0, max_step: float | None = None,
-        tail_s: float = 0.0,
     ) -> None:
-        """`timing_only`: the visits are given waypoints joined by straight legs; only times are searched.
-        `tail_s`: how long the final trajectory goes on after the last waypoint (the robot holding there)."""
-        self.tail_s = tail_s
+        """`timing_only`: the visits are given waypoints joined by straight legs; only times are searched."""
+        self.temporal_work = temporal_work(info.root)
+        self.horizon = max(info.times) + TIME_MARGIN if info.times else 0.0
         self.info = info
         self.objective = objective
         self.timing_only = timing_only
@@ -240,18 +246,15 @@ class Planner:
             departures.append(t)
             pos = target.point
             open_gates = open_gates | self.gates_opened_by(target, visit.dwell)
-        waypoints.append((pos[0], pos[1], t + max(plan.hold, self.period)))
+        # hold at least past the last time the formula names: a window the plan ends before holds
+        # vacuously on the path but not on the final trajectory, which runs on after the last waypoint
+        end = max(t + max(plan.hold, self.period), self.horizon)
+        waypoints.append((pos[0], pos[1], end))
         return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True)
 
     def signal(self, waypoints: list[tuple[float, float, float]]) -> Signal:
-        """The timed path as temporal verification samples it (thin regions are not stepped over), held at
-        its end for `tail_s` as the final trajectory is: a window the plan ends before holds vacuously on
-        the path but not on the trajectory, so the search scores what the trajectory will show."""
-        txy = [(t, x, y) for x, y, t in waypoints]
-        if self.tail_s > 0:
-            t, x, y = txy[-1]
-            txy.append((t + self.tail_s, x, y))
-        return Signal.from_timed_waypoints(txy, self.period, self.max_step)
+        """The timed path as temporal verification samples it (thin regions are not stepped over)."""
+        return Signal.from_timed_waypoints([(t, x, y) for x, y, t in waypoints], self.period, self.max_step)
 
     def evaluate(self, plan: Plan) -> Evaluation:
         key = plan.signature()
@@ -265,7 +268,7 @@ class Planner:
             result = Evaluation(plan, timeline, -1e9, -math.inf, -1e9)
         else:
             signal = self.signal(timeline.waypoints)
-            self.effort.spend(len(signal) // SAMPLES_PER_UNIT)
+            self.effort.spend(len(signal) * self.temporal_work // SAMPLE_WORK_PER_UNIT)
             score = self.objective.shortfall(signal, self.margin)
             rho = self.objective.rho(signal)
             total = timeline.waypoints[-1][2]

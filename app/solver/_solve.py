@@ -24,9 +24,9 @@ if TYPE_CHECKING:
 SolverStatus = Literal["solved", "unsatisfiable", "gave_up"]
 # The search's budget is effort (plan evaluations, paths planned, 25 per tracking check): the same spec
 # gets the same answer on any machine load. The wall clock is only a safety cap.
-DEFAULT_EFFORT = 40_000
+DEFAULT_EFFORT = 150_000
 MAX_EFFORT = SOLVER_MAX_EFFORT  # the most a request may ask for (Budgets.solver_effort)
-DEFAULT_BUDGET_S = 60.0  # the wall-clock safety cap
+DEFAULT_BUDGET_S = 300.0  # the wall-clock safety cap: well past what the default effort takes under load
 MAX_BUDGET_S = SOLVER_MAX_WALL_S
 ProgressCallback = Callable[[dict], None]
 
@@ -129,7 +129,7 @@ def solve(
     planner = Planner(
         info, Objective(spec), float(scenario.robot.v_max), float(scenario.robot.dt),
         w_max=float(scenario.robot.w_max), heading=start.theta,
-        max_step=verification_step(scenario), tail_s=_trajectory_tail_s(),
+        max_step=verification_step(scenario),
     )
     planner.margin = margin
     refused = {tuple((round(p.x, 6), round(p.y, 6), round(p.t, 6)) for p in answer) for answer in avoid}
@@ -209,7 +209,7 @@ def solve_times(
     planner = Planner(
         info, Objective(spec), float(scenario.robot.v_max), float(scenario.robot.dt), timing_only=True,
         w_max=float(scenario.robot.w_max), heading=start.theta,
-        max_step=verification_step(scenario), tail_s=_trajectory_tail_s(),
+        max_step=verification_step(scenario),
     )
     planner.margin = margin
     verdicts: dict[str, float | None] = {}
@@ -257,12 +257,6 @@ def to_timed(evaluation: Evaluation, info: SpecInfo) -> list[TimedWaypoint]:
         # it), so hold 1 mm beside it instead
         points[0][0] += 1e-3
     return [TimedWaypoint(x=round(x, 6), y=round(y, 6), t=round(t, 6)) for x, y, t in points]
-
-
-def _trajectory_tail_s() -> float:
-    from app.controller import TRAJECTORY_TAIL_S  # the final trajectory's run-on past the last waypoint
-
-    return TRAJECTORY_TAIL_S
 
 
 def _effort_stats(budget: Effort) -> dict:
