@@ -132,10 +132,12 @@ class Planner:
     def __init__(
         self, info: SpecInfo, objective: Objective, v_max: float, period: float,
         timing_only: bool = False, w_max: float = math.inf, heading: float = 0.0, max_step: float | None = None,
+        tail_s: float = 0.0,
     ) -> None:
-        """`timing_only`: the visits are given waypoints joined by straight legs; only times are searched."""
+        """`timing_only`: the visits are given waypoints joined by straight legs; only times are searched.
+        `tail_s`: how long the final trajectory goes on after the last waypoint."""
         self.temporal_work = temporal_work(info.root)
-        self.horizon = max(info.times) + TIME_MARGIN if info.times else 0.0
+        self.tail_s = tail_s
         self.info = info
         self.objective = objective
         self.timing_only = timing_only
@@ -246,9 +248,13 @@ class Planner:
             departures.append(t)
             pos = target.point
             open_gates = open_gates | self.gates_opened_by(target, visit.dwell)
-        # hold at least past the last time the formula names: a window the plan ends before holds
-        # vacuously on the path but not on the final trajectory, which runs on after the last waypoint
-        end = max(t + max(plan.hold, self.period), self.horizon)
+        # The final trajectory runs on `tail_s` past the last waypoint: a window that opens in that
+        # tail holds vacuously on the path but not on the trajectory, so hold past it. (A window that
+        # opens after both end holds vacuously on both, which rho >= 0 accepts.)
+        end = t + max(plan.hold, self.period)
+        for c in self.info.times:
+            if end < c <= end + self.tail_s + 1e-9:
+                end = c + TIME_MARGIN
         waypoints.append((pos[0], pos[1], end))
         return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True)
 

@@ -129,7 +129,7 @@ def solve(
     planner = Planner(
         info, Objective(spec), float(scenario.robot.v_max), float(scenario.robot.dt),
         w_max=float(scenario.robot.w_max), heading=start.theta,
-        max_step=verification_step(scenario),
+        max_step=verification_step(scenario), tail_s=_trajectory_tail_s(),
     )
     planner.margin = margin
     refused = {tuple((round(p.x, 6), round(p.y, 6), round(p.t, 6)) for p in answer) for answer in avoid}
@@ -209,7 +209,7 @@ def solve_times(
     planner = Planner(
         info, Objective(spec), float(scenario.robot.v_max), float(scenario.robot.dt), timing_only=True,
         w_max=float(scenario.robot.w_max), heading=start.theta,
-        max_step=verification_step(scenario),
+        max_step=verification_step(scenario), tail_s=_trajectory_tail_s(),
     )
     planner.margin = margin
     verdicts: dict[str, float | None] = {}
@@ -257,6 +257,12 @@ def to_timed(evaluation: Evaluation, info: SpecInfo) -> list[TimedWaypoint]:
         # it), so hold 1 mm beside it instead
         points[0][0] += 1e-3
     return [TimedWaypoint(x=round(x, 6), y=round(y, 6), t=round(t, 6)) for x, y, t in points]
+
+
+def _trajectory_tail_s() -> float:
+    from app.controller import TRAJECTORY_TAIL_S  # how long the final trajectory runs past the last waypoint
+
+    return TRAJECTORY_TAIL_S
 
 
 def _effort_stats(budget: Effort) -> dict:
