@@ -251,6 +251,8 @@ class Planner:
         # The final trajectory runs on `tail_s` past the last waypoint: a window that opens in that
         # tail holds vacuously on the path but not on the trajectory, so hold past it. (A window that
         # opens after both end holds vacuously on both, which rho >= 0 accepts.)
+        if self.timing_only:  # the answer is one time per given waypoint: no hold after the last
+            return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True)
         end = t + max(plan.hold, self.period)
         for c in self.info.times:
             if end < c <= end + self.tail_s + 1e-9:
