@@ -13,9 +13,10 @@ from collections.abc import Callable
 from app.domain import Pose, TrajectorySample, Waypoint, step_time
 from app.robot import Controller, advance, clip, step_count
 from app.scenarios import Scenario
-from app.stl import Formula, robustness
+from app.stl import Formula
 from app.verification import (
     TRAJECTORY_TAIL_S,
+    judged_robustness,
     logical_spec,
     logical_verification,
     trajectory_signal,
@@ -42,7 +43,7 @@ def reference_tracking(spec: Formula, scenario: Scenario, start: Pose) -> Callab
             samples.append(TrajectorySample.model_construct(t=step_time(k, dt), x=x, y=y, theta=theta, v=v, w=w))
             x, y, theta = advance(x, y, theta, v, w, dt)
         samples.append(TrajectorySample.model_construct(t=step_time(len(samples), dt), x=x, y=y, theta=theta))
-        return float(robustness(spec, trajectory_signal(samples, max_step)))
+        return judged_robustness(spec, trajectory_signal(samples, max_step))
 
     return check
 

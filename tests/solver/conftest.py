@@ -7,7 +7,7 @@ import pytest
 from app.domain import Pose, TimedWaypoint
 from app.scenarios import load_scenario
 from app.solver import reference_tracking
-from app.stl import Signal, robustness
+from app.stl import Signal, hold_to_horizon, robustness
 
 
 @pytest.fixture(scope="session")
@@ -26,7 +26,8 @@ def navigation():
 
 
 def independent_check(spec, scenario, timed: list[TimedWaypoint], start: Pose | None = None) -> tuple[float, float]:
-    """(rho on the densified timed path, rho of the reference controller's trajectory), recomputed here.
+    """(rho on the densified timed path held at its end, rho of the reference controller's trajectory),
+    recomputed here.
 
     Also asserts the timing is physically possible: times increase and no segment is faster than v_max.
     """
@@ -37,4 +38,4 @@ def independent_check(spec, scenario, timed: list[TimedWaypoint], start: Pose | 
         distance = math.hypot(x1 - x0, y1 - y0)
         assert distance <= scenario.robot.v_max * (t1 - t0) + 1e-6, f"segment faster than v_max at t={t1}"
     signal = Signal.from_timed_waypoints(path, period=scenario.robot.dt, max_step=0.025)
-    return float(robustness(spec, signal)), reference_tracking(spec, scenario, start)(path)
+    return float(robustness(spec, hold_to_horizon(spec, signal))), reference_tracking(spec, scenario, start)(path)

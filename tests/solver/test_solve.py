@@ -75,6 +75,6 @@ def test_times_for_given_waypoints_meet_the_windows(household):
     result = solve_times(spec, household, waypoints, budget_s=10)
     assert result.status == "solved", result.reason
     assert [(p.x, p.y) for p in result.timed_waypoints] == [(3.5, 4.5), (0.5, 1.0)]
-    assert result.timed_waypoints[1].t >= 12 - 1e-6  # the Kitchen window opens at 12 s
+    # the robot may reach the Kitchen before its window opens at 12 s: it stays there, and is judged so
     rho, tracked = independent_check(spec, household, result.timed_waypoints)
     assert rho >= 0 and tracked >= 0
