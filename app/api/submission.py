@@ -5,6 +5,7 @@ the client could have been told at once: the scenario exists, the STL parses ove
 is something to plan from, and a backend that can run it is configured.
 """
 
+import math
 from collections.abc import Callable
 
 from app.api.catalog import ScenarioCatalog
@@ -13,7 +14,7 @@ from app.contracts import PlanRefused
 from app.core.config import Settings
 from app.domain import Backend, PlanRequest
 from app.scenarios import UnknownScenario
-from app.stl import StlSyntaxError
+from app.stl import Formula, StlSyntaxError, horizon
 
 
 def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog, settings: Settings) -> None:
@@ -46,7 +47,7 @@ def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog, setting
         )
     if request.stl is not None and request.stl.strip():
         try:
-            scenario.parse(request.stl)
+            spec = scenario.spec(request.stl)
         except StlSyntaxError as exc:
             raise Problem(
                 422,
@@ -57,6 +58,23 @@ def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog, setting
                 column=exc.column,
                 caret=caret_text(exc.text, exc.column),
             ) from None
+        _check_horizon(spec, settings)
+
+
+def _check_horizon(spec: Formula, settings: Settings) -> None:
+    """A plan is judged on the robot held to the spec's horizon: one longer than the operator's cap would
+    make trajectories (and plan documents) too long to verify or store."""
+    looks = horizon(spec)
+    if looks > settings.max_horizon_s:
+        raise Problem(
+            422,
+            "horizon-too-long",
+            f"The STL formula looks {looks:g} s ahead, more than this service plans for ({settings.max_horizon_s:g} s, "
+            "set by the operator as T3_MAX_HORIZON_S): shorten its time windows.",
+            title="Specification horizon too long",
+            field="stl",
+            horizon_s=looks if math.isfinite(looks) else None,
+        )
 
 
 def _check_budgets(request: PlanRequest, settings: Settings) -> None:

@@ -55,8 +55,12 @@ class Settings(BaseSettings):
     max_restarts: int = Field(3, ge=0, le=10, description="largest `restarts` budget a request may ask for")
     max_llm_calls: int = Field(60, ge=1, le=500, description="largest `max_llm_calls` budget a request may ask for")
     max_deadline_s: float = Field(900.0, gt=0, le=86_400, description="largest `deadline_s` budget a request may ask for")
+    max_horizon_s: float = Field(
+        1000.0, gt=0, le=3600, description="largest horizon (how far ahead an STL formula looks) a request may have; "
+        "every plan is judged on the robot held to its formula's horizon",
+    )
     max_trajectory_samples: int = Field(
-        5_000, ge=10,
+        12_000, ge=10,
         description="largest trajectory a plan may store; a longer one ends the plan as failed, naming this setting",
     )
 

@@ -170,3 +170,19 @@ def test_readyz_shows_how_generated_code_is_isolated(tmp_path, migrated_sqlite):
         sandbox = http.get("/readyz").json()["detail"]["sandbox"]
     assert sandbox["isolation"] == "seccomp+rlimits" and sandbox["bubblewrap"] == "off"
     assert "without bubblewrap" in sandbox["warning"]
+
+
+@pytest.mark.parametrize("stl", [
+    "eventually[99990, 100000](in(Kitchen))",  # windows past the cap: a plan would wait there for hours
+    "eventually[1e300, 1e301](in(Kitchen))",
+])
+def test_a_spec_looking_past_the_horizon_cap_is_refused_naming_it(client, stl):
+    body = assert_problem(client.post("/plans", json={"scenario": "household", "stl": stl}), 422, "horizon-too-long")
+    assert body["field"] == "stl" and "T3_MAX_HORIZON_S" in body["detail"] and "1000 s" in body["detail"]
+
+
+def test_the_horizon_cap_comes_from_the_settings(tmp_path, migrated_sqlite):
+    late = {"scenario": "household", "stl": "always[100,110](in(Kitchen))"}
+    with serve(tmp_path, migrated_sqlite, max_horizon_s=60) as live, live.client() as http:
+        assert_problem(http.post("/plans", json=late), 422, "horizon-too-long")
+        assert http.post("/plans", json={"scenario": "household", "stl": "always[10,15](in(Kitchen))"}).status_code == 202
