@@ -18,7 +18,7 @@ import numpy as np
 
 from app.domain import Check, Pose, TrajectorySample
 from app.scenarios import Scenario
-from app.stl import Signal, explain
+from app.stl import Signal, explain, hold_to_horizon
 from app.verification import checked_formula, path_signal, timed_path_signal, trajectory_signal, trajectory_step
 from app.viewer.source import AttemptRecord, PlanRecord
 
@@ -181,7 +181,7 @@ def violations_of(
     check = attempt.check or _CHECK_OF_TRACK[track.kind]
     try:
         formula = checked_formula(check, scenario.spec(plan.spec_stl))
-        result = explain(formula, _judged_signal(track, scenario), limit=limit)
+        result = explain(formula, hold_to_horizon(formula, _judged_signal(track, scenario)), limit=limit)
     except Exception:  # a spec or path the verifier refused: the stored explanation still says why
         return []
     violations = []

@@ -48,3 +48,19 @@ def test_replay_marks_the_wall_the_verifier_found_between_two_samples():
     assert violations[0].time == pytest.approx(worst.time)
     assert 0.3 < violations[0].time < 0.4 and 5.9 <= violations[0].x <= 6.1
 
+
+
+def test_replay_marks_a_window_after_the_trajectory_on_the_robot_held_there():
+    """`always[10,15] in(Kitchen)` on a trajectory that ends at 2 s outside the Kitchen: the verifier judges
+    the robot standing there, and the page marks that moment, not nothing (a vacuous pass)."""
+    household = load_scenario("household")
+    spec = household.spec("always[10,15](in(Kitchen))")
+    samples = [TrajectorySample(t=round(0.1 * k, 10), x=1.0, y=3.0, theta=0.0, v=0.0, w=0.0) for k in range(21)]
+    verdict = trajectory_verification(spec, samples, trajectory_step(household))
+    assert not verdict.passed
+    attempt = AttemptRecord(seq=0, stage="trajectory", verdict="fail", rho=verdict.rho,
+                            data={"parsed": [s.model_dump() for s in samples], "check": "trajectory"})
+    plan = PlanRecord(id="p", status="failed", scenario="household", instruction=None, stl="always[10,15](in(Kitchen))",
+                      created_at=datetime.now(timezone.utc))
+    violations = violations_of(attempt, track_of(attempt, Pose(x=1.0, y=3.0, theta=0.0), 3.0), plan, household)
+    assert violations and "Kitchen" in violations[0].label and violations[0].time >= 10
