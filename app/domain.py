@@ -150,9 +150,12 @@ class Attempt(BaseModel):
 
 
 class AttemptSink(Protocol):
-    """Where the cascade sends every attempt as it happens (memory in tests, the database in workers)."""
+    """Where the cascade sends every attempt as it happens (memory in tests, the database in workers), and
+    the moment each stage starts (so a client sees the stage running before its first attempt ends)."""
 
     async def record(self, attempt: Attempt) -> None: ...
+
+    async def stage_started(self, stage: Stage) -> None: ...
 
 
 # The operator's ceiling on what one request may ask of the LLM-free solver (effort units: plan

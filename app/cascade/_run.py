@@ -27,7 +27,7 @@ from typing import Any
 
 from app.cascade._timing import fastest_schedule, longest_dwell_s, timing_is_followable, tracking_facts
 from app.contracts import AttemptRecorder, BudgetExhausted, Feedback, PlanContext, Planners, Proposal, TrajectoryStage
-from app.domain import Attempt, AttemptSink, PlanOutcome, PlanRequest, TimedWaypoint, TrajectorySample, Waypoint
+from app.domain import Attempt, AttemptSink, PlanOutcome, PlanRequest, Stage, TimedWaypoint, TrajectorySample, Waypoint
 from app.llm import LlmClient, LlmSettings
 from app.scenarios import Scenario
 from app.stl import Formula, StlError
@@ -205,7 +205,7 @@ class _Cascade:
                 planners = planners.fallback
                 context.backend = planners.name
                 continue
-            self.progress.stage = "controller"
+            await self._start("controller")
             # The robot waits at its last waypoint as long as the spec looks: that is what is driven and stored.
             driven = held_timed_waypoints(context.spec, context.scenario, context.start, timed)
             self.progress.timed_waypoints = driven
@@ -233,6 +233,10 @@ class _Cascade:
             restarts_left -= 1
             self._route_trajectory_failure(timed, why, result, task_feedback)
 
+    async def _start(self, stage: Stage) -> None:
+        self.progress.stage = stage
+        await self.context.sink.stage_started(stage)
+
     async def _specification(self) -> None:
         """The timed spec: parse the request's STL, or translate the instruction until it parses."""
         context = self.context
@@ -247,6 +251,7 @@ class _Cascade:
                 f"the {self.planners.name} backend needs an STL formula: give `stl`, or choose a backend that "
                 "translates instructions (llm, translate+solver)"
             )
+        await self._start("translation")
         feedback: list[Feedback] = []
         tries = context.budgets.translation_tries
         for _ in range(tries):
@@ -277,7 +282,7 @@ class _Cascade:
         context = self.context
         tries = context.budgets.task_tries
         for _ in range(tries):
-            self.progress.stage = "task"
+            await self._start("task")
             started = time.perf_counter()
             proposal = await planners.task.plan_waypoints(context, feedback)
             waypoints = [] if proposal.output is None else _after_start(context, proposal.output)
@@ -312,7 +317,7 @@ class _Cascade:
 
     async def _time(self, planners: Planners, waypoints: Sequence[Waypoint]) -> tuple[list[TimedWaypoint] | None, str]:
         context = self.context
-        self.progress.stage = "time"
+        await self._start("time")
         feedback = self.time_feedback.setdefault(_waypoints_key(waypoints), [])
         for _ in range(context.budgets.time_tries):
             started = time.perf_counter()

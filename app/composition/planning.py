@@ -19,7 +19,7 @@ from app.composition.backend import BACKENDS, FALLBACKS, planners_for
 from app.composition.configuration import load_configuration
 from app.composition.runner import trajectory_stage
 from app.contracts import MemorySink, PlanRefused
-from app.domain import Attempt, PlanOutcome, PlanRequest
+from app.domain import Attempt, PlanOutcome, PlanRequest, Stage
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
 from app.scenarios import ScenarioError, load_scenario
@@ -100,6 +100,10 @@ class _ProgressSink(MemorySink):
     def __init__(self, status: Status) -> None:
         super().__init__()
         self._status = status
+
+    async def stage_started(self, stage: Stage) -> None:
+        await super().stage_started(stage)
+        self._status.update(f"planning: the {stage} stage started ({len(self.attempts)} attempts so far)")
 
     async def record(self, attempt: Attempt) -> None:
         await super().record(attempt)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from app.domain import Attempt, AttemptSink
+from app.domain import Attempt, AttemptSink, Stage
 
 
 class MemorySink:
@@ -10,9 +10,13 @@ class MemorySink:
 
     def __init__(self) -> None:
         self.attempts: list[Attempt] = []
+        self.stages: list[Stage] = []
 
     async def record(self, attempt: Attempt) -> None:
         self.attempts.append(attempt)
+
+    async def stage_started(self, stage: Stage) -> None:
+        self.stages.append(stage)
 
 
 class AttemptRecorder:
@@ -44,6 +48,9 @@ class AttemptRecorder:
             self.best = attempt
         self.latest = attempt
         await self._sink.record(attempt)
+
+    async def stage_started(self, stage: Stage) -> None:
+        await self._sink.stage_started(stage)
 
     def _better(self, attempt: Attempt) -> bool:
         if attempt.verdict == "error" and self.best is not None:

@@ -12,7 +12,7 @@ from concurrent.futures import Executor
 
 from sqlalchemy import insert, update
 
-from app.domain import Attempt
+from app.domain import Attempt, Stage
 from app.storage.db import Database, clean_text
 from app.storage.models import LlmCall, Plan, PlanAttempt, utcnow
 from app.storage.queue import Lease, LeaseLost, held_by, announce
@@ -69,6 +69,18 @@ def record_attempt(db: Database, lease: Lease, attempt: Attempt, *, stage_change
     return seq
 
 
+def record_stage(db: Database, lease: Lease, stage: Stage) -> None:
+    """The run holding `lease` has started `stage`: the plan shows it and a `stage` event says so."""
+    now = utcnow()
+    with db.write() as session:
+        updated = session.execute(
+            update(Plan).where(held_by(lease)).values(stage=stage, updated_at=now).execution_options(synchronize_session=False)
+        ).rowcount
+        if not updated:
+            raise LeaseLost(lease, f"start the {stage} stage")
+        announce(session, lease.plan_id, "stage", {"stage": stage, "run": lease.token}, at=now)
+
+
 class DatabaseSink:
     """An `app.domain.AttemptSink` writing to the database under one run's lease.
 
@@ -81,6 +93,16 @@ class DatabaseSink:
         self._executor = executor  # None: the event loop's default executor
         self._stage: str | None = None
         self._lock = asyncio.Lock()
+
+    async def stage_started(self, stage: Stage) -> None:
+        """Set the plan's `stage` and announce a `stage` event now, before the stage's first attempt."""
+        async with self._lock:
+            if stage == self._stage:
+                return
+            await asyncio.get_running_loop().run_in_executor(
+                self._executor, functools.partial(record_stage, self._db, self._lease, stage)
+            )
+            self._stage = stage
 
     async def record(self, attempt: Attempt) -> None:
         async with self._lock:

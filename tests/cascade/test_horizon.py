@@ -47,3 +47,13 @@ async def test_a_late_avoidance_window_is_checked_on_where_the_robot_stops(house
 async def test_a_held_success_never_has_infinite_robustness(household, controller_stage):
     outcome = await solve(household, controller_stage, HOLD_LATE)
     assert outcome.rho is not None and outcome.rho != float("inf")
+
+
+async def test_each_stage_is_announced_as_it_starts(household, controller_stage):
+    sink = MemorySink()
+    await run_request(
+        PlanRequest(scenario="household", stl=HOLD_LATE, backend="solver"), scenario=household,
+        trajectory_stage=controller_stage, sink=sink,
+    )
+    assert sink.stages == ["task", "time", "controller"]
+    assert [a.stage for a in sink.attempts][:2] == ["task", "time"]

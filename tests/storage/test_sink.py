@@ -111,3 +111,33 @@ def test_nul_characters_from_an_llm_are_stored_on_both_databases(db):
     assert stored.data["raw_reply"] == "bad\x00reply"  # JSON escapes it: kept exactly
     assert call.error == "upstream\ufffderror"
     assert plan.reason == "gave up: bad\ufffdreply"
+
+
+def test_a_started_stage_shows_on_the_plan_and_as_an_event_before_its_first_attempt(db):
+    (plan_id,) = add_plans(db, [make_request()])
+    lease = claim_next(db, "worker-a", lease_seconds=30).lease
+
+    async def start_then_record():
+        sink = DatabaseSink(db, lease)
+        await sink.stage_started("task")
+        with db.read() as session:
+            stage_before_any_attempt = session.get(Plan, plan_id).stage
+        await sink.record(_attempt(0, "task"))
+        await sink.stage_started("time")
+        return stage_before_any_attempt
+
+    assert asyncio.run(start_then_record()) == "task"
+    with db.read() as session:
+        events = session.scalars(select(PlanEvent).where(PlanEvent.plan_id == plan_id).order_by(PlanEvent.id)).all()
+        assert session.get(Plan, plan_id).stage == "time"
+    kinds = [(event.kind, event.data.get("stage")) for event in events if event.kind in ("stage", "attempt")]
+    assert kinds == [("stage", "task"), ("attempt", "task"), ("stage", "time")]  # no second event for "task"
+
+
+def test_a_stage_start_under_a_lost_lease_is_refused(db):
+    add_plans(db, [make_request()])
+    lease = claim_next(db, "worker-a", lease_seconds=30).lease
+    with db.write() as session:
+        session.execute(update(Plan).values(lease_token=Plan.lease_token + 1))
+    with pytest.raises(LeaseLost):
+        asyncio.run(DatabaseSink(db, lease).stage_started("task"))
