@@ -4,6 +4,9 @@ import pytest
 
 from app.core.paths import SHARED_DIR
 
+# Shared helpers assert too (assert_problem, submit, ...): pytest explains their failures as it does a test's.
+pytest.register_assert_rewrite("tests.utils")
+
 DEV_SET = SHARED_DIR / "data" / "household_dev.jsonl"
 
 

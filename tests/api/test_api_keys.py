@@ -10,7 +10,8 @@ from app.core.config import SQLITE_FILE_NAME
 from app.core.paths import REPO_ROOT
 from app.storage.plans import create_api_key, find_api_key
 from tests.api.conftest import fresh_settings, live_server
-from tests.api.test_create_plan import STL, assert_problem
+from tests.utils.problems import assert_problem
+from tests.utils.submissions import STL
 
 PAYLOAD = {"scenario": "household", "stl": STL}
 

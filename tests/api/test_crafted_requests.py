@@ -9,8 +9,8 @@ import pytest
 
 from app.storage import plans as store
 from tests.api.conftest import CONFIGURED_LLM, live_server, make_settings
-from tests.api.test_create_plan import STL, assert_problem
-from tests.api.test_read_plans import submit
+from tests.utils.problems import assert_problem
+from tests.utils.submissions import STL, submit
 
 
 @pytest.fixture

@@ -2,23 +2,11 @@
 
 import json
 
-import httpx2
 import pytest
 
 from tests.api.conftest import live_server, make_settings
-
-PROBLEM = "application/problem+json"
-STL = "eventually[0,20](in(Kitchen)) and always(not in(LivingRoom))"
-
-
-def assert_problem(response: httpx2.Response, status: int, kind: str) -> dict:
-    assert response.status_code == status, response.text
-    assert response.headers["content-type"] == PROBLEM
-    body = response.json()
-    assert body["type"] == f"urn:t3:problem:{kind}"
-    assert body["status"] == status
-    assert body["title"] and body["detail"]
-    return body
+from tests.utils.problems import assert_problem
+from tests.utils.submissions import STL
 
 
 def test_create_plan_returns_202_location_and_queued_plan(client):

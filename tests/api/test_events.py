@@ -1,6 +1,5 @@
 """GET /plans/{id}/events: server-sent events over real HTTP, resumable with Last-Event-ID."""
 
-import json
 import subprocess
 import sys
 import textwrap
@@ -9,26 +8,9 @@ import time
 
 from app.core.paths import REPO_ROOT
 from tests.api import worker_steps as worker
-from tests.api.test_create_plan import assert_problem
-from tests.api.test_read_plans import submit
-
-
-def read_events(response, *, stop_after: int | None = None) -> tuple[list[dict], list[str]]:
-    """Parse an event stream into events ({id, event, data}) and comment lines, until it ends."""
-    events, comments, current = [], [], {}
-    for line in response.iter_lines():
-        if line.startswith(":"):
-            comments.append(line)
-        elif line == "":
-            if "data" in current:
-                events.append({"id": int(current["id"]), "event": current["event"], "data": json.loads(current["data"])})
-                if stop_after is not None and len(events) == stop_after:
-                    break
-            current = {}
-        else:
-            field, _, value = line.partition(":")
-            current[field] = value.removeprefix(" ")
-    return events, comments
+from tests.utils.events import read_events
+from tests.utils.problems import assert_problem
+from tests.utils.submissions import submit
 
 
 def run_worker_later(database, plan_id: str, delay: float = 0.2) -> threading.Thread:

@@ -3,7 +3,7 @@
 from sqlalchemy import text
 
 from tests.api.conftest import copy_scenario, fresh_settings, live_server, make_settings
-from tests.api.test_create_plan import PROBLEM, assert_problem
+from tests.utils.problems import PROBLEM, assert_problem
 
 
 def test_healthz_and_readyz_on_a_migrated_database(client):

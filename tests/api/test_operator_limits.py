@@ -10,7 +10,8 @@ from sqlalchemy import event
 
 from app.storage.plans import create_api_key
 from tests.api.conftest import CONFIGURED_LLM, fresh_settings, live_server
-from tests.api.test_create_plan import STL, assert_problem
+from tests.utils.problems import assert_problem
+from tests.utils.submissions import STL
 
 PLAN = {"scenario": "household", "stl": STL}
 
@@ -142,7 +143,7 @@ def test_idle_event_streams_share_one_poller(tmp_path, migrated_sqlite):
 
 def test_an_event_reaches_every_idle_stream_through_the_shared_poller(tmp_path, migrated_sqlite):
     from tests.api import worker_steps as worker
-    from tests.api.test_events import read_events
+    from tests.utils.events import read_events
 
     with serve(tmp_path, migrated_sqlite, events_poll_seconds=0.05, events_heartbeat_seconds=30) as live:
         with live.client() as http:

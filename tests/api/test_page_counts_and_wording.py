@@ -1,8 +1,8 @@
 """A page's `count` is the query's total (not the page size); a finished plan's cancel says how it ended."""
 
 from tests.api import worker_steps as worker
-from tests.api.test_create_plan import assert_problem
-from tests.api.test_read_plans import submit
+from tests.utils.problems import assert_problem
+from tests.utils.submissions import submit
 
 
 def test_attempts_count_is_the_total_on_every_page(llm_server):

@@ -11,8 +11,8 @@ from app.storage import Database
 from app.storage import plans as store
 from tests.api import worker_steps as worker
 from tests.api.conftest import CONFIGURED_LLM, live_server
-from tests.api.test_create_plan import STL
-from tests.api.test_events import read_events
+from tests.utils.events import read_events
+from tests.utils.submissions import STL
 
 REQUEST = PlanRequest(scenario="household", stl=STL)
 

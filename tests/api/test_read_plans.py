@@ -7,13 +7,8 @@ import pytest
 from app.domain import PlanOutcome
 from app.storage import finish_plan, release_plan
 from tests.api import worker_steps as worker
-from tests.api.test_create_plan import STL, assert_problem
-
-
-def submit(http, scenario: str = "household", stl: str = STL) -> str:
-    response = http.post("/plans", json={"scenario": scenario, "stl": stl})
-    assert response.status_code == 202, response.text
-    return response.json()["id"]
+from tests.utils.problems import assert_problem
+from tests.utils.submissions import submit
 
 
 def test_get_plan_unknown_id_is_404(client):

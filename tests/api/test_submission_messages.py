@@ -1,7 +1,7 @@
 """Without an LLM, a refused plan says what is true once: instructions need an LLM (how to set one up),
 or send `stl` over the scenario's regions; and the OpenAPI document's first example runs as it is."""
 
-from tests.api.test_create_plan import assert_problem
+from tests.utils.problems import assert_problem
 
 
 def test_an_instruction_without_an_llm_says_how_to_configure_one_or_send_stl(server):

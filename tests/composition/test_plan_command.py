@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from app.core.paths import REPO_ROOT
-from tests.workers.test_cascade_runner import KITCHEN, run_worker_without_bubblewrap, without_bubblewrap
+from tests.utils.workers import KITCHEN, run_worker_without_bubblewrap, without_bubblewrap
 
 
 @pytest.mark.timeout(180)

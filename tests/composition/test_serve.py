@@ -27,7 +27,7 @@ import yaml
 
 from app.core.paths import REPO_ROOT
 from app.storage.db import SQLITE_FIXED_WAL_RESET
-from tests.api.test_events import read_events
+from tests.utils.events import read_events
 
 LISTENING = re.compile(r"T3 API listening on (http://127\.0\.0\.1:\d+)")
 REPLAY_PAGE = re.compile(r"replay page: (http://\S+/);")

@@ -6,27 +6,20 @@ worker on both databases.
 """
 
 import os
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
 from sqlalchemy import select
 
 from app.controller import bubblewrap_available
 from app.core.config import Settings
-from app.core.paths import REPO_ROOT
 from app.domain import PlanRequest
-from app.storage import FINAL_STATUSES, Database, Plan, PlanAttempt, upgrade
+from app.storage import FINAL_STATUSES, Plan, PlanAttempt
 from tests.api.conftest import copy_scenario
 from tests.storage.databases import add_plans
-from tests.workers.test_worker import FAST, _run
 from workers import Worker
 from app.composition import Configuration, cascade_runner
 from tests.utils.planning import NO_LLM
-
-KITCHEN = "eventually[0,20](in(Kitchen))"
+from tests.utils.workers import FAST, KITCHEN, finished_plans, run_worker, run_worker_without_bubblewrap
 
 
 @pytest.fixture(autouse=True)
@@ -36,15 +29,10 @@ def _no_llm_configured(monkeypatch):
             monkeypatch.delenv(name)
 
 
-def _finished(db) -> dict[str, Plan]:
-    with db.read() as session:
-        return {plan.id: plan for plan in session.scalars(select(Plan))}
-
-
 def _work(db, settings: Settings, timeout: float = 60) -> dict[str, Plan]:
     worker = Worker(db, settings, cascade_runner(Configuration.of(settings, NO_LLM), db))
-    _run(worker, lambda: all(plan.status in FINAL_STATUSES for plan in _finished(db).values()), timeout=timeout)
-    return _finished(db)
+    run_worker(worker, lambda: all(plan.status in FINAL_STATUSES for plan in finished_plans(db).values()), timeout=timeout)
+    return finished_plans(db)
 
 
 def _controller_isolation(db, plan_id: str) -> str:
@@ -83,38 +71,6 @@ def test_cascade_runner_sandboxes_controllers_as_the_bubblewrap_setting_says(db,
     assert plans[plan_id].status == "succeeded", plans[plan_id].reason
     with_bubblewrap = mode == "auto" and bubblewrap_available()[0]
     assert _controller_isolation(db, plan_id) == ("bubblewrap+" if with_bubblewrap else "") + "seccomp+rlimits"
-
-
-def run_worker_without_bubblewrap(tmp_path) -> Plan:
-    """A household solver plan run by a real `t3 worker` process with T3_SANDBOX_BUBBLEWRAP=require and no
-    `bwrap` on PATH (SQLite only: the database plays no part in this)."""
-    tmp_path.mkdir(parents=True, exist_ok=True)
-    database_url = f"sqlite:///{tmp_path / 't3.sqlite'}"
-    upgrade(database_url)
-    db = Database.from_url(database_url)
-    (plan_id,) = add_plans(db, [PlanRequest(scenario="household", stl=KITCHEN, backend="solver")])
-    env = without_bubblewrap(tmp_path, T3_DATABASE_URL=database_url, T3_IDLE_POLL_MAX_SECONDS="0.1")
-    with open(tmp_path / "worker.log", "w") as log:
-        process = subprocess.Popen([sys.executable, "-m", "app", "worker", "--concurrency", "1"], cwd=REPO_ROOT, env=env,
-                                   stdout=log, stderr=subprocess.STDOUT)
-        try:
-            deadline = time.monotonic() + 60
-            while _finished(db)[plan_id].status not in FINAL_STATUSES and time.monotonic() < deadline:
-                time.sleep(0.2)
-        finally:
-            process.send_signal(signal.SIGTERM)
-            process.wait(timeout=30)
-    plan = _finished(db)[plan_id]
-    db.dispose()
-    assert plan.status == "failed", (tmp_path / "worker.log").read_text()
-    return plan
-
-
-def without_bubblewrap(tmp_path, **settings: str) -> dict[str, str]:
-    """The environment with T3_SANDBOX_BUBBLEWRAP=require, PATH an empty folder (no bwrap), no other T3_ setting."""
-    env = {key: value for key, value in os.environ.items() if not key.startswith(("T3_", "DATABASE_URL"))}
-    env.update(T3_SANDBOX_BUBBLEWRAP="require", T3_DATA_DIR=str(tmp_path / "data"), PATH=str(tmp_path), **settings)
-    return env
 
 
 @pytest.mark.timeout(90)

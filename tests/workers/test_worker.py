@@ -10,10 +10,9 @@ from sqlalchemy import func, select, update
 from app.core.config import Settings
 from app.storage import Plan, PlanAttempt, PlanEvent, claim_next, reap_expired_leases, request_cancel, utcnow
 from tests.storage.databases import add_plans, make_request
+from tests.utils.workers import FAST, run_worker, wait_until
 from tests.workers.runners import run_scripted
 from workers import Worker
-
-FAST = dict(lease_seconds=1.0, heartbeat_seconds=0.2, reaper_interval_seconds=0.2, grace_seconds=1.0, idle_poll_max_seconds=0.1)
 
 
 def _settings(database_url: str, **overrides) -> Settings:
@@ -29,30 +28,6 @@ def _statuses(db) -> dict[str, str]:
         return dict(session.execute(select(Plan.id, Plan.status)).all())
 
 
-async def _wait_until(condition, timeout: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not await asyncio.to_thread(condition):
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout}s waiting for {condition.__name__}")
-        await asyncio.sleep(0.05)
-
-
-def _run(worker: Worker, until, *, timeout: float = 20.0, stop_within: float = 5.0) -> float:
-    """Run `worker` until `until()` holds, stop it; returns how long stopping took."""
-
-    async def main() -> float:
-        task = asyncio.create_task(worker.run())
-        try:
-            await _wait_until(until, timeout)
-        finally:
-            worker.stop()
-            started = time.monotonic()
-            await asyncio.wait_for(task, stop_within)
-        return time.monotonic() - started
-
-    return asyncio.run(main())
-
-
 def test_worker_runs_every_queued_plan_to_its_outcome_concurrently(db, database_url):
     plan_ids = add_plans(db, [_script(attempts=3, sleep=0.05) for _ in range(9)])
     running_now, most = [0], [0]
@@ -66,7 +41,7 @@ def test_worker_runs_every_queued_plan_to_its_outcome_concurrently(db, database_
             running_now[0] -= 1
 
     worker = Worker(db, _settings(database_url), counting_runner, concurrency=3)
-    _run(worker, lambda: set(_statuses(db).values()) == {"succeeded"})
+    run_worker(worker, lambda: set(_statuses(db).values()) == {"succeeded"})
 
     assert most[0] == 3
     with db.read() as session:
@@ -82,7 +57,7 @@ def test_worker_runs_every_queued_plan_to_its_outcome_concurrently(db, database_
 def test_runner_crash_fails_that_plan_and_the_worker_goes_on(db, database_url):
     crashing, fine = add_plans(db, [_script(crash=True), _script()])
     worker = Worker(db, _settings(database_url), run_scripted, concurrency=1)
-    _run(worker, lambda: _statuses(db)[fine] == "succeeded")
+    run_worker(worker, lambda: _statuses(db)[fine] == "succeeded")
 
     with db.read() as session:
         plan = session.get(Plan, crashing)
@@ -92,7 +67,7 @@ def test_runner_crash_fails_that_plan_and_the_worker_goes_on(db, database_url):
 def test_heartbeat_keeps_a_plan_longer_than_its_lease(db, database_url):
     (plan_id,) = add_plans(db, [_script(attempts=4, sleep=0.6)])  # 2.4 s with a 1 s lease
     worker = Worker(db, _settings(database_url), run_scripted)
-    _run(worker, lambda: _statuses(db)[plan_id] == "succeeded")
+    run_worker(worker, lambda: _statuses(db)[plan_id] == "succeeded")
 
     with db.read() as session:
         plan = session.get(Plan, plan_id)
@@ -109,10 +84,10 @@ def test_cancel_request_reaches_the_runner_through_the_heartbeat(db, database_ur
     async def main():
         worker = Worker(db, _settings(database_url), run_scripted)
         task = asyncio.create_task(worker.run())
-        await _wait_until(attempted)
+        await wait_until(attempted)
         with db.write() as session:
             assert request_cancel(session, plan_id) == "running"
-        await _wait_until(lambda: _statuses(db)[plan_id] == "cancelled", timeout=5)
+        await wait_until(lambda: _statuses(db)[plan_id] == "cancelled", timeout=5)
         worker.stop()
         await asyncio.wait_for(task, 5)
 
@@ -127,7 +102,7 @@ def test_runner_ignoring_a_cancel_is_stopped_after_the_grace_period(db, database
     with db.write() as session:
         session.execute(update(Plan).where(Plan.id == plan_id).values(cancel_requested=True))
     worker = Worker(db, _settings(database_url, cancel_grace_seconds=0.5), run_scripted)
-    _run(worker, lambda: _statuses(db)[plan_id] == "cancelled", timeout=10)
+    run_worker(worker, lambda: _statuses(db)[plan_id] == "cancelled", timeout=10)
 
     with db.read() as session:
         assert session.get(Plan, plan_id).reason == "cancelled by request (the run was stopped 0.5s after the cancel)"
@@ -144,14 +119,14 @@ def test_worker_that_lost_its_lease_stops_the_run_and_writes_nothing_more(db, da
         # concurrency 1: this worker cannot claim the plan back itself while its run is going
         worker = Worker(db, _settings(database_url, heartbeat_seconds=0.1), run_scripted, concurrency=1)
         task = asyncio.create_task(worker.run())
-        await _wait_until(attempted)
+        await wait_until(attempted)
         # Another worker takes the plan over, as after a stall longer than the lease.
         with db.write() as session:
             session.execute(update(Plan).where(Plan.id == plan_id).values(lease_expires_at=utcnow() - timedelta(seconds=1)))
         assert reap_expired_leases(db, max_claims=3).requeued == [plan_id]
         thief = claim_next(db, "thief", lease_seconds=60)
         assert thief.lease.token == 2
-        await _wait_until(lambda: not worker._runs, timeout=5)
+        await wait_until(lambda: not worker._runs, timeout=5)
         worker.stop()
         await asyncio.wait_for(task, 5)
 
@@ -172,7 +147,7 @@ def test_stop_finishes_quick_plans_and_releases_long_ones_within_the_grace_perio
             return session.get(Plan, long).attempts_count == 1 and session.get(Plan, quick).status == "running"
 
     worker = Worker(db, _settings(database_url, grace_seconds=2.0), run_scripted, concurrency=2)
-    stopping_took = _run(worker, both_running)
+    stopping_took = run_worker(worker, both_running)
 
     assert stopping_took < 2.0
     with db.read() as session:
@@ -185,7 +160,7 @@ def test_stop_finishes_quick_plans_and_releases_long_ones_within_the_grace_perio
     assert tuple(last_event) == ("status", {"status": "queued", "reason": "worker shutting down"})
 
     second = Worker(db, _settings(database_url), run_scripted)
-    _run(second, lambda: _statuses(db)[long] == "succeeded")
+    run_worker(second, lambda: _statuses(db)[long] == "succeeded")
     with db.read() as session:
         assert (session.get(Plan, long).claims, session.get(Plan, long).attempts_count) == (2, 2)
 
@@ -196,7 +171,7 @@ def test_second_stop_releases_in_flight_plans_without_waiting_for_the_grace_peri
     async def main() -> float:
         worker = Worker(db, _settings(database_url, grace_seconds=30.0), run_scripted)
         task = asyncio.create_task(worker.run())
-        await _wait_until(lambda: _plan_attempts(db, plan_id) == 1)
+        await wait_until(lambda: _plan_attempts(db, plan_id) == 1)
         worker.stop()
         await asyncio.sleep(0.2)
         assert not task.done()  # still inside its 30 s grace period
