@@ -6,6 +6,8 @@
 - Average time per LLM call: the mean latency of those requests.
 - Success rate without reference fallbacks: a success whose final trajectory ran on the bundled
   reference controller (no LLM controller passed) counts as a failure: what the LLM achieved alone.
+- Success rate on the satisfiable rows: successes over the rows left once the rows the solver proved
+  unsatisfiable and the rows whose STL does not parse are set aside (both are counted apart, not as misses).
 Beside them: calls and first-try success per stage, tokens, wall time per plan and why plans failed,
 overall and broken down by difficulty and by scenario.
 
@@ -75,6 +77,13 @@ class GroupMetrics(BaseModel):
     success_rate_without_reference: float | None = Field(
         None, description="success rate counting a success on the reference controller as a failure"
     )
+    proved_unsatisfiable: int = Field(
+        0, description="rows that did not succeed because the solver proved their spec unsatisfiable"
+    )
+    unparseable: int = Field(0, description="rows whose STL formula does not parse (failed before any attempt)")
+    success_rate_satisfiable: float | None = Field(
+        None, description="succeeded / (rows - proved_unsatisfiable - unparseable); None when no such row is left"
+    )
     avg_llm_calls: float | None = Field(description="LLM calls per instruction")
     avg_time_per_call_s: float | None = Field(description="mean latency of one LLM call (None: no calls)")
     llm_calls: int
@@ -100,6 +109,39 @@ class PlanRow(_PlanOutcome):
     reason: str | None = Field(description="the plan's failure reason; None in a report that leaves row text out")
 
 
+_UNPARSEABLE_PREFIX = "the STL formula does not parse"  # the cascade's reason for a request's STL that fails to parse
+_PROOF_PREFIX = "solver: unsatisfiable:"  # the solver backend's parse_error for a proof (app/solver/_backend.py)
+
+
+def _solver_status(attempt: Attempt) -> str | None:
+    """The solver's status on an attempt (`solved`, `unsatisfiable`, `gave_up`), None for one it did not make."""
+    status = (attempt.solver_stats or {}).get("status")
+    return status if isinstance(status, str) else None
+
+
+def _proves_unsatisfiable(attempt: Attempt) -> bool:
+    """The attempt carries the solver's proof that the spec cannot be satisfied: its `solver_stats` status, or,
+    on an attempt stored without stats, the parse error the solver backend writes for a proof."""
+    status = _solver_status(attempt)
+    if status is not None:
+        return status == "unsatisfiable"
+    return (attempt.parse_error or "").startswith(_PROOF_PREFIX)
+
+
+def is_proved_unsatisfiable(record: PlanRecord) -> bool:
+    """A plan that did not succeed and in whose final run the solver proved the spec unsatisfiable (its proofs
+    are sound, and only the task stage's search makes them: a proof is about the spec, not about one answer)."""
+    return record.status != "succeeded" and any(_proves_unsatisfiable(attempt) for attempt in record.attempts)
+
+
+def is_unparseable(record: PlanRecord) -> bool:
+    """A plan that failed before any attempt because the row's STL formula does not parse."""
+    return (
+        record.status == "failed" and not record.attempts
+        and (record.reason or "").startswith(_UNPARSEABLE_PREFIX)
+    )
+
+
 def failure_cause(record: PlanRecord) -> str | None:
     """A short, countable cause for a plan that did not succeed (None for a success)."""
     if record.status == "succeeded":
@@ -120,6 +162,11 @@ def failure_cause(record: PlanRecord) -> str | None:
     refused = [attempt for attempt in record.attempts if attempt.verdict != "pass"]
     last = refused[-1] if refused else record.attempts[-1]
     if last.verdict == "error":
+        status = _solver_status(last)
+        if status == "unsatisfiable":
+            return f"{last.stage}: shown unsatisfiable"
+        if status == "gave_up":
+            return f"{last.stage}: planner gave up"
         why = f"{last.parse_error or ''} {last.explanation or ''}"
         if "gave up" in why:  # before "unsatisfiable": a search that gave up says the spec *may* be unsatisfiable
             return f"{last.stage}: planner gave up"
@@ -165,6 +212,9 @@ def group_metrics(records: Sequence[PlanRecord]) -> GroupMetrics:
     completion = sum(attempt.completion_tokens for record in records for attempt in record.attempts)
     walls = [record.wall_s for record in records if record.wall_s is not None]
     reference = sum(controller_source(record) == "reference" for record in succeeded)
+    unsatisfiable = sum(map(is_proved_unsatisfiable, records))
+    unparseable = sum(map(is_unparseable, records))
+    satisfiable = rows - unsatisfiable - unparseable
     return GroupMetrics(
         rows=rows,
         succeeded=len(succeeded),
@@ -172,6 +222,9 @@ def group_metrics(records: Sequence[PlanRecord]) -> GroupMetrics:
         clean_successes=sum(all(a.verdict == "pass" for a in record.attempts) for record in succeeded),
         reference_successes=reference,
         success_rate_without_reference=(len(succeeded) - reference) / rows if rows else None,
+        proved_unsatisfiable=unsatisfiable,
+        unparseable=unparseable,
+        success_rate_satisfiable=len(succeeded) / satisfiable if satisfiable else None,
         avg_llm_calls=sum(calls) / rows if rows else None,
         avg_time_per_call_s=_mean(call_latencies(records)),
         llm_calls=sum(calls),

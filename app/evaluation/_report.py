@@ -238,6 +238,13 @@ def render_markdown(report: EvalReport, paper: PaperRows | None, plots: Sequence
                   else "–" for d in DIFFICULTIES]
         alone += [_pct(report.overall.success_rate_without_reference), "–", "–"]
         add("| " + " | ".join(alone) + " |")
+    if report.overall.proved_unsatisfiable or report.overall.unparseable:
+        fair = [f"T3 (ours, {report.backend or 'default'}), on the satisfiable rows (proved unsatisfiable and "
+                "unparseable rows set aside)", _cell(report.model) or "–", report.scenario]
+        fair += [_pct(report.by_difficulty[d].success_rate_satisfiable) + mark if d in report.by_difficulty
+                 else "–" for d in DIFFICULTIES]
+        fair += [_pct(report.overall.success_rate_satisfiable), "–", "–"]
+        add("| " + " | ".join(fair) + " |")
     published = [row for row in paper.rows if row.scenario in (None, report.scenario)] if paper else []
     if paper is not None:
         for row in published:
@@ -259,6 +266,11 @@ def render_markdown(report: EvalReport, paper: PaperRows | None, plots: Sequence
     add(f"Successes on the bundled reference controller (no LLM controller passed motional verification): "
         f"{report.overall.reference_successes} of {report.overall.succeeded}; success rate without them "
         f"{_pct(report.overall.success_rate_without_reference)}.")
+    add("")
+    add(f"Rows the solver proved unsatisfiable: {report.overall.proved_unsatisfiable}; rows whose STL does not "
+        f"parse: {report.overall.unparseable} (both counted apart from the misses); success rate on the "
+        f"satisfiable rows ({_satisfiable_rows(report.overall)} of {report.overall.rows}) "
+        f"{_pct(report.overall.success_rate_satisfiable)} (raw: {_pct(report.overall.success_rate)}).")
     add("")
     add("## By difficulty")
     add("")
@@ -328,13 +340,18 @@ def render_markdown(report: EvalReport, paper: PaperRows | None, plots: Sequence
     return "\n".join(lines) + "\n"
 
 
+def _satisfiable_rows(metrics: GroupMetrics) -> int:
+    return metrics.rows - metrics.proved_unsatisfiable - metrics.unparseable
+
+
 def _group_table(lines: list[str], label: str, groups: dict[str, GroupMetrics]) -> None:
-    lines.append(f"| {label} | Rows | Succeeded | Success rate | Avg LLM calls | Avg time / call (s) | "
-                 "Avg tokens | Avg wall (s) |")
-    lines.append("|---|---|---|---|---|---|---|---|")
+    lines.append(f"| {label} | Rows | Succeeded | Success rate | Proved unsatisfiable | Unparseable | "
+                 "Success rate (satisfiable) | Avg LLM calls | Avg time / call (s) | Avg tokens | Avg wall (s) |")
+    lines.append("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, metrics in groups.items():
         lines.append(
             f"| {name} | {metrics.rows} | {metrics.succeeded} | {_pct(metrics.success_rate)} | "
+            f"{metrics.proved_unsatisfiable} | {metrics.unparseable} | {_pct(metrics.success_rate_satisfiable)} | "
             f"{_num(metrics.avg_llm_calls)} | {_num(metrics.avg_time_per_call_s, 3)} | "
             f"{_num(metrics.avg_tokens, 0)} | {_num(metrics.avg_wall_s)} |"
         )

@@ -164,8 +164,12 @@ def eval_command_for(wiring: EvalWiring) -> Callable[..., None]:
         files = write_report(report, records, folder)
         overall = report.overall
         rate = f"{100 * overall.success_rate:.1f} %" if overall.success_rate is not None else "n/a"
-        console.print(f"{overall.succeeded}/{overall.rows} succeeded ({rate}), {overall.avg_llm_calls or 0:.2f} LLM "
-                      f"calls per instruction; report: {files[0]}", highlight=False)
+        fair = (f"{100 * overall.success_rate_satisfiable:.1f} %" if overall.success_rate_satisfiable is not None
+                else "n/a")
+        console.print(f"{overall.succeeded}/{overall.rows} succeeded ({rate}; {fair} of the satisfiable rows, "
+                      f"{overall.proved_unsatisfiable} proved unsatisfiable, {overall.unparseable} unparseable), "
+                      f"{overall.avg_llm_calls or 0:.2f} LLM calls per instruction; report: {files[0]}",
+                      highlight=False)
         if not outcome.finished:
             console.print(f"[yellow]interrupted: {len(unfinished)} rows unfinished; run the same command again to "
                           "resume[/yellow]")
