@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from app.core.paths import SHARED_DIR  # noqa: E402
 from app.stl import Signal, StlSyntaxError, parse, robustness  # noqa: E402
+from app.stl._robustness import program_of  # noqa: E402
 
 DEV_SET = SHARED_DIR / "data" / "household_dev.jsonl"
 PERIOD = 0.1
@@ -123,7 +124,7 @@ def parse_time(text: str) -> tuple[float, float]:
         start = time.perf_counter()
         formula = parse(text)
         middle = time.perf_counter()
-        formula._program  # noqa: B018 - build the evaluation plan
+        program_of(formula)  # build the evaluation plan
         parses.append(middle - start)
         compiles.append(time.perf_counter() - start)
     return statistics.median(parses), statistics.median(compiles)
