@@ -42,7 +42,8 @@ def test_swagger_ui_and_redoc_list_the_operations_in_a_browser(server):
 
         browser.navigate(f"{server.url}/redoc")
         text = browser.wait_for(
-            "document.body.innerText.includes('/plans/{plan_id}/attempts') && document.body.innerText", timeout=30
+            "document.body !== null && document.body.innerText.includes('/plans/{plan_id}/attempts')"
+            " && document.body.innerText", timeout=30
         )
         assert "T3 planning service" in text and "/scenarios/{name}" in text
     finally:
