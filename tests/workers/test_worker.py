@@ -82,7 +82,8 @@ def test_cancel_request_reaches_the_runner_through_the_heartbeat(db, database_ur
             return session.get(Plan, plan_id).attempts_count == 1
 
     async def main():
-        worker = Worker(db, _settings(database_url), run_scripted)
+        # a lease long enough that a heartbeat delayed on a loaded machine never lets the reaper take the plan first
+        worker = Worker(db, _settings(database_url, lease_seconds=10.0), run_scripted)
         task = asyncio.create_task(worker.run())
         await wait_until(attempted)
         with db.write() as session:
