@@ -186,8 +186,10 @@ def test_new_attempts_and_plans_appear_live(db, viewer):
 
     with ProtocolTab(viewer.port):
         session = viewer.wait_for_session()
-        _wait(lambda: session.shown.plan_id == plan_id, what="the running plan shown")
-        assert session.shown.attempt_seq == 0 and "running" in session.plan_dropdown.value
+        # the scene and the picker are updated one after the other on viser's thread: wait for both
+        _wait(lambda: session.shown.plan_id == plan_id and "running" in session.plan_dropdown.value,
+              what="the running plan shown and picked")
+        assert session.shown.attempt_seq == 0
 
         asyncio.run(sink.record(attempts[1]))
         asyncio.run(sink.record(attempts[2]))
