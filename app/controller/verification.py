@@ -173,12 +173,11 @@ def motional_verification(
     if report.syntax_issues:
         report.wall_s = time.perf_counter() - started
         return report
-    limits = robot
-    run = run_in_sandbox(code, limits, [_sandbox_case(case) for case in library.cases], settings)
+    run = run_in_sandbox(code, robot, [_sandbox_case(case) for case in library.cases], settings)
     report.isolation = run.isolation
     report.load_error = run.load_error
     if run.load_error is None:
-        report.cases = _case_verdicts(run, library.cases, limits, max_step)
+        report.cases = _case_verdicts(run, library.cases, robot, max_step)
         report.verdict = _overall(report.cases)
     report.wall_s = time.perf_counter() - started
     return report
@@ -197,20 +196,19 @@ def drive_plan(
     """Drive `code` along the waypoints from `start` for their last time plus `tail_s`; check `spec` on the
     trajectory held at its final pose as long as `spec` looks (the returned trajectory includes the wait)."""
     started = time.perf_counter()
-    limits = robot
     waypoints = tuple((p.x, p.y, p.t) for p in timed_waypoints)
     duration = (waypoints[-1][2] if waypoints else 0.0) + tail_s
     case = SandboxCase("plan", (start.x, start.y, start.theta), waypoints, duration)
-    run = run_in_sandbox(code, limits, [case], settings)
+    run = run_in_sandbox(code, robot, [case], settings)
     if run.load_error is not None:
         return TrajectoryCheck("error", explanation=f"the controller failed to load: {run.load_error.describe()}")
     if not run.cases or run.cases[0].error is not None:
         why = run.cases[0].error.describe() if run.cases and run.cases[0].error else run.stopped
-        samples, flags = simulate(start, run.cases[0].controls, limits) if run.cases else ([], None)
+        samples, flags = simulate(start, run.cases[0].controls, robot) if run.cases else ([], None)
         return TrajectoryCheck(
             "error", trajectory=samples, explanation=f"the controller failed on the plan: {why}", flags=flags
         )
-    samples, flags = simulate(start, run.cases[0].controls, limits)
+    samples, flags = simulate(start, run.cases[0].controls, robot)
     samples = held_trajectory(spec, samples, max_step, robot.dt)
     rho, why = _check(spec, samples, max_step)
     return TrajectoryCheck(

@@ -10,7 +10,6 @@ call these (signals in `signals`, verdicts in `verdicts`); `t3 verify` is in `cl
 """
 
 from app.verification.signals import (
-    CHECKS,
     TRAJECTORY_TAIL_S,
     Check,
     checked_formula,
@@ -37,7 +36,6 @@ from app.verification.verdicts import (
 )
 
 __all__ = [
-    "CHECKS",
     "TRAJECTORY_TAIL_S",
     "Check",
     "LogicalMode",

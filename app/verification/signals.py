@@ -18,7 +18,6 @@ from app.domain import Check, Pose, TimedWaypoint, TrajectorySample, Waypoint
 from app.scenarios import Scenario
 from app.stl import DEFAULT_MAX_STEP, Formula, Signal, StlError, held_end, relax_untimed, untimed
 
-CHECKS: tuple[Check, ...] = ("logical_relaxed", "logical_untimed", "temporal", "trajectory")
 
 _PATH_DENSITY = 0.5
 _TRAJECTORY_DENSITY = 0.25
