@@ -114,8 +114,10 @@ def _runs_log(tmp_path: Path) -> list[list[str]]:
 
 @pytest.mark.slow
 def test_four_worker_processes_run_200_plans_each_exactly_once(db, spawn, tmp_path):
-    plan_ids = add_plans(db, [_script(attempts=2, sleep=0.01) for _ in range(200)])
     workers = [spawn(f"worker-{n}") for n in range(4)]
+    # every process must be polling before the queue fills, or the first to start can drain it alone
+    _wait_until(lambda: all(" started: concurrency" in worker.log for worker in workers), 60, "4 started workers", workers)
+    plan_ids = add_plans(db, [_script(attempts=2, sleep=0.01) for _ in range(200)])
 
     def all_final() -> bool:
         with db.read() as session:
