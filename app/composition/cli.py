@@ -1,4 +1,5 @@
-"""The process commands, each built by the composition root: `t3 serve`, `t3 worker`, `t3 plan`, `t3 eval`."""
+"""The process commands, each built by the composition root: `t3 serve`, `t3 worker`, `t3 plan`, `t3 eval`,
+and `t3 llm show` (it reports the controller sandbox beside the LLM settings)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import typer
 
 from app.composition.backend import choose_backend
 from app.composition.configuration import Configuration, load_configuration
+from app.composition.llm_show import llm_show
 from app.composition.planning import plan
 from app.composition.runner import DEFAULT_RUNNER, RunnerNotFound, cascade_runner, load_runner_factory
 from app.composition.serving import serve
@@ -19,6 +21,7 @@ from app.core.config import Settings
 from app.domain import Backend, PlanRequest
 from app.evaluation.cli import eval_command_for
 from app.llm import LlmSettings
+from app.llm.cli import llm_cli
 from app.storage import Database
 from app.storage.cli import DataDirOption, require_current_schema
 from workers import PlanRunner, Worker
@@ -86,3 +89,4 @@ def register(cli: typer.Typer) -> None:
     cli.command("worker")(worker)
     cli.command("plan")(plan)
     cli.command("eval")(eval_command_for(_EvalWiring()))
+    llm_cli.command("show")(llm_show)

@@ -1,4 +1,7 @@
-"""`t3 llm show` (the resolved per-stage settings, key redacted) and `t3 llm check` (one tiny call per endpoint)."""
+"""The `t3 llm` group: `t3 llm check` (one tiny call per endpoint) and the helpers of `t3 llm show`.
+
+`t3 llm show` (the resolved per-stage settings, key redacted) is added to this group by the composition
+root, because it also reports the sandbox the controller stage's generated code runs in."""
 
 import asyncio
 import json
@@ -27,7 +30,8 @@ def register(cli: typer.Typer) -> None:
     cli.add_typer(llm_cli, name="llm")
 
 
-def _load(model: str | None, stages: list[str], configured_only: bool = False) -> dict[str, ModelSettings]:
+def resolved_stages(model: str | None, stages: list[str], configured_only: bool = False) -> dict[str, ModelSettings]:
+    """The settings of `stages` (all, or only the configured ones) for `model`; bad settings exit 2."""
     try:
         settings = LlmSettings()
         chosen = stages or [name for name in STAGES if settings.stage_configured(name) or not configured_only]
@@ -44,23 +48,14 @@ def _without_endpoint(error: str, settings: ModelSettings) -> str:
     return error.removeprefix(f"{settings.model} at {settings.base_url} ")
 
 
-def _describe(settings: ModelSettings) -> dict:
+def describe(settings: ModelSettings) -> dict:
+    """A stage's settings as shown to people: the API key only as set or none."""
     return {
         "base_url": settings.base_url,
         "model": settings.model,
         "api_key": "set" if settings.api_key else "none",
         **settings.model_dump(exclude={"base_url", "model", "api_key"}),
     }
-
-
-@llm_cli.command("show")
-def show(
-    stage: list[str] = typer.Option([], "--stage", help="translation | task | time | controller (repeatable)"),
-    model: Optional[str] = typer.Option(None, "--model", help="the model a plan request would choose"),
-) -> None:
-    """Print the settings each configured stage would call with (no network; the API key is never shown)."""
-    resolved = _load(model, stage, configured_only=True)
-    typer.echo(json.dumps({name: _describe(settings) for name, settings in resolved.items()}, indent=2))
 
 
 @llm_cli.command("check")
@@ -70,7 +65,7 @@ def check(
     as_json: bool = typer.Option(False, "--json", help="print the results as JSON"),
 ) -> None:
     """Send one tiny structured request to each distinct endpoint and model; exit 1 if any fails."""
-    resolved = _load(model, stage, configured_only=True)
+    resolved = resolved_stages(model, stage, configured_only=True)
     endpoints: dict[tuple[str, str], list[str]] = {}
     for name, settings in resolved.items():
         endpoints.setdefault((settings.base_url, settings.model), []).append(name)

@@ -7,9 +7,10 @@ import sys
 
 from typer.testing import CliRunner
 
+from app.controller.sandbox import isolation_level
 from app.core.paths import REPO_ROOT
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
-from app.llm.cli import llm_cli
+from app.cli import cli
 
 KEY = "sk-cli-SECRET-abcdefghijklmnop"
 
@@ -30,7 +31,7 @@ def t3(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedPro
 
 def t3_llm(*args: str, env: dict[str, str] | None = None):
     """The same command in-process (fast)."""
-    return CliRunner().invoke(llm_cli, list(args), env=_without_llm_env(env))
+    return CliRunner().invoke(cli, ["llm", *args], env=_without_llm_env(env))
 
 
 def test_llm_check_calls_each_distinct_endpoint_once():
@@ -69,3 +70,16 @@ def test_llm_show_hides_the_key_and_needs_an_endpoint():
     unconfigured = t3_llm("show")
     assert unconfigured.exit_code == 2
     assert unconfigured.stderr == "error: no stage has an LLM endpoint: set T3_LLM_BASE_URL and T3_LLM_MODEL\n"
+
+
+def test_llm_show_reports_the_isolation_of_generated_controllers():
+    endpoint = {"T3_LLM_BASE_URL": "http://gpu:8000/v1", "T3_LLM_MODEL": "m"}
+    unisolated = json.loads(t3_llm("show", env={**endpoint, "T3_SANDBOX_BUBBLEWRAP": "off"}).stdout)
+    assert unisolated["controller"]["sandbox"]["isolation"] == "seccomp+rlimits"
+    assert unisolated["controller"]["sandbox"]["bubblewrap"] == "off"
+    assert "runs without bubblewrap" in unisolated["controller"]["sandbox"]["warning"]
+    assert "sandbox" not in unisolated["task"]  # only the controller stage runs generated code
+    required = json.loads(t3_llm("show", "--stage", "controller", env={**endpoint, "T3_SANDBOX_BUBBLEWRAP": "require"}).stdout)
+    isolation, warning = isolation_level("require")  # what this host can give: bubblewrap, or a refusal
+    assert required["controller"]["sandbox"] == {"isolation": isolation, "bubblewrap": "require", "warning": warning}
+    assert "sandbox" not in json.loads(t3_llm("show", "--stage", "task", env=endpoint).stdout)["task"]
