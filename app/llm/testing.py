@@ -90,7 +90,8 @@ class ScriptedLlmServer:
     `base_url` ends in `/v1`. `requests`, `headers` and `peers` list what arrived, in order (bodies,
     headers, and the client's (host, port): one port per connection, so keep-alive reuse shows).
     `accepted_formats` are the `response_format` types it takes (others get a 400, as DeepSeek answers
-    json_schema). Use as a context manager (`with` or `async with`) or call `start()` / `stop()`.
+    json_schema). `port` 0 (the default) picks a free port. Use as a context manager (`with` or `async with`)
+    or call `start()` / `stop()`.
     """
 
     def __init__(
@@ -99,7 +100,9 @@ class ScriptedLlmServer:
         responder: Responder | None = None,
         *,
         accepted_formats: Collection[str] = ("json_schema", "json_object", "text"),
+        port: int = 0,
     ) -> None:
+        self._requested_port = port
         self._script: deque[ScriptedReply] = deque(_as_reply(item) for item in script)
         self._responder = responder
         self._accepted_formats = frozenset(accepted_formats)
@@ -138,7 +141,7 @@ class ScriptedLlmServer:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         # Accepted sockets inherit this; without it every keep-alive reply waits ~40 ms for a delayed ACK.
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        sock.bind(("127.0.0.1", 0))
+        sock.bind(("127.0.0.1", self._requested_port))
         self._port = sock.getsockname()[1]
         config = uvicorn.Config(
             self._app(), log_level="warning", access_log=False, lifespan="off",
