@@ -94,7 +94,7 @@ def use_it(clone: Path, env: dict[str, str]) -> None:
     check(plan["status"] == "succeeded" and plan["rho"] >= 0, f"the README's plan did not succeed: {plan}")
     check(bool(plan["trajectory"]) and plan["viewer_url"], f"no trajectory or viewer link: {plan}")
     attempts = json.loads(run(rest[1].replace("<id>", plan_id), clone, env))
-    check(len(attempts["items"]) >= 1, f"no attempts listed: {attempts}")
+    check(len(attempts["data"]) >= 1 and attempts["count"] >= 1, f"no attempts listed: {attempts}")
     events = run(rest[2].replace("<id>", plan_id), clone, env, timeout=30)
     check("event: finished" in events, f"the event stream did not end with `finished`:\n{events}")
     with urllib.request.urlopen(plan["viewer_url"], timeout=10) as page:  # "replay it": the page is served
