@@ -34,6 +34,15 @@ def issue_viewer_token(secret: str, plan_id: str, owner_key_id: str | None, *, v
 
 def verify_viewer_token(secret: str, token: str, *, now: float | None = None) -> ViewerGrant | None:
     """The grant a token carries; None when it is malformed, signed with another secret, or expired."""
+    grant = read_viewer_token(secret, token)
+    if grant is None or grant.expires_at < (time.time() if now is None else now):
+        return None
+    return grant
+
+
+def read_viewer_token(secret: str, token: str) -> ViewerGrant | None:
+    """The grant a token carries, expired or not (to tell an expired link from a forged one);
+    None when it is malformed or signed with another secret."""
     encoded_payload, _, encoded_signature = token.partition(".")
     try:
         payload, signature = _decode(encoded_payload), _decode(encoded_signature)
@@ -45,8 +54,6 @@ def verify_viewer_token(secret: str, token: str, *, now: float | None = None) ->
         plan_id, owner, expires_text = payload.decode().split(":")
         expires_at = int(expires_text)
     except ValueError:
-        return None
-    if expires_at < (time.time() if now is None else now):
         return None
     return ViewerGrant(plan_id, None if owner == _ANONYMOUS_OWNER else owner, expires_at)
 

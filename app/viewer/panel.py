@@ -130,6 +130,10 @@ def not_found_markdown(plan_id: str) -> str:
             "Choose one in the Plan picker above.")
 
 
+def refused_markdown(title: str, message: str) -> str:
+    return f"### {title}\n\n{message}"
+
+
 def no_plans_markdown() -> str:
     return "### No plans yet\n\nSubmit one (`POST /plans` or `t3 plan`); it appears here as it runs."
 

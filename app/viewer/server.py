@@ -17,6 +17,7 @@ from pathlib import Path
 import viser
 
 from app.scenarios import Scenario, load_scenario
+from app.viewer.access import decide_access
 from app.viewer.scene import camera_for
 from app.viewer.session import ReplaySession
 from app.viewer.source import PlanSource
@@ -31,9 +32,11 @@ class ViewerServer:
 
     def __init__(
         self, source: PlanSource, host: str = "127.0.0.1", port: int = 0, *, poll_seconds: float = 1.0,
-        scenarios_folder: Path | str | None = None,
+        scenarios_folder: Path | str | None = None, token_secret: str | None = None, require_keys: bool = False,
     ) -> None:
         self.source = source
+        self.token_secret = token_secret  # checks the token in a plan's viewer_url (`app.viewer.access`)
+        self.require_keys = require_keys
         self.host = host
         self.requested_port = port
         self.poll_seconds = poll_seconds
@@ -149,7 +152,10 @@ class ViewerServer:
         with self._sessions_lock:
             self._sessions[client.client_id] = session
         # the link first: drawing the newest plan before knowing it would show a link the wrong plan
-        session.open(session.requested_plan())
+        link = session.requested_link()
+        session.open(decide_access(
+            link, active_keys=self.source.active_api_keys(), secret=self.token_secret, require_keys=self.require_keys,
+        ))
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._sessions_lock:

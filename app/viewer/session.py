@@ -7,6 +7,7 @@ viewer's poll thread delivers live updates and its player thread advances the ti
 
 from __future__ import annotations
 
+import json
 import threading
 import time
 import uuid
@@ -17,9 +18,10 @@ import viser
 
 from app.scenarios import Scenario, ScenarioError
 from app.viewer import scene as draw
+from app.viewer.access import Access, KeyAccess, OpenAccess, PageLink, Refused
 from app.viewer.panel import (
     LOADING_MARKDOWN, attempt_label, cannot_draw_markdown, details_markdown, legend_html, no_plans_markdown,
-    not_found_markdown, plan_label,
+    not_found_markdown, plan_label, refused_markdown,
 )
 from app.viewer.replay import Track, Violation, start_pose, track_of, trajectory_track, violations_of
 from app.viewer.source import AttemptRecord, Changes, PlanRecord, PlanSource, PlanSummary
@@ -28,9 +30,10 @@ SPEEDS = {"0.5x": 0.5, "1x": 1.0, "2x": 2.0, "4x": 4.0}
 NO_PLANS = "(no plans yet)"
 NO_PLAN_SHOWN = "(choose a plan)"
 NO_ATTEMPTS = "(no attempts yet)"
+NO_ACCESS = "(needs a plan link)"
 OUTCOME = "final trajectory (outcome)"
 PLAN_LIMIT = 50
-_PLAN_KEY = "t3-requested-plan"
+_LINK_KEY = "t3-page-link"
 
 
 @dataclass(frozen=True)
@@ -58,6 +61,7 @@ class ReplaySession:
         self._map_of: str | None = None
         self._follow_newest = True  # until the user picks an attempt, live updates show the newest one
         self._follow_new_plans = False  # set by `open` for a tab without a ?plan= link
+        self.access: Access | None = None  # decided by the server from the tab's link; nothing is listed before
         self._own = threading.local()  # .updating: this thread is assigning GUI values, not the user
         self.shown = Shown(None, None, None, ())
         self.playing = False
@@ -117,13 +121,20 @@ class ReplaySession:
 
     # --- plans and attempts --------------------------------------------------------------------------
 
-    def open(self, requested: str | None) -> None:
-        """The tab's first content: the linked plan, a not-found notice, or (no link) the newest plan.
+    def open(self, access: Access) -> None:
+        """The tab's first content: the linked plan, a not-found notice, a refusal (`app.viewer.access`),
+        or (an open page without a link) the newest plan.
 
-        Nothing is drawn before this, so a `?plan=<id>` link never shows another plan first.
+        Nothing is drawn or listed before this, so a `?plan=<id>` link never shows another plan first.
         """
+        with self._lock:
+            self.access = access
+        if isinstance(access, Refused):
+            self._refuse(access)
+            return
         self.refresh_plans()
         with self._lock:
+            requested = access.plan_id
             if requested is None:
                 self._follow_new_plans = True
                 if not self.show_plan(None):
@@ -135,8 +146,23 @@ class ReplaySession:
                     auto_close_seconds=8.0,
                 )
 
+    def _refuse(self, refused: Refused) -> None:
+        with self._lock:
+            self._assign(self.plan_dropdown, options=(NO_ACCESS,), value=NO_ACCESS)
+            self.plan_dropdown.disabled = True
+            self.attempt_dropdown.disabled = True
+            self.details.content = refused_markdown(refused.title, refused.message)
+            self.time_text.content = "Nothing to replay without a plan link."
+        self.client.add_notification(refused.title, refused.message.replace("`", ""), color="red", with_close_button=True)
+
+    def _may_see(self, plan: PlanRecord) -> bool:
+        return self.access is not None and self.access.may_see(plan.owner_key_id)
+
     def refresh_plans(self) -> list[PlanSummary]:
-        plans = self._source.recent_plans(PLAN_LIMIT)
+        access = self.access
+        if not isinstance(access, (OpenAccess, KeyAccess)):
+            return []
+        plans = self._source.recent_plans(PLAN_LIMIT, of_key=access.key_id if isinstance(access, KeyAccess) else None)
         with self._lock:
             self._plans = {plan_label(p): p.id for p in plans}
             if self.shown.plan_id is not None and self.shown.plan_id not in self._plans.values() and self._plan:
@@ -156,7 +182,7 @@ class ReplaySession:
                 if plan_id is None:
                     return False
             plan = self._source.plan(plan_id)
-            if plan is None:
+            if plan is None or not self._may_see(plan):
                 return False
             if plan_id not in self._plans.values():  # older than the picker's list: add it
                 self._plans[plan_label(plan)] = plan_id
@@ -315,7 +341,7 @@ class ReplaySession:
 
     def apply(self, changes: Changes) -> None:
         """New plans, new attempts or a new status: refresh what this tab shows, keeping the user's picks."""
-        if self.closed:
+        if self.closed or not isinstance(self.access, (OpenAccess, KeyAccess)):
             return
         if changes.new_plans or changes.plan_ids:
             self.refresh_plans()
@@ -327,34 +353,35 @@ class ReplaySession:
                 return
             if plan_id in changes.plan_ids:
                 plan = self._source.plan(plan_id)
-                if plan is not None:
+                if plan is not None and self._may_see(plan):
                     self._load(plan, self._source.attempts(plan_id))
 
-    # --- the ?plan=<id> link -------------------------------------------------------------------------
+    # --- the ?plan=<id>&token=<token> link ----------------------------------------------------------
 
-    def requested_plan(self, timeout: float = 10.0) -> str | None:
-        """The `plan` query parameter of the tab's URL (viser does not pass it: a tiny script reports it).
+    def requested_link(self, timeout: float = 10.0) -> PageLink:
+        """The `plan` and `token` query parameters of the tab's URL (viser does not pass them: a tiny
+        script reports them).
 
-        The script writes `<nonce>:<plan>` to the tab's localStorage; the nonce tells this tab's answer
-        from one another tab left behind.
+        The script writes `<nonce>:<the query as a JSON object>` to the tab's localStorage; the nonce
+        tells this tab's answer from one another tab left behind.
         """
         nonce = uuid.uuid4().hex
         script = (
-            f"localStorage.setItem('viser-user:{_PLAN_KEY}', '{nonce}:' + "
-            "(new URLSearchParams(location.search).get('plan') || ''))"
+            f"localStorage.setItem('viser-user:{_LINK_KEY}', '{nonce}:' + "
+            "JSON.stringify(Object.fromEntries(new URLSearchParams(location.search))))"
         )
         probe = self.gui.add_html(f'<img src="data:," alt="" style="display:none" onerror="{script}">')
         deadline = time.monotonic() + timeout
         try:
             while time.monotonic() < deadline:
                 try:
-                    value = self.client.local_storage.get_item(_PLAN_KEY, timeout=max(0.1, deadline - time.monotonic()))
+                    value = self.client.local_storage.get_item(_LINK_KEY, timeout=max(0.1, deadline - time.monotonic()))
                 except (TimeoutError, RuntimeError):  # no answer, the tab closed, or no localStorage
-                    return None
+                    return PageLink()
                 if value and value.startswith(nonce + ":"):
-                    return value[len(nonce) + 1:] or None
+                    return _page_link(value[len(nonce) + 1:])
                 time.sleep(0.05)
-            return None
+            return PageLink()
         finally:
             if not self.closed:
                 probe.remove()
@@ -363,6 +390,17 @@ class ReplaySession:
         with self._lock:
             self.closed = True
             self.playing = False
+
+
+def _page_link(query_json: str) -> PageLink:
+    try:
+        query = json.loads(query_json)
+    except ValueError:
+        return PageLink()
+    if not isinstance(query, dict):
+        return PageLink()
+    plan, token = query.get("plan"), query.get("token")
+    return PageLink(plan if isinstance(plan, str) and plan else None, token if isinstance(token, str) and token else None)
 
 
 def _same_track(a: Track, b: Track) -> bool:

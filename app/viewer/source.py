@@ -15,7 +15,7 @@ from typing import Any, Protocol
 from sqlalchemy import func, select
 
 from app.domain import Check, Pose
-from app.storage import Database, Plan, PlanAttempt, PlanEvent
+from app.storage import ApiKey, Database, Plan, PlanAttempt, PlanEvent
 
 
 @dataclass(frozen=True)
@@ -51,6 +51,7 @@ class PlanRecord:
     completion_tokens: int = 0
     started_at: datetime | None = None
     finished_at: datetime | None = None
+    owner_key_id: str | None = None  # the API key the plan belongs to (None: made without one)
 
     @property
     def start(self) -> Pose | None:
@@ -104,8 +105,8 @@ class Changes:
 class PlanSource(Protocol):
     """Read access to plans for the viewer. Calls come from viser's and the viewer's threads."""
 
-    def recent_plans(self, limit: int = 50) -> list[PlanSummary]:
-        """The newest plans first."""
+    def recent_plans(self, limit: int = 50, *, of_key: str | None = None) -> list[PlanSummary]:
+        """The newest plans first; with `of_key`, only the plans of that API key (None: every plan)."""
         ...
 
     def plan(self, plan_id: str) -> PlanRecord | None: ...
@@ -116,6 +117,10 @@ class PlanSource(Protocol):
 
     def changes(self, cursor: Any | None) -> Changes:
         """Changes after `cursor` (None: nothing, only a cursor for "now"); pass the returned cursor next."""
+        ...
+
+    def active_api_keys(self) -> frozenset[str]:
+        """The ids of the API keys not revoked (while there is one, the page needs a plan link's token)."""
         ...
 
 
@@ -132,12 +137,14 @@ class DatabasePlanSource:
     def __init__(self, db: Database) -> None:
         self.db = db
 
-    def recent_plans(self, limit: int = 50) -> list[PlanSummary]:
+    def recent_plans(self, limit: int = 50, *, of_key: str | None = None) -> list[PlanSummary]:
         query = (
             select(Plan.id, Plan.status, Plan.scenario, Plan.instruction, Plan.created_at, Plan.attempts_count)
             .order_by(Plan.created_at.desc(), Plan.id.desc())
             .limit(limit)
         )
+        if of_key is not None:
+            query = query.where(Plan.owner_key_id == of_key)
         with self.db.read() as session:
             return [PlanSummary(*row) for row in session.execute(query).all()]
 
@@ -151,7 +158,7 @@ class DatabasePlanSource:
                 created_at=row.created_at, stage=row.stage, request=row.request or {}, outcome=row.outcome,
                 rho=row.rho, reason=row.reason, attempts_count=row.attempts_count, llm_calls=row.llm_calls,
                 prompt_tokens=row.prompt_tokens, completion_tokens=row.completion_tokens,
-                started_at=row.started_at, finished_at=row.finished_at,
+                started_at=row.started_at, finished_at=row.finished_at, owner_key_id=row.owner_key_id,
             )
 
     def attempts(self, plan_id: str) -> list[AttemptRecord]:
@@ -180,6 +187,10 @@ class DatabasePlanSource:
                 )
         new_plans = (now.plan_count, now.newest_plan) != (cursor.plan_count, cursor.newest_plan)
         return Changes(now, frozenset(changed), new_plans)
+
+    def active_api_keys(self) -> frozenset[str]:
+        with self.db.read() as session:
+            return frozenset(session.scalars(select(ApiKey.id).where(ApiKey.revoked_at.is_(None))))
 
 
 def _aware(value: datetime | None) -> datetime | None:

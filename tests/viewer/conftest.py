@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import re
 import threading
 from collections.abc import Iterator
@@ -43,7 +44,7 @@ def viewer(db) -> Iterator[ViewerServer]:
     server.stop()
 
 
-_PROBE_NONCE = re.compile(rb"t3-requested-plan', '([0-9a-f]{32}):'")
+_PROBE_NONCE = re.compile(rb"t3-page-link', '([0-9a-f]{32}):'")
 
 
 def _requests_for_storage(message) -> Iterator[str]:
@@ -62,15 +63,16 @@ class ProtocolTab:
     """A websocket client speaking viser's protocol just enough to be a connected tab (no rendering).
 
     viser counts a tab as connected after its first camera report; the tab then drains what the
-    server sends, and answers the session's link probe as a browser at `?plan=<plan>` would (the
-    probe's script stores `<nonce>:<plan>`; the tab sends that back when the server reads it).
-    Used to test the server side without a browser.
+    server sends, and answers the session's link probe as a browser at `?plan=<plan>&token=<token>`
+    would (the probe's script stores `<nonce>:<the query as JSON>`; the tab sends that back when the
+    server reads it). Used to test the server side without a browser.
     """
 
-    def __init__(self, port: int, plan: str | None = None) -> None:
+    def __init__(self, port: int, plan: str | None = None, token: str | None = None) -> None:
         self.port = port
-        self.plan = plan
+        self.query = {name: value for name, value in (("plan", plan), ("token", token)) if value is not None}
         self._nonce: str | None = None
+        self.received: list[bytes] = []  # every decoded message the server sent this tab
         self._stop = threading.Event()
         self._ready = threading.Event()
         self._thread = threading.Thread(target=lambda: asyncio.run(self._run()), daemon=True)
@@ -91,20 +93,21 @@ class ProtocolTab:
                 except asyncio.TimeoutError:
                     continue
                 if isinstance(frame, bytes):
-                    await self._answer_probe(ws, frame)
+                    await self._receive(ws, frame)
 
-    async def _answer_probe(self, ws, frame: bytes) -> None:
+    async def _receive(self, ws, frame: bytes) -> None:
         # viser's frame: [8 bytes size][8 bytes compressed size][zstd msgpack][binary buffers]
         compressed = int.from_bytes(frame[8:16], "little")
         inner = zstandard.ZstdDecompressor().decompress(frame[16:16 + compressed],
                                                         max_output_size=int.from_bytes(frame[:8], "little"))
+        self.received.append(inner + frame[16 + compressed:])
         nonce = _PROBE_NONCE.search(inner)
         if nonce:
             self._nonce = nonce.group(1).decode()
         if b"LocalStorageGetItemRequestMessage" not in inner:
             return
         for request_uuid in _requests_for_storage(msgspec.msgpack.decode(inner)):
-            value = f"{self._nonce}:{self.plan or ''}" if self._nonce else None
+            value = f"{self._nonce}:{json.dumps(self.query)}" if self._nonce else None
             await ws.send(msgspec.msgpack.encode({
                 "type": "LocalStorageGetItemResponseMessage", "value": value, "error": None,
                 "request_uuid": request_uuid,

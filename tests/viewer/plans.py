@@ -121,5 +121,12 @@ def store_chip_plan(db: Database, created_at: datetime) -> str:
     return plan_id
 
 
+def give_to(db: Database, plan_id: str, key_id: str) -> str:
+    """Make `key_id` the plan's owner, as if that key had submitted it; returns the plan's id."""
+    with db.write() as session:
+        session.get(Plan, plan_id).owner_key_id = key_id
+    return plan_id
+
+
 def older(seconds: float) -> datetime:
     return datetime.now(timezone.utc) - timedelta(seconds=seconds)
