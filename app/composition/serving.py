@@ -4,6 +4,7 @@ import asyncio
 import contextlib
 import fcntl
 import logging
+import secrets
 import signal
 import socket
 from collections.abc import Iterator
@@ -11,6 +12,7 @@ from typing import IO, TYPE_CHECKING, Annotated
 
 import typer
 import uvicorn
+from pydantic import SecretStr
 
 from app.composition.configuration import Configuration, load_configuration
 from app.composition.runner import DEFAULT_RUNNER, RunnerNotFound, load_runner_factory
@@ -56,7 +58,22 @@ def _start_viewer(configuration: Configuration, database: Database, port: int) -
 
     settings = configuration.service
     source = DatabasePlanSource(database)
-    return ViewerServer(source, host=settings.api_host, port=port, scenarios_folder=settings.scenarios_dir).start()
+    secret = settings.viewer_token_secret.get_secret_value() if settings.viewer_token_secret else None
+    return ViewerServer(
+        source, host=settings.api_host, port=port, scenarios_folder=settings.scenarios_dir,
+        token_secret=secret, require_keys=settings.require_api_keys,
+    ).start()
+
+
+def _with_viewer_token_secret(configuration: Configuration) -> Configuration:
+    """The configuration with a viewer token secret: the configured one, else one of this process's own.
+
+    The API signs the links to the replay page this process runs, which checks them once API keys exist;
+    a replay page elsewhere (`t3 view`) needs the same `T3_VIEWER_TOKEN_SECRET` configured on both.
+    """
+    if configuration.service.viewer_token_secret is not None:
+        return configuration
+    return configuration.with_service(viewer_token_secret=SecretStr(secrets.token_urlsafe(32)))
 
 
 def _bind_api_socket(host: str, port: int) -> socket.socket:
@@ -152,6 +169,8 @@ def serve(
     try:
         embedded = _load_worker(configuration, database, runner) if worker else None
         if viewer:
+            configuration = _with_viewer_token_secret(configuration)
+            settings = configuration.service
             replay_page = _start_viewer(configuration, database, viewer_port)
             if not settings.viewer_url:
                 configuration = configuration.with_service(viewer_url=replay_page.url)

@@ -39,8 +39,16 @@ def view(
         typer.echo(f"database {redacted_url(url)} has no T3 schema yet: run `t3 migrate` first", err=True)
         raise typer.Exit(2)
     database = Database.from_url(url)
-    viewer = ViewerServer(DatabasePlanSource(database), host=host, port=port, poll_seconds=poll_seconds,
-                          scenarios_folder=settings.scenarios_dir)
+    source = DatabasePlanSource(database)
+    secret = settings.viewer_token_secret.get_secret_value() if settings.viewer_token_secret else None
+    if secret is None and (settings.require_api_keys or source.active_api_keys()):
+        typer.echo(
+            "warning: API keys are in use but T3_VIEWER_TOKEN_SECRET is not set: the page cannot check plan links "
+            "and shows no plan; give the API and `t3 view` the same T3_VIEWER_TOKEN_SECRET", err=True,
+        )
+    viewer = ViewerServer(source, host=host, port=port, poll_seconds=poll_seconds,
+                          scenarios_folder=settings.scenarios_dir, token_secret=secret,
+                          require_keys=settings.require_api_keys)
     stop = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stop.set())

@@ -19,7 +19,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from urllib.parse import urlsplit
+from urllib.parse import parse_qs, urlsplit
 
 import httpx2
 import pytest
@@ -28,6 +28,7 @@ import yaml
 from app.core.paths import REPO_ROOT
 from app.storage.db import SQLITE_FIXED_WAL_RESET
 from tests.utils.events import read_events
+from tests.viewer.conftest import ProtocolTab
 
 LISTENING = re.compile(r"T3 API listening on (http://127\.0\.0\.1:\d+)")
 REPLAY_PAGE = re.compile(r"replay page: (http://\S+/);")
@@ -110,6 +111,41 @@ def test_serve_migrates_answers_never_logs_keys_and_stops_on_sigterm(tmp_path):
     assert key not in output and wrong not in output and key[8:20] not in output
 
 
+def _received_within(tab: ProtocolTab, text: str, timeout: float = 30.0) -> bytes:
+    deadline = time.monotonic() + timeout
+    while text.encode() not in (sent := b"".join(tab.received)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return sent
+
+
+def test_serve_signs_viewer_links_its_own_replay_page_accepts_once_keys_exist(tmp_path):
+    """No T3_VIEWER_TOKEN_SECRET configured: `t3 serve` signs each plan's viewer_url with a secret of its
+    own, and its replay page, which refuses tabs without a token once a key exists, accepts the link."""
+    from app.core.config import Settings
+    from app.storage import Database
+    from app.storage.plans import create_api_key
+
+    data_dir = tmp_path / "data"
+    with t3_serve(data_dir, "--no-worker") as served, httpx2.Client(base_url=served.url, timeout=10) as http:
+        database = Database.from_settings(Settings(data_dir=data_dir))
+        with database.write() as session:
+            key = create_api_key(session, "ops").raw_key
+        database.dispose()
+        created = http.post("/plans", json={"scenario": "household", "stl": "eventually(in(Kitchen))"},
+                            headers={"Authorization": f"Bearer {key}"})
+        assert created.status_code == 202, created.text
+        plan_id = created.json()["id"]
+        link = urlsplit(created.json()["viewer_url"])
+        query = parse_qs(link.query)
+        assert query["plan"] == [plan_id]
+        with ProtocolTab(link.port, plan=plan_id, token=query["token"][0]) as tab:
+            granted = _received_within(tab, f"Plan `{plan_id[:8]}`")
+        with ProtocolTab(link.port, plan=plan_id) as tab:
+            refused = _received_within(tab, "This page needs a plan link")
+    assert f"Plan `{plan_id[:8]}`".encode() in granted and b"Kitchen" in granted
+    assert b"This page needs a plan link" in refused and plan_id[:8].encode() not in refused
+
+
 @pytest.mark.slow
 def test_serve_no_migrate_on_an_empty_database_says_what_to_run(tmp_path):
     env = {key: value for key, value in os.environ.items() if not key.startswith(("T3_", "DATABASE_URL"))}
@@ -172,7 +208,7 @@ def test_serve_runs_a_plan_end_to_end_with_the_scripted_llm(tmp_path):
             history = http.get(f"/plans/{plan_id}/attempts").json()["data"]
             llm_requests = len(llm.requests)
             page = httpx2.get(plan["viewer_url"], timeout=10)
-    assert plan["viewer_url"] == f"{served.replay_page}?plan={plan_id}"
+    assert plan["viewer_url"].startswith(f"{served.replay_page}?plan={plan_id}&token=")
     assert page.status_code == 200 and "<html" in page.text.lower()
     assert events[0]["data"]["status"] == "queued" and events[-1]["event"] == "finished"
     assert plan["status"] == "succeeded", plan["reason"]
@@ -261,7 +297,7 @@ def test_serve_without_llm_runs_a_plan_offline_and_links_the_running_viewer(tmp_
     assert trajectory["rho"] == plan["rho"] and len(trajectory["parsed"]) == len(plan["trajectory"])
     link = urlsplit(plan["viewer_url"])
     assert (link.hostname, link.port) == (urlsplit(served.replay_page).hostname, urlsplit(served.replay_page).port)
-    assert link.port != taken_port and link.query == f"plan={plan['id']}"
+    assert link.port != taken_port and parse_qs(link.query)["plan"] == [plan["id"]]
     assert page.status_code == 200 and "<html" in page.text.lower()
 
 
