@@ -1,4 +1,4 @@
-"""`t3 api-key ...`: make, list and revoke the API's keys."""
+"""`t3 api-key ...`: make, list and revoke the API's keys; give the plans from before the first key an owner."""
 
 from pathlib import Path
 from typing import Annotated
@@ -67,6 +67,26 @@ def revoke_key(key_id: Annotated[str, typer.Argument(help="the key's id (from `t
         typer.echo(f"no active API key {key_id!r}", err=True)
         raise typer.Exit(1)
     typer.echo(f"revoked API key {key_id}")
+
+
+@api_keys.command("assign-unowned")
+def assign_unowned(
+    to: Annotated[str, typer.Option("--to", help="the id of the key to own them (from `t3 api-key list`)")],
+    data_dir: DataDirOption = None,
+) -> None:
+    """Give the plans made before the first API key (they have no owner) to one key, which reads them again."""
+    from app.storage.plans import assign_unowned_plans
+
+    database = _database(data_dir)
+    try:
+        with database.write() as session:
+            assigned = assign_unowned_plans(session, to)
+    finally:
+        database.dispose()
+    if assigned is None:
+        typer.echo(f"no active API key {to!r}: pass the id of one from `t3 api-key list`", err=True)
+        raise typer.Exit(1)
+    typer.echo(f"gave {assigned} plan{'' if assigned == 1 else 's'} without an owner to API key {to}")
 
 
 def register(cli: typer.Typer) -> None:

@@ -15,7 +15,7 @@ import secrets
 from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import ColumnElement, and_, func, or_, select
+from sqlalchemy import ColumnElement, and_, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -313,3 +313,20 @@ def revoke_api_key(session: Session, key_id: str) -> bool:
 
 def list_api_keys(session: Session) -> list[ApiKey]:
     return list(session.scalars(select(ApiKey).order_by(ApiKey.created_at)))
+
+
+def assign_unowned_plans(session: Session, key_id: str) -> int | None:
+    """Give every plan without an owner (made before the first API key) to the active key `key_id`, so
+    that key reads them again; the number given, or None when no active key has that id.
+
+    Idempotency keys are per owner: a given plan whose idempotency key the new owner already used for
+    a plan of its own loses it (the owner's plan keeps it).
+    """
+    record = session.get(ApiKey, key_id)
+    if record is None or record.revoked_at is not None:
+        return None
+    taken = select(Plan.idempotency_key).where(Plan.owner_key_id == key_id, Plan.idempotency_key.is_not(None))
+    session.execute(
+        update(Plan).where(Plan.owner_key_id.is_(None), Plan.idempotency_key.in_(taken)).values(idempotency_key=None)
+    )
+    return session.execute(update(Plan).where(Plan.owner_key_id.is_(None)).values(owner_key_id=key_id)).rowcount
