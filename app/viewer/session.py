@@ -1,6 +1,7 @@
 """One browser tab's replay: its GUI (plan and attempt pickers, player, side panel) and its own scene.
 
 Every tab gets a `ReplaySession` from `on_client_connect`, so tabs pick plans and play independently.
+What a tab may see is decided once, from its link, before anything is listed (`app.viewer.access`).
 All state changes go through `self._lock`: viser calls the GUI callbacks from its thread pool, the
 viewer's poll thread delivers live updates and its player thread advances the time.
 """
@@ -153,7 +154,7 @@ class ReplaySession:
             self.attempt_dropdown.disabled = True
             self.details.content = refused_markdown(refused.title, refused.message)
             self.time_text.content = "Nothing to replay without a plan link."
-        self.client.add_notification(refused.title, refused.message.replace("`", ""), color="red", with_close_button=True)
+        self.client.add_notification(refused.title, refused.message.replace("`", ""), color="red")
 
     def _may_see(self, plan: PlanRecord) -> bool:
         return self.access is not None and self.access.may_see(plan.owner_key_id)
