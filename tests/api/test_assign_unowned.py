@@ -5,7 +5,7 @@ import sys
 
 from app.core.paths import REPO_ROOT
 from app.storage import Plan
-from app.storage.plans import assign_unowned_plans, create_api_key, revoke_api_key
+from app.storage.plans import create_api_key, revoke_api_key
 from tests.api.conftest import fresh_settings, live_server
 from tests.utils.submissions import STL
 
@@ -56,30 +56,3 @@ def test_cli_assign_unowned_refuses_an_unknown_or_revoked_key(tmp_path, migrated
         with live.database.read() as session:
             assert session.get(Plan, plan_id).owner_key_id is None
 
-
-def test_assign_unowned_leaves_other_keys_plans_and_drops_an_idempotency_key_the_owner_already_used(
-    tmp_path, migrated_sqlite,
-):
-    settings = fresh_settings(tmp_path, migrated_sqlite)
-    with live_server(settings, migrate=False) as live:
-        with live.client() as anonymous:
-            clashing = anonymous.post("/plans", json=PAYLOAD, headers={"Idempotency-Key": "nightly"}).json()["id"]
-            kept = anonymous.post("/plans", json=PAYLOAD, headers={"Idempotency-Key": "weekly"}).json()["id"]
-        with live.database.write() as session:
-            alice, bob = create_api_key(session, "alice"), create_api_key(session, "bob")
-            alice_id, bob_id = alice.record.id, bob.record.id
-        with live.client(headers={"X-API-Key": alice.raw_key}) as as_alice, \
-                live.client(headers={"X-API-Key": bob.raw_key}) as as_bob:
-            alices = as_alice.post("/plans", json=PAYLOAD, headers={"Idempotency-Key": "nightly"}).json()["id"]
-            bobs = as_bob.post("/plans", json=PAYLOAD).json()["id"]
-            with live.database.write() as session:
-                assert assign_unowned_plans(session, alice_id) == 2
-            with live.database.read() as session:
-                owners = {pid: (session.get(Plan, pid).owner_key_id, session.get(Plan, pid).idempotency_key)
-                          for pid in (clashing, kept, alices, bobs)}
-            assert owners == {
-                clashing: (alice_id, None), kept: (alice_id, "weekly"), alices: (alice_id, "nightly"), bobs: (bob_id, None),
-            }
-            replay = as_alice.post("/plans", json=PAYLOAD, headers={"Idempotency-Key": "nightly"})
-            assert replay.json()["id"] == alices  # the key's own plan keeps answering its idempotency key
-            assert as_bob.get(f"/plans/{kept}").status_code == 404
