@@ -150,12 +150,21 @@ class Attempt(BaseModel):
 
 
 class AttemptSink(Protocol):
-    """Where the cascade sends every attempt as it happens (memory in tests, the database in workers), and
-    the moment each stage starts (so a client sees the stage running before its first attempt ends)."""
+    """Where the cascade sends every attempt as it happens (memory in tests, the database in workers), the
+    moment each stage starts (so a client sees the stage running before its first attempt ends), and how a
+    long stage is getting on while it works."""
 
     async def record(self, attempt: Attempt) -> None: ...
 
     async def stage_started(self, stage: Stage) -> None: ...
+
+    async def progress(self, stage: Stage, data: dict[str, Any]) -> None:
+        """The state of `stage` now, sent often while it works; a sink may keep only some of the reports.
+
+        `data["phase"]` says what the stage is doing: `search` or `tracking` (the solver: `effort_used`,
+        `effort_budget`, `best_rho` so far; `tracking` while the reference controller follows a candidate)
+        or `waiting` (an LLM request: `try`, the stage's attempt it will be, and `waiting_s`).
+        """
 
 
 # The operator's ceiling on what one request may ask of the LLM-free solver (effort units: plan

@@ -80,7 +80,7 @@ def plan(
         return outcome, sink.attempts
 
     started_at = datetime.now(timezone.utc)
-    if as_json or not sys.stderr.isatty():
+    if not sys.stderr.isatty():  # the spinner is stderr's only: with --json on a terminal, stdout stays JSON
         outcome, attempts = asyncio.run(go(MemorySink()))
     else:
         with Console(stderr=True).status("planning: starting", spinner="dots") as status:
@@ -95,7 +95,7 @@ def plan(
 
 
 class _ProgressSink(MemorySink):
-    """Keeps the attempts and shows the latest one on a spinner line while the plan runs."""
+    """Keeps the attempts and shows the latest one, or the running stage's progress, on a spinner line."""
 
     def __init__(self, status: Status) -> None:
         super().__init__()
@@ -111,6 +111,19 @@ class _ProgressSink(MemorySink):
             f"planning: {attempt.stage} try {attempt.index + 1}: {attempt.verdict}, rho {_number(attempt.rho)} "
             f"({len(self.attempts)} attempts so far)"
         )
+
+    async def progress(self, stage: Stage, data: dict[str, Any]) -> None:
+        self._status.update(f"planning: {stage}: {_progress_text(data)}")
+
+
+def _progress_text(data: dict[str, Any]) -> str:
+    """A progress report in words: the solver's effort and best rho, or how long the model has been asked."""
+    if data["phase"] == "waiting":
+        return f"try {data['try']}: waiting for the model, {data['waiting_s']:.0f} s"
+    return (
+        f"solver {data['phase']}, effort {data['effort_used']:,} of {data['effort_budget']:,}, "
+        f"best rho {_number(data['best_rho'])}"
+    )
 
 
 def _plan_document(resource: PlanResource, attempts: list[Attempt]) -> dict[str, Any]:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections import Counter
+from typing import Any
+
 from app.domain import Attempt, AttemptSink, Stage
 
 
@@ -17,6 +20,9 @@ class MemorySink:
 
     async def stage_started(self, stage: Stage) -> None:
         self.stages.append(stage)
+
+    async def progress(self, stage: Stage, data: dict[str, Any]) -> None:
+        """Not kept: the attempts say how each stage ended."""
 
 
 class AttemptRecorder:
@@ -37,10 +43,12 @@ class AttemptRecorder:
         self.completion_tokens = 0
         self.best: Attempt | None = None
         self.latest: Attempt | None = None
+        self._per_stage: Counter[Stage] = Counter()
 
     async def record(self, attempt: Attempt) -> None:
         attempt = attempt.model_copy(update={"index": self.count})
         self.count += 1
+        self._per_stage[attempt.stage] += 1
         self.llm_calls += attempt.llm_calls
         self.prompt_tokens += attempt.prompt_tokens
         self.completion_tokens += attempt.completion_tokens
@@ -51,6 +59,13 @@ class AttemptRecorder:
 
     async def stage_started(self, stage: Stage) -> None:
         await self._sink.stage_started(stage)
+
+    async def progress(self, stage: Stage, data: dict[str, Any]) -> None:
+        await self._sink.progress(stage, data)
+
+    def attempts_of(self, stage: Stage) -> int:
+        """How many attempts of `stage` this plan has recorded (the next one is try `attempts_of(stage) + 1`)."""
+        return self._per_stage[stage]
 
     def _better(self, attempt: Attempt) -> bool:
         if attempt.verdict == "error" and self.best is not None:

@@ -2,19 +2,25 @@
 
 The plan's LLM call budget is checked before a request, bounds the request's HTTP calls (retries and
 structured-output fallbacks included), and a provider failure becomes the same attempt fields
-everywhere, with the failed calls kept so the plan's call count stays exact.
+everywhere, with the failed calls kept so the plan's call count stays exact. While the model is asked,
+the plan's sink hears every `WAITING_REPORT_S` that the stage is still waiting (a `waiting` progress
+report), so a slow model is not silence.
 """
 
 from __future__ import annotations
 
+import asyncio
+from collections.abc import Awaitable
 from dataclasses import dataclass, field
 from typing import Any
 
 from pydantic import BaseModel
 
 from app.contracts.stages import BudgetExhausted, PlanContext
-from app.domain import LlmCallRecord
+from app.domain import LlmCallRecord, Stage
 from app.llm import LlmError, LlmReply
+
+WAITING_REPORT_S = 2.0
 
 
 @dataclass
@@ -48,7 +54,7 @@ def budget_spent(context: PlanContext, doing: str = "") -> BudgetExhausted:
 
 
 async def request_within_budget(
-    context: PlanContext, stage: str, messages: list[dict[str, str]], output_type: type[BaseModel] | None = None
+    context: PlanContext, stage: Stage, messages: list[dict[str, str]], output_type: type[BaseModel] | None = None
 ) -> StageReply:
     """Ask the stage's model within the plan's LLM call budget; raises `BudgetExhausted` when none is left."""
     calls_left = context.llm_calls_left()
@@ -56,7 +62,9 @@ async def request_within_budget(
         raise budget_spent(context)
     settings = context.llm_settings.for_stage(stage, context.model)
     try:
-        reply = await context.llm_client.request(messages, settings, output_type, max_calls=calls_left)
+        reply = await _reporting_the_wait(
+            context, stage, context.llm_client.request(messages, settings, output_type, max_calls=calls_left)
+        )
     except LlmError as exc:
         calls = list(getattr(exc, "calls", []))
         return StageReply(
@@ -64,3 +72,20 @@ async def request_within_budget(
             latency_s=sum(call.latency_s for call in calls),
         )
     return StageReply(model=reply.model, messages=messages, reply=reply)
+
+
+async def _reporting_the_wait(context: PlanContext, stage: Stage, request: Awaitable[LlmReply]) -> LlmReply:
+    """`await request`, telling the plan's sink every `WAITING_REPORT_S` that the stage still waits for it."""
+    pending = asyncio.ensure_future(request)
+    loop = asyncio.get_running_loop()
+    started = loop.time()
+    attempt = context.sink.attempts_of(stage) + 1
+    try:
+        while not (await asyncio.wait({pending}, timeout=WAITING_REPORT_S))[0]:
+            waited = round(loop.time() - started, 1)
+            await context.sink.progress(stage, {"phase": "waiting", "try": attempt, "waiting_s": waited})
+        return pending.result()
+    finally:
+        if not pending.done():  # the stage was cancelled (or its report failed): the request goes too
+            pending.cancel()
+            await asyncio.wait({pending})

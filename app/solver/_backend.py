@@ -4,7 +4,9 @@ The task stage solves the whole timed problem once, proposes its waypoints and k
 the time stage then proposes those times (or, for waypoints it did not plan, searches times for
 them). A plan is proposed only when its timed path and the reference controller's trajectory along
 it both satisfy the spec, and its untimed path passes the cascade's logical verification. A proof of
-unsatisfiability or a spent budget ends the stage (`give_up`) with the reason.
+unsatisfiability or a spent budget ends the stage (`give_up`) with the reason. While a search runs, its
+progress (effort used of the budget, the best robustness so far, `search` or `tracking`) goes to the
+plan's sink.
 """
 
 from __future__ import annotations
@@ -15,10 +17,11 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from app.contracts import Feedback, PlanContext, Proposal
-from app.domain import TimedWaypoint, Waypoint
-from app.solver._solve import DEFAULT_BUDGET_S, DEFAULT_EFFORT, SolverResult, solve, solve_times
+from app.domain import Stage, TimedWaypoint, Waypoint
+from app.solver._solve import DEFAULT_BUDGET_S, DEFAULT_EFFORT, AcceptCheck, SolverResult, solve, solve_times
 from app.solver._tracking import reference_tracking, stage_acceptance
 
 _RESERVE_S = 2.0  # left of the plan's deadline for the trajectory stage (at most a quarter of what is left)
@@ -58,14 +61,81 @@ def _budget(context: PlanContext, effort: int, wall_s: float) -> _Budget:
     return _Budget(effort, wall_s, "the solver's wall-clock cap")
 
 
-async def _in_thread(work: Callable[..., SolverResult], *args, **kwargs) -> SolverResult:
-    """Run a solver call in a thread that stops (within one evaluation) when the stage is cancelled."""
+class _ProgressRelay:
+    """Carries a solver thread's progress reports to the plan's sink on the event loop, newest first.
+
+    The thread only replaces the waiting report (and wakes the loop when none was waiting); the relay
+    sends whatever is newest when the loop gets to it, so a fast search costs one hand-over per loop turn.
+    """
+
+    def __init__(self, context: PlanContext, stage: Stage) -> None:
+        self._sink = context.sink
+        self._stage = stage
+        self._loop = asyncio.get_running_loop()
+        self._lock = threading.Lock()
+        self._waiting: dict[str, Any] | None = None
+        self._searched: dict[str, Any] = {}
+        self._wake = asyncio.Event()
+        self._done = False
+
+    def searched(self, report: dict[str, Any]) -> None:
+        """The search's report ({effort_used, effort_budget, best_rho}); called in the solver thread."""
+        self._searched = report
+        self._hand_over({"phase": "search", **report})
+
+    def tracking(self, accept: AcceptCheck | None) -> AcceptCheck | None:
+        """`accept`, reporting the `tracking` phase before each check (a controller simulation)."""
+        if accept is None:
+            return None
+
+        def check(path: list[tuple[float, float, float]]) -> float:
+            self._hand_over({"phase": "tracking", **self._searched})
+            return accept(path)
+
+        return check
+
+    def _hand_over(self, data: dict[str, Any]) -> None:
+        with self._lock:
+            wake = self._waiting is None
+            self._waiting = data
+        if wake:
+            self._loop.call_soon_threadsafe(self._wake.set)
+
+    async def run(self) -> None:
+        """Send the reports until `finish()`, the last one included."""
+        while True:
+            await self._wake.wait()
+            self._wake.clear()
+            with self._lock:
+                data, self._waiting = self._waiting, None
+            if data is not None:
+                await self._sink.progress(self._stage, data)
+            if self._done:
+                return
+
+    def finish(self) -> None:
+        self._done = True
+        self._wake.set()
+
+
+async def _in_thread(work: Callable[..., SolverResult], context: PlanContext, stage: Stage, *args, accept: AcceptCheck,
+                     **kwargs) -> SolverResult:
+    """Run a solver call in a thread that stops (within one evaluation) when the stage is cancelled, its
+    progress relayed to the plan's sink."""
     stop = threading.Event()
+    relay = _ProgressRelay(context, stage)
+    relaying = asyncio.create_task(relay.run())
     try:
-        return await asyncio.to_thread(work, *args, should_stop=stop.is_set, **kwargs)
-    except asyncio.CancelledError:
+        result = await asyncio.to_thread(
+            work, *args, accept=relay.tracking(accept), should_stop=stop.is_set, progress=relay.searched, **kwargs
+        )
+    except BaseException:
         stop.set()  # the plan was cancelled or hit its deadline: the search notices between evaluations
+        relaying.cancel()
         raise
+    relay.finish()
+    await relaying
+    return result
 
 
 def _stats(result: SolverResult) -> dict:
@@ -110,7 +180,7 @@ class SolverTaskPlanner:
         spec, scenario, start = context.spec, context.scenario, context.start
         budget = _budget(context, self.effort, self.budget_s)
         result = await _in_thread(
-            solve, spec, scenario, budget.wall_s, effort=budget.effort, start=start,
+            solve, context, "task", spec, scenario, budget.wall_s, effort=budget.effort, start=start,
             accept=stage_acceptance(spec, scenario, start, context.logical_spec),
             seed=len(feedback), margin=0.25 + 0.15 * len(feedback), avoid=_refused(feedback),
         )
@@ -146,7 +216,7 @@ class SolverTimePlanner:
         spec, scenario, start = context.spec, context.scenario, context.start
         budget = _budget(context, self.effort, self.budget_s)
         result = await _in_thread(
-            solve_times, spec, scenario, list(waypoints), budget.wall_s, effort=budget.effort, start=start,
+            solve_times, context, "time", spec, scenario, list(waypoints), budget.wall_s, effort=budget.effort, start=start,
             accept=reference_tracking(spec, scenario, start), seed=len(feedback), margin=0.25 + 0.15 * len(feedback),
         )
         proposal: Proposal[list[TimedWaypoint]] = _proposal(result, started, budget)

@@ -513,11 +513,12 @@ def local_search(
 
     def report() -> None:
         nonlocal best_rho
-        if progress is not None and best.rho > best_rho:
-            best_rho = best.rho
-            progress({"effort_used": effort.used, "effort_budget": effort.units, "best_rho": best.rho})
+        best_rho = max(best_rho, best.rho)
+        if progress is not None:
+            progress({"effort_used": effort.used, "effort_budget": effort.units, "best_rho": best_rho})
 
     while not effort.exhausted():
+        report()
         if current.shortfall >= 0 and current.timeline.feasible and not tried(current):
             if attempt(current):
                 return current, best
@@ -535,7 +536,6 @@ def local_search(
             if current.score > best.score:
                 best = current
                 stale = 0
-                report()
             continue
         stale += 1
         if stale >= patience and planner.margin > 0:

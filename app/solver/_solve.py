@@ -102,8 +102,8 @@ def solve(
     (when given) scores >= 0; `unsatisfiable` with the reason when a necessary condition fails;
     `gave_up` when the `effort` budget is spent, the `budget_s` wall-clock safety cap passes or
     `should_stop()` turns true (with the best rho seen). `avoid` lists earlier answers a caller
-    refused (they are not returned again). `progress` gets {effort_used, effort_budget, best_rho}
-    whenever the best plan improves.
+    refused (they are not returned again). `progress` gets {effort_used, effort_budget, best_rho} (the
+    highest so far) at every search step.
     """
     started = time.monotonic()
     budget = Effort(max(int(effort), 1), started + max(budget_s, 0.0), should_stop)

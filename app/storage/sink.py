@@ -3,14 +3,24 @@
 One transaction per attempt: bump the plan's counters (fenced on the run's lease; this also assigns
 the attempt's `seq`, its position in the plan's whole history across re-runs), insert the attempt and
 its LLM calls, and announce it (`attempt` event, plus a `stage` event when the stage changes).
+
+Progress reports become `progress` events, throttled: one is stored only when `progress_interval_s`
+has passed since this run's last event, so a try shorter than that adds none and a fast search
+cannot flood the table. A report that arrives sooner waits, replaced by newer ones; the newest waiting
+one is stored by the next report that is due, or, when its try already showed progress, just before
+the try's attempt (so a follower sees the final effort), else dropped (the attempt tells how it ended).
 """
 
 import asyncio
 import functools
 import json
+import time
 from concurrent.futures import Executor
+from datetime import datetime
+from typing import Any
 
 from sqlalchemy import insert, update
+from sqlalchemy.orm import Session
 
 from app.domain import Attempt, Stage
 from app.storage.db import Database, clean_text
@@ -18,8 +28,33 @@ from app.storage.models import LlmCall, Plan, PlanAttempt, utcnow
 from app.storage.queue import Lease, LeaseLost, held_by, announce
 
 
-def record_attempt(db: Database, lease: Lease, attempt: Attempt, *, stage_changed: bool) -> int:
-    """Store one attempt of the run holding `lease`; returns its seq. Raises LeaseLost."""
+PROGRESS_INTERVAL_S = 1.0
+
+Progress = tuple[Stage, dict[str, Any]]
+
+
+def _announce_progress(session: Session, lease: Lease, progress: Progress, at: datetime) -> None:
+    stage, data = progress
+    announce(session, lease.plan_id, "progress", {"stage": stage, "run": lease.token, **data}, at=at)
+
+
+def record_progress(db: Database, lease: Lease, progress: Progress) -> None:
+    """Announce a `progress` event of the run holding `lease`. Raises LeaseLost."""
+    now = utcnow()
+    with db.write() as session:
+        updated = session.execute(
+            update(Plan).where(held_by(lease)).values(updated_at=now).execution_options(synchronize_session=False)
+        ).rowcount
+        if not updated:
+            raise LeaseLost(lease, f"report the {progress[0]} stage's progress")
+        _announce_progress(session, lease, progress, now)
+
+
+def record_attempt(
+    db: Database, lease: Lease, attempt: Attempt, *, stage_changed: bool, progress: Progress | None = None
+) -> int:
+    """Store one attempt of the run holding `lease` (after the `progress` event given); returns its seq.
+    Raises LeaseLost."""
     now = utcnow()
     data = json.loads(attempt.model_dump_json())  # +-inf robustness as "Infinity" strings
     with db.write() as session:
@@ -40,6 +75,8 @@ def record_attempt(db: Database, lease: Lease, attempt: Attempt, *, stage_change
         if count is None:
             raise LeaseLost(lease, f"record a {attempt.stage} attempt")
         seq = count - 1
+        if progress is not None:
+            _announce_progress(session, lease, progress, now)
         attempt_id = session.execute(
             insert(PlanAttempt)
             .values(
@@ -69,8 +106,9 @@ def record_attempt(db: Database, lease: Lease, attempt: Attempt, *, stage_change
     return seq
 
 
-def record_stage(db: Database, lease: Lease, stage: Stage) -> None:
-    """The run holding `lease` has started `stage`: the plan shows it and a `stage` event says so."""
+def record_stage(db: Database, lease: Lease, stage: Stage, *, progress: Progress | None = None) -> None:
+    """The run holding `lease` has started `stage` (after the `progress` event given): the plan shows it and
+    a `stage` event says so."""
     now = utcnow()
     with db.write() as session:
         updated = session.execute(
@@ -78,36 +116,64 @@ def record_stage(db: Database, lease: Lease, stage: Stage) -> None:
         ).rowcount
         if not updated:
             raise LeaseLost(lease, f"start the {stage} stage")
+        if progress is not None:
+            _announce_progress(session, lease, progress, now)
         announce(session, lease.plan_id, "stage", {"stage": stage, "run": lease.token}, at=now)
 
 
 class DatabaseSink:
     """An `app.domain.AttemptSink` writing to the database under one run's lease.
 
-    `record` raises LeaseLost once the lease is gone: the cascade must let it propagate.
+    `record`, `stage_started` and `progress` raise LeaseLost once the lease is gone: the cascade must let
+    it propagate.
     """
 
-    def __init__(self, db: Database, lease: Lease, *, executor: Executor | None = None) -> None:
+    def __init__(
+        self, db: Database, lease: Lease, *, executor: Executor | None = None,
+        progress_interval_s: float = PROGRESS_INTERVAL_S,
+    ) -> None:
         self._db = db
         self._lease = lease
         self._executor = executor  # None: the event loop's default executor
         self._stage: str | None = None
         self._lock = asyncio.Lock()
+        self._progress_interval_s = progress_interval_s
+        self._quiet_until = time.monotonic() + progress_interval_s  # no progress event before this
+        self._waiting: Progress | None = None  # the newest report not stored yet
+        self._try_showed_progress = False
 
     async def stage_started(self, stage: Stage) -> None:
         """Set the plan's `stage` and announce a `stage` event now, before the stage's first attempt."""
         async with self._lock:
             if stage == self._stage:
                 return
-            await asyncio.get_running_loop().run_in_executor(
-                self._executor, functools.partial(record_stage, self._db, self._lease, stage)
-            )
+            await self._store(functools.partial(record_stage, self._db, self._lease, stage, progress=self._last_progress()))
             self._stage = stage
 
     async def record(self, attempt: Attempt) -> None:
         async with self._lock:
-            store = functools.partial(
-                record_attempt, self._db, self._lease, attempt, stage_changed=attempt.stage != self._stage
-            )
-            await asyncio.get_running_loop().run_in_executor(self._executor, store)
+            await self._store(functools.partial(
+                record_attempt, self._db, self._lease, attempt, stage_changed=attempt.stage != self._stage,
+                progress=self._last_progress(),
+            ))
             self._stage = attempt.stage
+
+    async def progress(self, stage: Stage, data: dict[str, Any]) -> None:
+        """Announce a `progress` event when one is due (see the module's docstring), else keep it waiting."""
+        async with self._lock:
+            if time.monotonic() < self._quiet_until:
+                self._waiting = (stage, data)
+                return
+            self._waiting = None
+            await self._store(functools.partial(record_progress, self._db, self._lease, (stage, data)))
+            self._try_showed_progress = True
+
+    def _last_progress(self) -> Progress | None:
+        """The waiting report to store before an attempt or stage event: only when its try showed progress."""
+        waiting, self._waiting = self._waiting, None
+        showed, self._try_showed_progress = self._try_showed_progress, False
+        return waiting if showed else None
+
+    async def _store(self, write: functools.partial) -> None:
+        await asyncio.get_running_loop().run_in_executor(self._executor, write)
+        self._quiet_until = time.monotonic() + self._progress_interval_s
