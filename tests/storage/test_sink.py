@@ -141,3 +141,58 @@ def test_a_stage_start_under_a_lost_lease_is_refused(db):
         session.execute(update(Plan).values(lease_token=Plan.lease_token + 1))
     with pytest.raises(LeaseLost):
         asyncio.run(DatabaseSink(db, lease).stage_started("task"))
+
+
+def _progress_events(db, plan_id: str) -> list[tuple[str, dict]]:
+    with db.read() as session:
+        events = session.scalars(select(PlanEvent).where(PlanEvent.plan_id == plan_id).order_by(PlanEvent.id)).all()
+    return [(event.kind, event.data) for event in events if event.kind in ("stage", "attempt", "progress")]
+
+
+def test_progress_is_stored_at_most_once_an_interval_and_its_last_report_before_the_attempt(db):
+    (plan_id,) = add_plans(db, [make_request()])
+    lease = claim_next(db, "worker-a", lease_seconds=30).lease
+
+    async def search_for_a_second():
+        sink = DatabaseSink(db, lease, progress_interval_s=0.25)
+        await sink.stage_started("task")
+        for used in range(1, 101):
+            await sink.progress("task", {"phase": "search", "effort_used": used, "effort_budget": 100, "best_rho": -1.0})
+            await asyncio.sleep(0.01)
+        await sink.record(_attempt(0, "task"))
+
+    asyncio.run(search_for_a_second())
+    events = _progress_events(db, plan_id)
+    progress = [data for kind, data in events if kind == "progress"]
+    # 100 reports over about 1.1 s: one an interval (none in the first), and the last one
+    assert 2 <= len(progress) <= 1.1 / 0.25 + 1, progress
+    assert [data["effort_used"] for data in progress] == sorted({data["effort_used"] for data in progress})
+    assert events[-2] == ("progress", {
+        "stage": "task", "run": lease.token, "phase": "search", "effort_used": 100, "effort_budget": 100, "best_rho": -1.0,
+    })
+    assert events[-1][0] == "attempt" and events[0] == ("stage", {"stage": "task", "run": lease.token})
+
+
+def test_a_try_shorter_than_the_progress_interval_stores_no_progress(db):
+    (plan_id,) = add_plans(db, [make_request()])
+    lease = claim_next(db, "worker-a", lease_seconds=30).lease
+
+    async def quick_try():
+        sink = DatabaseSink(db, lease, progress_interval_s=5.0)
+        await sink.stage_started("task")
+        for used in range(50):
+            await sink.progress("task", {"phase": "search", "effort_used": used, "effort_budget": 50, "best_rho": 0.1})
+        await sink.record(_attempt(0, "task", "pass", 0.1))
+
+    asyncio.run(quick_try())
+    assert [kind for kind, _ in _progress_events(db, plan_id)] == ["stage", "attempt"]
+
+
+def test_progress_under_a_lost_lease_is_refused(db):
+    add_plans(db, [make_request()])
+    lease = claim_next(db, "worker-a", lease_seconds=30).lease
+    with db.write() as session:
+        session.execute(update(Plan).values(lease_token=Plan.lease_token + 1))
+    report = {"phase": "waiting", "try": 1, "waiting_s": 2.0}
+    with pytest.raises(LeaseLost, match="report the task stage's progress"):
+        asyncio.run(DatabaseSink(db, lease, progress_interval_s=0).progress("task", report))

@@ -163,7 +163,9 @@ def list_attempts(
     response_class=StreamingResponse,
     responses={
         200: {
-            "description": "Server-sent events: `status`, `stage`, `attempt`, then one `finished`; "
+            "description": "Server-sent events: `status`, `stage`, `attempt`, `progress` (a long stage's "
+            "`phase`: solver `search`/`tracking` with `effort_used`, `effort_budget`, `best_rho`, or LLM "
+            "`waiting` with `try`, `waiting_s`; at most about one a second), then one `finished`; "
             "each `id:` is resumable with Last-Event-ID",
             "content": {"text/event-stream": {"schema": {"type": "string"}}},
         },
