@@ -62,10 +62,11 @@ def _budget(context: PlanContext, effort: int, wall_s: float) -> _Budget:
 
 
 class _ProgressRelay:
-    """Carries a solver thread's progress reports to the plan's sink on the event loop, newest first.
+    """Carries a solver thread's progress reports to the plan's sink on the event loop.
 
     The thread only replaces the waiting report (and wakes the loop when none was waiting); the relay
-    sends whatever is newest when the loop gets to it, so a fast search costs one hand-over per loop turn.
+    sends the newest one when the loop gets to it and skips those it replaced, so a fast search costs
+    one hand-over per loop turn.
     """
 
     def __init__(self, context: PlanContext, stage: Stage) -> None:
@@ -83,10 +84,8 @@ class _ProgressRelay:
         self._searched = report
         self._hand_over({"phase": "search", **report})
 
-    def tracking(self, accept: AcceptCheck | None) -> AcceptCheck | None:
+    def tracking(self, accept: AcceptCheck) -> AcceptCheck:
         """`accept`, reporting the `tracking` phase before each check (a controller simulation)."""
-        if accept is None:
-            return None
 
         def check(path: list[tuple[float, float, float]]) -> float:
             self._hand_over({"phase": "tracking", **self._searched})
@@ -129,8 +128,8 @@ async def _in_thread(work: Callable[..., SolverResult], context: PlanContext, st
         result = await asyncio.to_thread(
             work, *args, accept=relay.tracking(accept), should_stop=stop.is_set, progress=relay.searched, **kwargs
         )
-    except BaseException:
-        stop.set()  # the plan was cancelled or hit its deadline: the search notices between evaluations
+    except BaseException:  # mostly the plan cancelled or at its deadline: the search notices between evaluations
+        stop.set()
         relaying.cancel()
         raise
     relay.finish()
