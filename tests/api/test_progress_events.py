@@ -52,7 +52,7 @@ def _at(event: dict) -> datetime:
 @pytest.mark.timeout(180)
 def test_a_long_solver_stage_streams_its_growing_effort_before_the_plan_finishes(tmp_path, migrated_sqlite):
     settings = fresh_settings(tmp_path, migrated_sqlite, **FAST)
-    body = {"scenario": "household", "stl": SEAM, "backend": "solver", "budgets": {"solver_effort": 8000}}
+    body = {"scenario": "household", "stl": SEAM, "backend": "solver", "budgets": {"solver_effort": 10_000}}
     with live_server(settings, migrate=False) as live:
         plan_id, events = _follow(live, NO_LLM, body)
         with live.client() as http:
@@ -69,9 +69,9 @@ def test_a_long_solver_stage_streams_its_growing_effort_before_the_plan_finishes
     assert kinds.index("stage") < first_progress and kinds[kinds.index("attempt") - 1] == "progress"
     assert kinds.index("attempt") > max(i for i, kind in enumerate(kinds) if kind == "progress")
     data = [event["data"] for event in progress]
-    assert {(d["stage"], d["phase"], d["effort_budget"], d["run"]) for d in data} == {("task", "search", 8000, 1)}
+    assert {(d["stage"], d["phase"], d["effort_budget"], d["run"]) for d in data} == {("task", "search", 10_000, 1)}
     used = [d["effort_used"] for d in data]
-    assert used == sorted(used) and len(set(used)) == len(used) and used[-1] <= 8000
+    assert used == sorted(used) and len(set(used)) == len(used) and used[-1] <= 10_000
     # the throttle: about a second between progress events (the last one goes with the attempt)
     gaps = [(_at(b) - _at(a)).total_seconds() for a, b in zip(progress, progress[1:-1])]
     assert all(gap >= 0.95 for gap in gaps), gaps
