@@ -5,7 +5,8 @@ the transaction of the change it announces. One `PlanEventHub` per API process p
 the newest event id of every plan that has an open stream, and wakes that plan's streams when it
 moves; an idle stream costs no query of its own. Each event goes out as `id: <event id>`,
 `event: <kind>` (`status`, `stage`, `attempt`, `progress`, `finished`), `data: <JSON>`; the stream ends
-after `finished`, and a comment line keeps idle connections (and proxies) alive. The hub also caps the streams one API key holds open.
+after `finished`, and a comment line keeps idle connections (and proxies) alive. The hub also caps the
+streams one API key holds open.
 """
 
 import asyncio

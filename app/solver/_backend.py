@@ -117,8 +117,9 @@ class _ProgressRelay:
         self._wake.set()
 
 
-async def _in_thread(work: Callable[..., SolverResult], context: PlanContext, stage: Stage, *args, accept: AcceptCheck,
-                     **kwargs) -> SolverResult:
+async def _in_thread(
+    work: Callable[..., SolverResult], context: PlanContext, stage: Stage, *args, accept: AcceptCheck, **kwargs
+) -> SolverResult:
     """Run a solver call in a thread that stops (within one evaluation) when the stage is cancelled, its
     progress relayed to the plan's sink."""
     stop = threading.Event()
@@ -215,8 +216,8 @@ class SolverTimePlanner:
         spec, scenario, start = context.spec, context.scenario, context.start
         budget = _budget(context, self.effort, self.budget_s)
         result = await _in_thread(
-            solve_times, context, "time", spec, scenario, list(waypoints), budget.wall_s, effort=budget.effort, start=start,
-            accept=reference_tracking(spec, scenario, start), seed=len(feedback), margin=0.25 + 0.15 * len(feedback),
+            solve_times, context, "time", spec, scenario, list(waypoints), budget.wall_s, effort=budget.effort,
+            start=start, accept=reference_tracking(spec, scenario, start), seed=len(feedback), margin=0.25 + 0.15 * len(feedback),
         )
         proposal: Proposal[list[TimedWaypoint]] = _proposal(result, started, budget)
         if result.solved:

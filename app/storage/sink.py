@@ -147,7 +147,9 @@ class DatabaseSink:
         async with self._lock:
             if stage == self._stage:
                 return
-            await self._store(functools.partial(record_stage, self._db, self._lease, stage, progress=self._last_progress()))
+            await self._store(functools.partial(
+                record_stage, self._db, self._lease, stage, progress=self._last_progress()
+            ))
             self._stage = stage
 
     async def record(self, attempt: Attempt) -> None:
