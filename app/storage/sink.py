@@ -4,11 +4,11 @@ One transaction per attempt: bump the plan's counters (fenced on the run's lease
 the attempt's `seq`, its position in the plan's whole history across re-runs), insert the attempt and
 its LLM calls, and announce it (`attempt` event, plus a `stage` event when the stage changes).
 
-Progress reports become `progress` events, throttled: one is stored only when `progress_interval_s`
-has passed since this run's last event, so a try shorter than that adds none and a fast search
-cannot flood the table. A report that arrives sooner waits, replaced by newer ones; the newest waiting
-one is stored by the next report that is due, or, when its try already showed progress, just before
-the try's attempt (so a follower sees the final effort), else dropped (the attempt tells how it ended).
+Progress reports become `progress` events, throttled: a report is stored only when `progress_interval_s`
+has passed since this run's last event, so a try shorter than that adds none and a fast search cannot
+flood the table. A report that comes sooner waits until a newer one replaces it; the one still waiting
+when the try records its attempt goes just before the attempt if the try already showed progress (so a
+follower sees the final effort), else it is dropped (the attempt says how the try ended).
 """
 
 import asyncio
