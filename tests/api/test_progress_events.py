@@ -69,7 +69,8 @@ def test_a_long_solver_stage_streams_its_growing_effort_before_the_plan_finishes
     assert kinds.index("stage") < first_progress and kinds[kinds.index("attempt") - 1] == "progress"
     assert kinds.index("attempt") > max(i for i, kind in enumerate(kinds) if kind == "progress")
     data = [event["data"] for event in progress]
-    assert {(d["stage"], d["phase"], d["effort_budget"], d["run"]) for d in data} == {("task", "search", 10_000, 1)}
+    assert {(d["stage"], d["effort_budget"], d["run"]) for d in data} == {("task", 10_000, 1)}
+    assert data[0]["phase"] == "search" and {d["phase"] for d in data} <= {"search", "tracking"}
     used = [d["effort_used"] for d in data]
     assert used == sorted(used) and len(set(used)) == len(used) and used[-1] <= 10_000
     # the throttle: about a second between progress events (the last one goes with the attempt)

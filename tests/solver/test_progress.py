@@ -13,6 +13,11 @@ SEAM = (
     "eventually[0, 6] in(Bedroom) and always (in(Bedroom) implies eventually[0, 12] in(RestRoom2)) "
     "and always (in(RestRoom2) implies eventually[0, 20] in(Bedroom))"
 )
+# a household spec the solver needs a few hundred search steps for
+SEARCHED = (
+    "eventually[0,4] (always[0,3] in(LivingRoom) and eventually[0,10] (in(ExerciseRoom) and "
+    "eventually[0,4] in(MasterBedroom))) and always not in(RestRoom)"
+)
 
 pytestmark = pytest.mark.anyio
 
@@ -51,14 +56,13 @@ async def test_the_search_reports_its_effort_at_every_step_also_on_a_plateau(hou
 
 async def test_a_solver_plan_relays_search_and_tracking_progress_to_its_sink(household, controller_stage):
     sink = ProgressKeepingSink()
-    request = PlanRequest(
-        scenario="household", stl="eventually[0,20](in(Kitchen))", backend="solver", budgets=Budgets(solver_effort=20_000),
-    )
+    request = PlanRequest(scenario="household", stl=SEARCHED, backend="solver", budgets=Budgets(solver_effort=20_000))
     outcome = await run_request(request, scenario=household, trajectory_stage=controller_stage, sink=sink)
     assert outcome.status == "succeeded", outcome.reason
     assert {stage for stage, _ in sink.reports} == {"task"}  # the time stage reuses the task stage's times
     phases = [data["phase"] for _, data in sink.reports]
-    assert phases[0] == "search" and phases[-1] == "tracking"  # the accepted plan was tracked last
+    # a report the loop had not sent yet when a newer one came is skipped, but never the newest
+    assert set(phases) == {"search", "tracking"} and phases[-1] == "tracking"  # the accepted plan was tracked last
     assert all(data["effort_budget"] == 20_000 for _, data in sink.reports)
     used = [data["effort_used"] for _, data in sink.reports]
     assert used == sorted(used)
