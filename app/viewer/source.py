@@ -92,7 +92,8 @@ class AttemptRecord:
 
 @dataclass(frozen=True)
 class Changes:
-    """What changed since a cursor: plans with new events (attempts, status) and whether new plans exist."""
+    """What changed since a cursor: plans with new events that change the page (attempts, status, stage; not
+    `progress`) and whether new plans exist."""
 
     cursor: Any
     plan_ids: frozenset[str] = frozenset()
@@ -182,7 +183,9 @@ class DatabasePlanSource:
             if event_id > cursor.event_id:
                 changed.update(
                     session.execute(
-                        select(PlanEvent.plan_id).where(PlanEvent.id > cursor.event_id).distinct()
+                        select(PlanEvent.plan_id)
+                        .where(PlanEvent.id > cursor.event_id, PlanEvent.kind != "progress")  # nothing drawn changes
+                        .distinct()
                     ).scalars()
                 )
         new_plans = (now.plan_count, now.newest_plan) != (cursor.plan_count, cursor.newest_plan)

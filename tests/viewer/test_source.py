@@ -5,6 +5,7 @@ import math
 
 from app.domain import Attempt
 from app.storage import DatabaseSink, claim_next
+from app.storage.sink import record_progress
 from app.viewer import DatabasePlanSource
 from tests.viewer.plans import (
     ACCEPTED_TASK,
@@ -49,8 +50,11 @@ def test_changes_report_new_attempts_and_new_plans(db):
     assert not source.changes(after_queue.cursor)
 
     claimed = claim_next(db, "w", lease_seconds=60)
+    after_claim = source.changes(after_queue.cursor)
+    record_progress(db, claimed.lease, ("task", {"phase": "search", "effort_used": 10, "effort_budget": 100}))
+    assert not source.changes(after_claim.cursor)  # a progress report changes nothing the page draws
     asyncio.run(DatabaseSink(db, claimed.lease).record(household_attempts()[0]))
-    changed = source.changes(after_queue.cursor)
+    changed = source.changes(after_claim.cursor)
     assert changed.plan_ids == {plan_id} and not changed.new_plans
     assert not source.changes(changed.cursor)
 
