@@ -181,7 +181,7 @@ class PlanEvent(Base):
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
     plan_id: Mapped[str] = mapped_column(String(32), ForeignKey("plans.id", ondelete="CASCADE"))
-    kind: Mapped[str] = mapped_column(String(16), comment="status | stage | attempt | finished")
+    kind: Mapped[str] = mapped_column(String(16), comment="status | stage | progress | attempt | finished")
     data: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
