@@ -8,6 +8,8 @@ unsatisfiability.
   the navigation charging rule and the household "not A until B" instructions are all gates.
 - Targets: every bounded box of the formula that is not a hard obstacle (rooms, keys, goals, chargers),
   plus a free-space point, each with the point deepest inside it and farthest from other boxes.
+- Visit sequences: the regions the formula's `eventually` / `until` / `always[a, b]` requirements
+  name, in the order their nesting implies, each with its window (see `visit_sequences`).
 """
 
 from __future__ import annotations
@@ -39,6 +41,22 @@ class Gate:
     dwell: float
 
 
+@dataclass(frozen=True)
+class Step:
+    """Be in `box` at some time in [lo, hi] after the arrival of step `anchor` (after t = 0 when None),
+    and stay `dwell` seconds; `early`: the stay must already have begun at the window's start."""
+
+    box: Box
+    lo: float
+    hi: float
+    anchor: int | None
+    dwell: float = 0.0
+    early: bool = False
+
+
+MAX_SEQUENCES = 4  # alternatives kept when `or` branches multiply
+
+
 @dataclass
 class SpecInfo:
     root: Node
@@ -51,6 +69,7 @@ class SpecInfo:
     times: list[float]
     dwells: list[float]
     names: dict[Box, str] = field(default_factory=dict)
+    sequences: list[tuple[Step, ...]] = field(default_factory=list)
 
 
 def _forbidden(node: Node) -> list[Box] | None:
@@ -168,7 +187,64 @@ def analyse(root: Node, bounds: Box, start: tuple[float, float], names: dict[Box
         times=time_constants(root),
         dwells=durations(root),
         names=names,
+        sequences=visit_sequences(root),
     )
+
+
+def visit_sequences(root: Node) -> list[tuple[Step, ...]]:
+    """What the formula asks to visit, as steps in nesting order (one sequence per choice of `or` branches).
+
+    `eventually[0, 30] (in(goal1) and eventually[0, 8] in(goal2))` gives goal1 within [0, 30], then
+    goal2 within [0, 8] of that arrival; `always[5, 8] in(A)` gives A by 5, staying 3 s. Standing rules
+    (`always` without a window end, gates) ask for no visit. The search starts from these sequences,
+    each target reached with the keys its way needs and timed to its window: a chain a local search
+    would have to assemble one insert at a time, while each insert alone scores worse."""
+    gates = {id(c) for c in conjuncts(root) if _gate(c) is not None}
+    alternatives: list[list[Step]] = [[]]
+    for conjunct in conjuncts(root):
+        if id(conjunct) not in gates:
+            alternatives = _extend(alternatives, conjunct, None, 0.0, 0.0)
+    return [tuple(steps) for steps in alternatives if steps]
+
+
+def _extend(alternatives: list[list[Step]], node: Node, anchor: int | None, lo: float, hi: float) -> list[list[Step]]:
+    """Each alternative extended by the steps that make `node` hold at some time in [lo, hi] after `anchor`."""
+    if node.op == "box":
+        return [steps + [Step(node.box, lo, hi, anchor)] for steps in alternatives]
+    if node.op == "ev" or node.op == "until":
+        target = node.args[-1]
+        return _extend(alternatives, target, anchor, lo + node.lo, hi + node.hi)
+    if node.op == "alw":
+        if not math.isfinite(node.hi):
+            return alternatives
+        body = node.args[0]
+        if body.op == "box":
+            step = Step(body.box, lo + node.lo, hi + node.lo, anchor, node.hi - node.lo, early=True)
+            return [steps + [step] for steps in alternatives]
+        return _extend(alternatives, body, anchor, lo + node.lo, hi + node.lo)
+    if node.op == "and":
+        here = next((a for a in node.args if a.op == "box"), None)
+        if here is None:
+            here = next((a for a in node.args if a.op == "alw" and a.lo == 0 and math.isfinite(a.hi) and a.args[0].op == "box"), None)
+        if here is None:
+            for arg in node.args:
+                alternatives = _extend(alternatives, arg, anchor, lo, hi)
+            return alternatives
+        extended = []
+        for steps in _extend(alternatives, here, anchor, lo, hi):
+            index = len(steps) - 1
+            grown = [steps]
+            for arg in node.args:
+                if arg is not here:
+                    grown = _extend(grown, arg, index, 0.0, 0.0)
+            extended.extend(grown)
+        return extended[:MAX_SEQUENCES]
+    if node.op == "or":
+        extended = []
+        for arg in node.args:
+            extended.extend(_extend(alternatives, arg, anchor, lo, hi))
+        return extended[:MAX_SEQUENCES]
+    return alternatives
 
 
 def _contains(outer: Box, inner: Box) -> bool:

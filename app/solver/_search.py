@@ -19,16 +19,16 @@ wall clock is only a safety cap (and a cancel check), both polled between evalua
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
-import numpy as np
-
-from app.solver._analysis import SpecInfo, Target
-from app.solver._geometry import PathPlanner, segments_hit
+from app.solver._analysis import SpecInfo, Step, Target
+from app.solver._geometry import PathPlanner
 from app.solver._ir import Box, Node, walk
 from app.solver._score import Objective
 from app.stl import Signal, hold_to_horizon
@@ -36,8 +36,11 @@ from app.stl import Signal, hold_to_horizon
 HARD_MARGINS = (0.35, 0.22, 0.12)
 SOFT_EXTRA = 0.1
 TIME_MARGIN = 0.6
-PACES = (0.7, 0.85, 0.95)  # tight deadlines need more than the comfortable 70 % of v_max
+PACES = (0.7, 0.85, 0.95, 1.0)  # tight deadlines need more than the comfortable 70 % of v_max
 TURN_ALLOWANCE = 1.5  # time to turn by an angle: this many times angle / w_max (raised on refusals)
+# share of that allowance a plan gives its corners: 2/3 of 1.5 is just the time to turn at w_max, for
+# deadlines the comfortable corners would miss (a tour through five doors has some thirty)
+TURN_SHARES = (1.0, 2 / 3)
 
 
 @dataclass(frozen=True)
@@ -52,10 +55,11 @@ class Plan:
     visits: tuple[Visit, ...] = ()
     hold: float = 1.0
     pace: float = PACES[0]  # nominal speed as a fraction of v_max
+    turn_share: float = TURN_SHARES[0]
 
     def signature(self) -> tuple:
         visits = tuple((v.target, round(v.slack, 2), round(v.dwell, 2)) for v in self.visits)
-        return (visits, round(self.hold, 2), self.pace)
+        return (visits, round(self.hold, 2), self.pace, round(self.turn_share, 3))
 
 
 @dataclass
@@ -78,6 +82,7 @@ class Evaluation:
 
 SAMPLE_WORK_PER_UNIT = 1000
 TRACKING_COST = 25  # effort units of one acceptance check (a controller simulation and a verification)
+MAX_TOUR_STATES = 200  # (position, open gates) states a key tour may settle
 LADDER_TRIES = 6  # untracked candidates with rho >= 0 tried when the search stops without an accepted plan
 
 
@@ -149,6 +154,7 @@ class Planner:
         self.period = period
         self._planners: dict[tuple, PathPlanner] = {}
         self._paths: dict[tuple, list | None] = {}
+        self._reaches: dict[tuple, tuple[Visit, ...] | None] = {}
         self._evals: dict[tuple, Evaluation] = {}
         self.stats = SearchStats()
         self.margin = 0.25
@@ -229,7 +235,8 @@ class Planner:
                 direction = math.atan2(b[1] - a[1], b[0] - a[0])
                 turn = abs((direction - heading + math.pi) % (2 * math.pi) - math.pi)
                 heading = direction
-                pieces.append((b, length / (self.v_max * plan.pace) + self.turn_allowance * turn / self.w_max))
+                turn_time = self.turn_allowance * plan.turn_share * turn / self.w_max
+                pieces.append((b, length / (self.v_max * plan.pace) + turn_time))
             travel = sum(d for _, d in pieces)
             earliest.append(t + travel)
             duration = travel + visit.slack
@@ -282,7 +289,8 @@ class Planner:
             score = self.objective.shortfall(signal, self.margin)
             rho = self.objective.rho(signal)
             total = timeline.waypoints[-1][2]
-            result = Evaluation(plan, timeline, score - 1e-4 * total - 1e-3 * len(plan.visits), rho, score)
+            simplicity = 1e-4 * total + 1e-3 * len(plan.visits) + 1e-3 * (plan.turn_share < 1)
+            result = Evaluation(plan, timeline, score - simplicity, rho, score)
             if rho >= 0:
                 self.found.setdefault((key, total), result)
         self._evals[key] = result
@@ -309,54 +317,107 @@ class Planner:
                 dwell = max(dwell, g.dwell + TIME_MARGIN)
         return dwell
 
-    def reach(self, pos, open_gates: frozenset[int], target: Target, depth: int = 0) -> list[Visit] | None:
-        """Visits that reach `target` from `pos`: the keys of the gates on its way first, then the target."""
-        visits: list[Visit] = []
-        for _ in range(len(self.info.gates) + 1):
-            if self.leg(pos, target.point, open_gates) is not None:
-                return visits + [Visit(target.index, dwell=self.key_dwell(target))]
-            if depth > 6:
-                return None
-            every = frozenset(range(len(self.info.gates)))
-            path = self.leg(pos, target.point, every)
-            if path is None:
-                return None
-            crossed = self._gates_crossed(path, open_gates)
-            if not crossed:
-                return None
-            progressed = False
-            for gate_index in crossed:
-                gate = self.info.gates[gate_index]
-                options = [t for t in self.info.targets if any(k.contains(*t.point) for k in gate.keys)]
-                options.sort(key=lambda t: math.dist(t.point, pos))
-                for key_target in options:
-                    sub = self.reach(pos, open_gates, key_target, depth + 1)
-                    if sub is None:
-                        continue
-                    visits.extend(sub)
-                    for v in sub:
-                        open_gates = open_gates | self.gates_opened_by(self.info.targets[v.target], v.dwell)
-                    pos = key_target.point
-                    progressed = True
-                    break
-                if progressed:
-                    break
-            if not progressed:
-                return None
+    def reach(self, pos, open_gates: frozenset[int], target: Target) -> list[Visit] | None:
+        """Visits that reach `target` from `pos`: the keys of the gates on its way first, then the target.
+
+        The keys are fetched in the order that makes the whole tour shortest (`_key_tour`)."""
+        cache_key = (pos, open_gates, target.index)
+        if cache_key not in self._reaches:
+            self._reaches[cache_key] = self._key_tour(pos, open_gates, target)
+        found = self._reaches[cache_key]
+        return None if found is None else list(found)
+
+    def _key_tour(self, pos, open_gates: frozenset[int], target: Target) -> tuple[Visit, ...] | None:
+        """Dijkstra over (position, open gates): from `pos`, stop at keys that open a closed gate until
+        the leg to `target` is free; a stop costs its leg's length over v_max plus the key's dwell."""
+        keys = [t for t in self.info.targets if t.index != target.index and self._opens(t)]
+        tie = itertools.count()
+        frontier: list = [(0.0, next(tie), pos, open_gates, (), False)]
+        settled: set[tuple] = set()
+        while frontier and len(settled) < MAX_TOUR_STATES:
+            cost, _, here, opened, visits, arrived = heapq.heappop(frontier)
+            if arrived:
+                return visits
+            if (here, opened) in settled:
+                continue
+            settled.add((here, opened))
+            path = self.leg(here, target.point, opened)
+            if path is not None:
+                done = visits + (Visit(target.index, dwell=self.key_dwell(target)),)
+                heapq.heappush(frontier, (cost + _length(path) / self.v_max, next(tie), target.point, opened, done, True))
+            for key in keys:
+                dwell = self.key_dwell(key)
+                newly = self.gates_opened_by(key, dwell) - opened
+                if not newly or key.point == here:
+                    continue
+                path = self.leg(here, key.point, opened)
+                if path is None:
+                    continue
+                step = (Visit(key.index, dwell=dwell),)
+                heapq.heappush(
+                    frontier,
+                    (cost + _length(path) / self.v_max + dwell, next(tie), key.point, opened | newly, visits + step, False),
+                )
         return None
 
-    def _gates_crossed(self, path, open_gates: frozenset[int]) -> list[int]:
-        p = np.array(path[:-1], dtype=float)
-        q = np.array(path[1:], dtype=float)
-        found: list[tuple[int, int]] = []
-        for i, gate in enumerate(self.info.gates):
-            if i in open_gates:
+    def _opens(self, target: Target) -> bool:
+        return bool(self.gates_opened_by(target, self.key_dwell(target)))
+
+    def sequence_plans(self) -> list[Plan]:
+        """Plans that follow the formula's visit sequences (`SpecInfo.sequences`), one per sequence, pace
+        and turn share."""
+        plans = []
+        for steps in self.info.sequences:
+            for pace in PACES:
+                for share in TURN_SHARES:
+                    plan = self._schedule(steps, Plan(pace=pace, turn_share=share))
+                    if plan is not None:
+                        plans.append(plan)
+        return plans
+
+    def _schedule(self, steps: tuple[Step, ...], plan: Plan) -> Plan | None:
+        """Each step reached in turn (keys first), its arrival slowed to land in its window.
+
+        Independent requirements go in the order of their windows' ends; a nested step follows its anchor."""
+        groups: list[list[int]] = []
+        for i, step in enumerate(steps):
+            if step.anchor is None or not groups:
+                groups.append([i])
+            else:
+                groups[-1].append(i)
+        groups.sort(key=lambda g: (steps[g[0]].hi, steps[g[0]].lo))
+        by_box = {t.box: t for t in self.info.targets}
+        arrival: dict[int, float] = {}
+        for i in (i for group in groups for i in group):
+            step = steps[i]
+            target = by_box.get(step.box)
+            if target is None or (step.anchor is not None and step.anchor not in arrival):
                 continue
-            boxes = np.array([[b.x_lo, b.x_hi, b.y_lo, b.y_hi] for b in gate.boxes])
-            hit = segments_hit(p, q, boxes).any(axis=1)
-            if hit.any():
-                found.append((int(np.argmax(hit)), i))
-        return [i for _, i in sorted(found)]
+            k = len(plan.visits)
+            inserted = self.reach(self.position_before(plan, k), self.open_gates_before(plan, k), target)
+            if inserted is None:
+                continue
+            if step.dwell > 0:
+                inserted[-1] = replace(inserted[-1], dwell=max(inserted[-1].dwell, step.dwell + 2 * TIME_MARGIN))
+            draft = replace(plan, visits=plan.visits + tuple(inserted))
+            timeline = self.timeline(draft)
+            if not timeline.feasible:
+                return None
+            last = len(draft.visits) - 1
+            origin = 0.0 if step.anchor is None else arrival[step.anchor]
+            lo, hi = origin + step.lo, origin + step.hi
+            if step.early:
+                goal = lo - TIME_MARGIN
+            elif hi - lo > 2 * TIME_MARGIN:
+                goal = lo + TIME_MARGIN
+            else:
+                goal = (lo + hi) / 2
+            slack = max(0.0, round(goal - timeline.earliest[last], 3))
+            visits = list(draft.visits)
+            visits[last] = replace(visits[last], slack=slack)
+            plan = replace(plan, visits=tuple(visits))
+            arrival[i] = timeline.earliest[last] + slack
+        return plan if plan.visits else None
 
     def neighbours(self, plan: Plan, current: Evaluation) -> list[Callable[[], Plan | None]]:
         """The moves from `plan`, each a thunk building the neighbour (inserts plan paths: built lazily)."""
@@ -445,11 +506,18 @@ class Planner:
         for pace in PACES:
             if pace != plan.pace:
                 out.append(lambda pace=pace: replace(plan, pace=pace))
+        for share in TURN_SHARES:
+            if share != plan.turn_share:
+                out.append(lambda share=share: replace(plan, turn_share=share))
         end = timeline.waypoints[-1][2] - plan.hold
         for hold in {0.5, 1.0, 3.0, *(c + TIME_MARGIN - end for c in times)}:
             if hold > 0 and abs(hold - plan.hold) > 1e-6:
                 out.append(lambda hold=hold: replace(plan, hold=hold))
         return out
+
+
+def _length(path: list[tuple[float, float]]) -> float:
+    return sum(math.dist(a, b) for a, b in zip(path, path[1:]))
 
 
 def _dedupe(waypoints: list[tuple[float, float, float]]) -> list[tuple[float, float, float]]:
@@ -479,7 +547,7 @@ def local_search(
     """
     stats = planner.stats
     planner.effort = effort
-    seeds = list(initial) if initial else [Plan()]
+    seeds = list(initial) if initial else [Plan(), *planner.sequence_plans()]
     current = max((planner.evaluate(p) for p in seeds), key=lambda e: e.score)
     best = current
     tabu: set[tuple] = {current.plan.signature()}

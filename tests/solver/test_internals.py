@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from app.solver._analysis import Step, visit_sequences
 from app.solver._geometry import PathPlanner, segments_hit
 from app.solver._ir import Box, to_ir
 from app.solver._score import Objective
@@ -48,3 +49,15 @@ def test_the_shortfall_rewards_each_requirement_met():
     both = Signal.from_samples([0, 1], [0, 4.5], [0, 4.5])
     assert objective.shortfall(far, 0.1) < objective.shortfall(one, 0.1) < objective.shortfall(both, 0.1) == 0.0
     assert objective.rho(far) == objective.rho(one)  # plain robustness cannot tell these two apart
+
+
+def test_visit_sequences_follow_the_nesting_with_windows_relative_to_the_anchor(chip):
+    # chip's standing rules (walls, door gates) ask for no visit
+    spec = chip.spec("eventually[80, 90] (in(goal1) and eventually[0, 9] in(key2)) and always[5, 8] in(key1)")
+    (steps,) = visit_sequences(to_ir(spec))
+    goal1, key2, key1 = Box(0.5, 1.5, 6.5, 7.5), Box(2.45, 3.55, 2.45, 3.55), Box(4.45, 5.55, 0.45, 1.55)
+    assert steps == (
+        Step(goal1, 80, 90, None),
+        Step(key2, 0, 9, anchor=0),
+        Step(key1, 5, 5, None, dwell=3, early=True),
+    )

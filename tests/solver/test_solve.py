@@ -78,3 +78,23 @@ def test_times_for_given_waypoints_meet_the_windows(household):
     # the robot may reach the Kitchen before its window opens at 12 s: it stays there, and is judged so
     rho, tracked = independent_check(spec, household, result.timed_waypoints)
     assert rho >= 0 and tracked >= 0
+
+
+# Long key chains with tight or nested windows (rows of bench/solver_specs.py's generator, seed 11, with
+# witnesses; not the held-out split): goal1 lies behind all five doors. A local search inserting one
+# visit at a time gave up on each: visiting goal1 alone scores worse than waiting beside it through a
+# wall, and the keys fetched nearest-first took 29.5 s where 27 s is the deadline.
+KEY_CHAINS = [
+    "eventually[0, 27] in(goal1)",
+    "eventually (always[0, 3] in(goal1) and eventually[0, 12] in(key3))",
+    "eventually[84.5, 89.5] (in(goal1) and eventually[0, 9.5] in(key2))",
+]
+
+
+@pytest.mark.parametrize("stl", KEY_CHAINS)
+def test_chip_key_chains_with_windows_are_solved_with_little_effort(chip, stl):
+    spec = chip.spec(stl)
+    result = solve(spec, chip, budget_s=60, effort=20_000)
+    assert result.status == "solved", result.reason
+    rho, tracked = independent_check(spec, chip, result.timed_waypoints)
+    assert rho >= 0 and tracked >= 0
