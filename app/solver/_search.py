@@ -1,13 +1,15 @@
 """Local search over visit plans, guided by robustness.
 
-A plan is a sequence of visits (target, slack before arrival, dwell after arrival), a final hold and a
-pace. Its timed path: from the start, each leg follows a shortest path that keeps clear of hard
+A plan is a sequence of visits (target, slack before arrival, dwell after arrival), a final hold, a
+pace and a turn share. Its timed path: from the start, each leg follows a shortest path that keeps clear of hard
 obstacles, of gated boxes whose key has not been visited yet and (where possible) of every other
 region; each segment takes its length at the pace plus time to turn onto it; slack slows a leg down,
-dwell holds the robot at the target point. The search climbs the objective's shortfall (see
-`_score`), with moves that insert a visit (fetching the keys of the gates the leg needs first),
+dwell holds the robot at the target point. The search starts from the formula's visit sequences
+(`sequence_plans`) and climbs the objective's shortfall (see
+`_score`), with moves that insert a visit (fetching the keys of the gates the leg needs first, in the
+order that makes the tour shortest),
 delete, swap or retarget one, set a slack, a dwell or the final hold to a time the formula mentions,
-or change the pace. Plateaus are left by random kicks from the best plan.
+or change the pace or the turn share. Plateaus are left by random kicks from the best plan.
 
 The search spends an `Effort` budget: per plan evaluated one unit plus its signal's samples times the
 formula's temporal work (`temporal_work`: 1 per eventually / always, 3 per until, whose windows cost
@@ -82,7 +84,8 @@ class Evaluation:
 
 SAMPLE_WORK_PER_UNIT = 1000
 TRACKING_COST = 25  # effort units of one acceptance check (a controller simulation and a verification)
-MAX_TOUR_STATES = 200  # (position, open gates) states a key tour may settle
+MAX_TOUR_STATES = 400  # (targets reached, position, open gates) states a key tour may settle
+WINDOW_WEIGHT = 10.0  # a key tour's cost per second on a stretch with a short window (see `_schedule`)
 LADDER_TRIES = 6  # untracked candidates with rho >= 0 tried when the search stops without an accepted plan
 
 
@@ -323,28 +326,38 @@ class Planner:
         The keys are fetched in the order that makes the whole tour shortest (`_key_tour`)."""
         cache_key = (pos, open_gates, target.index)
         if cache_key not in self._reaches:
-            self._reaches[cache_key] = self._key_tour(pos, open_gates, target)
+            tour = self._key_tour(pos, open_gates, (target,), (1.0,))
+            self._reaches[cache_key] = None if tour is None else tour[0]
         found = self._reaches[cache_key]
         return None if found is None else list(found)
 
-    def _key_tour(self, pos, open_gates: frozenset[int], target: Target) -> tuple[Visit, ...] | None:
-        """Dijkstra over (position, open gates): from `pos`, stop at keys that open a closed gate until
-        the leg to `target` is free; a stop costs its leg's length over v_max plus the key's dwell."""
-        keys = [t for t in self.info.targets if t.index != target.index and self._opens(t)]
+    def _key_tour(
+        self, pos, open_gates: frozenset[int], targets: tuple[Target, ...], weights: tuple[float, ...]
+    ) -> tuple[tuple[Visit, ...], list[int]] | None:
+        """Visits of `targets` in order, with stops at keys wherever they make the way cheaper or possible:
+        Dijkstra over (targets reached, position, open gates). A leg costs its length over v_max plus the
+        stop's dwell, times the weight of the target it leads towards (a heavy weight: that stretch has a
+        short window, so keys the later targets need are fetched before it). Returns the visits and the
+        index of each target's visit."""
+        keys = [t for t in self.info.targets if self._opens(t)]
         tie = itertools.count()
-        frontier: list = [(0.0, next(tie), pos, open_gates, (), False)]
+        frontier: list = [(0.0, next(tie), 0, pos, open_gates, (), ())]
         settled: set[tuple] = set()
         while frontier and len(settled) < MAX_TOUR_STATES:
-            cost, _, here, opened, visits, arrived = heapq.heappop(frontier)
-            if arrived:
-                return visits
-            if (here, opened) in settled:
+            cost, _, stage, here, opened, visits, marks = heapq.heappop(frontier)
+            if stage == len(targets):
+                return visits, list(marks)
+            if (stage, here, opened) in settled:
                 continue
-            settled.add((here, opened))
+            settled.add((stage, here, opened))
+            target = targets[stage]
             path = self.leg(here, target.point, opened)
             if path is not None:
-                done = visits + (Visit(target.index, dwell=self.key_dwell(target)),)
-                heapq.heappush(frontier, (cost + _length(path) / self.v_max, next(tie), target.point, opened, done, True))
+                dwell = self.key_dwell(target)
+                cost_to = cost + (_length(path) / self.v_max + dwell) * weights[stage]
+                state = (stage + 1, target.point, opened | self.gates_opened_by(target, dwell))
+                step = (Visit(target.index, dwell=dwell),)
+                heapq.heappush(frontier, (cost_to, next(tie), *state, visits + step, marks + (len(visits),)))
             for key in keys:
                 dwell = self.key_dwell(key)
                 newly = self.gates_opened_by(key, dwell) - opened
@@ -353,11 +366,9 @@ class Planner:
                 path = self.leg(here, key.point, opened)
                 if path is None:
                     continue
+                cost_to = cost + (_length(path) / self.v_max + dwell) * weights[stage]
                 step = (Visit(key.index, dwell=dwell),)
-                heapq.heappush(
-                    frontier,
-                    (cost + _length(path) / self.v_max + dwell, next(tie), key.point, opened | newly, visits + step, False),
-                )
+                heapq.heappush(frontier, (cost_to, next(tie), stage, key.point, opened | newly, visits + step, marks))
         return None
 
     def _opens(self, target: Target) -> bool:
@@ -376,47 +387,52 @@ class Planner:
         return plans
 
     def _schedule(self, steps: tuple[Step, ...], plan: Plan) -> Plan | None:
-        """Each step reached in turn (keys first), its arrival slowed to land in its window.
+        """The steps visited group by group (a requirement and the steps nested in it), each group as one
+        key tour, each arrival slowed to land in its step's window.
 
-        Independent requirements go in the order of their windows' ends; a nested step follows its anchor."""
+        Groups go in the order of their windows' ends. Within a group, a step with a finite window after
+        its anchor weighs `WINDOW_WEIGHT` in the tour, so the keys it needs are fetched before the anchor."""
+        by_box = {t.box: t for t in self.info.targets}
         groups: list[list[int]] = []
         for i, step in enumerate(steps):
-            if step.anchor is None or not groups:
+            if step.box not in by_box:
+                continue
+            if step.anchor is None:
                 groups.append([i])
-            else:
+            elif groups and step.anchor in groups[-1]:
                 groups[-1].append(i)
         groups.sort(key=lambda g: (steps[g[0]].hi, steps[g[0]].lo))
-        by_box = {t.box: t for t in self.info.targets}
         arrival: dict[int, float] = {}
-        for i in (i for group in groups for i in group):
-            step = steps[i]
-            target = by_box.get(step.box)
-            if target is None or (step.anchor is not None and step.anchor not in arrival):
-                continue
+        for group in groups:
             k = len(plan.visits)
-            inserted = self.reach(self.position_before(plan, k), self.open_gates_before(plan, k), target)
-            if inserted is None:
+            targets = tuple(by_box[steps[i].box] for i in group)
+            weights = tuple(
+                WINDOW_WEIGHT if steps[i].anchor is not None and math.isfinite(steps[i].hi) else 1.0 for i in group
+            )
+            tour = self._key_tour(self.position_before(plan, k), self.open_gates_before(plan, k), targets, weights)
+            if tour is None:
                 continue
-            if step.dwell > 0:
-                inserted[-1] = replace(inserted[-1], dwell=max(inserted[-1].dwell, step.dwell + 2 * TIME_MARGIN))
-            draft = replace(plan, visits=plan.visits + tuple(inserted))
-            timeline = self.timeline(draft)
-            if not timeline.feasible:
-                return None
-            last = len(draft.visits) - 1
-            origin = 0.0 if step.anchor is None else arrival[step.anchor]
-            lo, hi = origin + step.lo, origin + step.hi
-            if step.early:
-                goal = lo - TIME_MARGIN
-            elif hi - lo > 2 * TIME_MARGIN:
-                goal = lo + TIME_MARGIN
-            else:
-                goal = (lo + hi) / 2
-            slack = max(0.0, round(goal - timeline.earliest[last], 3))
-            visits = list(draft.visits)
-            visits[last] = replace(visits[last], slack=slack)
-            plan = replace(plan, visits=tuple(visits))
-            arrival[i] = timeline.earliest[last] + slack
+            visits, marks = tour
+            plan = replace(plan, visits=plan.visits + visits)
+            for i, mark in zip(group, marks):
+                step, index = steps[i], k + mark
+                timeline = self.timeline(plan)
+                if not timeline.feasible:
+                    return None
+                origin = 0.0 if step.anchor is None else arrival[step.anchor]
+                lo, hi = origin + step.lo, origin + step.hi
+                if step.early:
+                    goal = lo - TIME_MARGIN
+                elif hi - lo > 2 * TIME_MARGIN:
+                    goal = lo + TIME_MARGIN
+                else:
+                    goal = (lo + hi) / 2
+                slack = max(0.0, round(goal - timeline.earliest[index], 3))
+                new_visits = list(plan.visits)
+                dwell = max(new_visits[index].dwell, step.dwell + 2 * TIME_MARGIN) if step.dwell > 0 else new_visits[index].dwell
+                new_visits[index] = replace(new_visits[index], slack=slack, dwell=dwell)
+                plan = replace(plan, visits=tuple(new_visits))
+                arrival[i] = timeline.earliest[index] + slack
         return plan if plan.visits else None
 
     def neighbours(self, plan: Plan, current: Evaluation) -> list[Callable[[], Plan | None]]:

@@ -83,11 +83,13 @@ def test_times_for_given_waypoints_meet_the_windows(household):
 # Long key chains with tight or nested windows (rows of bench/solver_specs.py's generator, seed 11, with
 # witnesses; not the held-out split): goal1 lies behind all five doors. A local search inserting one
 # visit at a time gave up on each: visiting goal1 alone scores worse than waiting beside it through a
-# wall, and the keys fetched nearest-first took 29.5 s where 27 s is the deadline.
+# wall, and the keys fetched nearest-first took 29.5 s where 27 s is the deadline. key5 within 11.5 s
+# of goal2 (which needs key2 only) is only possible with key1, key3 and key4 fetched before goal2.
 KEY_CHAINS = [
     "eventually[0, 27] in(goal1)",
     "eventually (always[0, 3] in(goal1) and eventually[0, 12] in(key3))",
     "eventually[84.5, 89.5] (in(goal1) and eventually[0, 9.5] in(key2))",
+    "eventually[73.5, 78.5] (in(goal2) and eventually[0, 11.5] in(key5))",
 ]
 
 
