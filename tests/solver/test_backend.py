@@ -132,7 +132,12 @@ async def test_a_plan_that_waits_at_the_start_keeps_its_wait(household, controll
         request, scenario=household, llm_client=None, llm_settings=None, trajectory_stage=controller_stage, sink=sink
     )
     assert outcome.status == "succeeded", outcome.reason
-    assert len(outcome.timed_waypoints) == len(outcome.waypoints)
+    # every waypoint keeps its time, the wait beside the start first (the stored timed waypoints may go
+    # on with a hold to the spec's horizon when the plan ends before it)
+    timed = [(p.x, p.y) for p in outcome.timed_waypoints]
+    assert timed[: len(outcome.waypoints)] == [(p.x, p.y) for p in outcome.waypoints]
+    wait = outcome.timed_waypoints[0]
+    assert abs(wait.x - household.robot.start.x) < 0.01 and abs(wait.y - household.robot.start.y) < 0.01 and wait.t > 1
     assert [a.stage for a in sink.attempts if a.stage in ("task", "time")] == ["task", "time"]
 
 
