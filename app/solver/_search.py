@@ -86,6 +86,7 @@ SAMPLE_WORK_PER_UNIT = 1000
 TRACKING_COST = 25  # effort units of one acceptance check (a controller simulation and a verification)
 MAX_TOUR_STATES = 400  # (targets reached, position, open gates) states a key tour may settle
 WINDOW_WEIGHT = 10.0  # a key tour's cost per second on a stretch with a short window (see `_schedule`)
+FLAT_SHARE = 0.1  # a tenth of the effort budget without robustness progress lowers the margin, as `patience` kicks do
 LADDER_TRIES = 6  # untracked candidates with rho >= 0 tried when the search stops without an accepted plan
 
 
@@ -334,7 +335,8 @@ class Planner:
     def _key_tour(
         self, pos, open_gates: frozenset[int], targets: tuple[Target, ...], weights: tuple[float, ...]
     ) -> tuple[tuple[Visit, ...], list[int]] | None:
-        """Visits of `targets` in order, with stops at keys wherever they make the way cheaper or possible:
+        """Visits of `targets` in order, with stops at keys wherever they make the way cheaper or possible
+        (a target inside a closed gate's box only once that gate is open):
         Dijkstra over (targets reached, position, open gates). A leg costs its length over v_max plus the
         stop's dwell, times the weight of the target it leads towards (a heavy weight: that stretch has a
         short window, so keys the later targets need are fetched before it). Returns the visits and the
@@ -351,7 +353,7 @@ class Planner:
                 continue
             settled.add((stage, here, opened))
             target = targets[stage]
-            path = self.leg(here, target.point, opened)
+            path = None if self._gated(target, opened) else self.leg(here, target.point, opened)
             if path is not None:
                 dwell = self.key_dwell(target)
                 cost_to = cost + (_length(path) / self.v_max + dwell) * weights[stage]
@@ -361,7 +363,7 @@ class Planner:
             for key in keys:
                 dwell = self.key_dwell(key)
                 newly = self.gates_opened_by(key, dwell) - opened
-                if not newly or key.point == here:
+                if not newly or key.point == here or self._gated(key, opened):
                     continue
                 path = self.leg(here, key.point, opened)
                 if path is None:
@@ -370,6 +372,12 @@ class Planner:
                 step = (Visit(key.index, dwell=dwell),)
                 heapq.heappush(frontier, (cost_to, next(tie), stage, key.point, opened | newly, visits + step, marks))
         return None
+
+    def _gated(self, target: Target, open_gates: frozenset[int]) -> bool:
+        """Whether `target` lies in a box closed until a key (`(not in(A)) until in(B)` with A the target
+        itself): the path planner lets a leg end inside any box, the tour must not."""
+        x, y = target.point
+        return any(b.contains(x, y) for b in self.closed_boxes(open_gates))
 
     def _opens(self, target: Target) -> bool:
         return bool(self.gates_opened_by(target, self.key_dwell(target)))
@@ -555,8 +563,8 @@ def local_search(
 ) -> tuple[Evaluation | None, Evaluation]:
     """Climb until a plan meets the margin and `accept` (e.g. a tracking check) or the effort is spent.
 
-    The margin is a wish, not a requirement (a ladder, not a wall): after `patience` kicks without
-    progress it is lowered (down to 0, where only rho >= 0 is asked) and the most robust plan found so
+    The margin is a wish, not a requirement (a ladder, not a wall): after `patience` kicks or
+    `FLAT_SHARE` of the effort without progress in robustness it is lowered (down to 0, where only rho >= 0 is asked) and the most robust plan found so
     far with rho >= 0 is tried; when the effort is spent, the best untried ones are (up to
     `LADDER_TRIES` in all). A plan `accept` refuses raises the margin again.
     Returns (accepted evaluation or None, best evaluation seen).
@@ -570,6 +578,7 @@ def local_search(
     rejected: set[tuple] = set()
     ladder_tries = 0
     stale = 0
+    progress_at = 0  # effort used when the shortfall last improved (or the margin last changed)
     best_rho = -math.inf
 
     def tried(e: Evaluation) -> bool:
@@ -610,18 +619,26 @@ def local_search(
             planner.reset_scores(planner.margin + 0.15)
             current = best = planner.evaluate(current.plan)
             stale = 0
-        stats.steps += 1
-        effort.spend()
-        improved = _best_neighbour(planner, current, rng, effort)
-        if improved is not None:
-            current = improved
-            tabu.add(current.plan.signature())
-            if current.score > best.score:
-                best = current
-                stale = 0
-                report()
-            continue
-        stale += 1
+            progress_at = effort.used
+        if planner.margin > 0 and effort.used - progress_at >= FLAT_SHARE * effort.units:
+            # long plans of a costly spec climb a few steps per tenth of the budget, each by the
+            # tie-breaker alone: the kicks that count `patience` would never come
+            stale = patience
+        elif stale < patience or planner.margin <= 0:
+            stats.steps += 1
+            effort.spend()
+            improved = _best_neighbour(planner, current, rng, effort)
+            if improved is not None:
+                current = improved
+                tabu.add(current.plan.signature())
+                if current.score > best.score:
+                    if current.shortfall > best.shortfall + 1e-6:  # progress is robustness, not the tie-breaker
+                        stale = 0
+                        progress_at = effort.used
+                    best = current
+                    report()
+                continue
+            stale += 1
         if stale >= patience and planner.margin > 0:
             planner.reset_scores(planner.margin * 0.4 if planner.margin > 0.05 else 0.0)
             accepted = ladder(1)
@@ -630,6 +647,7 @@ def local_search(
             best = planner.evaluate(best.plan)
             current = planner.evaluate(current.plan)
             stale = 0
+            progress_at = effort.used
             continue
         # plateau: kick from the best plan (or the current one) with a few random moves
         stats.kicks += 1

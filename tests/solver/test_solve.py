@@ -100,3 +100,16 @@ def test_chip_key_chains_with_windows_are_solved_with_little_effort(chip, stl):
     assert result.status == "solved", result.reason
     rho, tracked = independent_check(spec, chip, result.timed_waypoints)
     assert rho >= 0 and tracked >= 0
+
+
+def test_a_target_closed_until_another_visit_is_reached_after_it_with_little_effort(chip):
+    # goal2 itself is gated by goal1 (behind all five doors). The plan through every door reaches
+    # rho 0.22, short of the 0.25 margin: it is tracked after a tenth of the budget brings no progress,
+    # not when the whole budget is spent.
+    spec = chip.spec("(not in(goal2)) until in(goal1) and eventually in(goal2)")
+    result = solve(spec, chip, budget_s=60, effort=40_000)
+    assert result.status == "solved", result.reason
+    assert result.stats["effort_used"] < 10_000
+    assert result.stats["visits"].index("goal1") < result.stats["visits"].index("goal2")
+    rho, tracked = independent_check(spec, chip, result.timed_waypoints)
+    assert rho >= 0 and tracked >= 0
