@@ -11,7 +11,9 @@ Sets: `dev` = ../shared/data/household_dev.jsonl (150 rows, field `STL`, read in
 its results keep row ids and numbers, no formula text);
 `chip`, `navigation`, `household` = scenarios/instructions/<name>.jsonl (field `stl`);
 `tuning-<scenario>`, `heldout-<scenario>` = bench/data/solver_<split>_<scenario>.jsonl, the generated
-rows of bench/solver_specs.py (each with a witness verified by app.stl): tune on `tuning-*` only.
+rows of bench/solver_specs.py (each with a witness verified by app.stl): tune on `tuning-*` only;
+`keychains-chip` = bench/data/solver_keychains_chip.jsonl, a tuning set of the hardest chip class
+(`solver_specs.py --key-chains`).
 
 The solver's budget is effort (deterministic: the same outcome on any machine load); the wall clock is
 only a safety cap (`--wall-cap`). The digest is a hash of every row's (id, status, success, effort

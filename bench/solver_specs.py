@@ -11,8 +11,11 @@ kept only when app.stl gives its witness rho >= 0 on the full spec (instruction 
 sampled as the instruction-set tests sample witnesses.
 
     .venv/bin/python bench/solver_specs.py            # writes bench/data/solver_{tuning,heldout}_<scenario>.jsonl
+    .venv/bin/python bench/solver_specs.py --key-chains   # writes bench/data/solver_keychains_chip.jsonl
 
-The seeds are fixed (tuning 1, held-out 2): the same rows on every run.
+The seeds are fixed (tuning 1, held-out 2): the same rows on every run. `--key-chains` writes a
+tuning set of the hardest class only (seeds 11 and 12, never the held-out seed): chip rows with a
+time window whose witness visits at least three keys, i.e. long key chains with tight or late windows.
 """
 
 from __future__ import annotations
@@ -42,6 +45,11 @@ CELL = 0.1
 CLEARANCE = {"chip": 0.22, "navigation": 0.3, "household": 0.3}
 WITNESS_STEP = 0.02  # max_step of the witness check (the instruction-set tests use a tenth of a chip wall)
 CHARGE_S = 3.6
+KEY_CHAIN_SEEDS = {11: 400, 12: 300}  # seed: drafts drawn; the rows kept are those of the key-chain class
+WINDOWED = {
+    "deadline", "dwell-deadline", "nested-windows", "late-window", "always-window", "conditional", "dwell-then",
+    "long-horizon", "stay-out-first",
+}
 
 
 class World:
@@ -386,11 +394,31 @@ def generate(world: World, seed: int, count: int) -> tuple[list[dict], int]:
     return rows, rejected
 
 
+def key_chain_rows(world: World, seed: int, count: int) -> list[dict]:
+    """Of `count` rows drawn with `seed`, those with a time window whose witness visits at least three keys."""
+    rows, _ = generate(world, seed, count)
+    keys = [n for n in world.boxes if world.kinds[n] == "key"]
+    kept = []
+    for row in rows:
+        visited = {k for k in keys if any(world.inside(k, (x, y)) for x, y, _ in row["witness"])}
+        if row["template"] in WINDOWED and len(visited) >= 3:
+            kept.append({**row, "keys_in_witness": len(visited)})
+    return kept
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--count", type=int, default=60, help="rows per scenario and split")
+    parser.add_argument("--key-chains", action="store_true", help="write only the chip key-chain tuning set")
     args = parser.parse_args()
     DATA.mkdir(parents=True, exist_ok=True)
+    if args.key_chains:
+        world = World("chip")
+        rows = [row for seed, count in KEY_CHAIN_SEEDS.items() for row in key_chain_rows(world, seed, count)]
+        path = DATA / "solver_keychains_chip.jsonl"
+        path.write_text("".join(json.dumps(row) + "\n" for row in rows))
+        print(f"{path.relative_to(DATA.parent.parent)}: {len(rows)} rows")
+        return
     for name in SCENARIOS:
         world = World(name)
         for split, seed in SPLITS.items():

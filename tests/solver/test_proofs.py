@@ -51,8 +51,8 @@ def _witness_rows():
     for name in SCENARIOS:
         for row in load_instructions(name):
             yield name, row.id, row.stl, [(t, x, y) for x, y, t in row.witness]
-        for split in ("tuning", "heldout"):
-            for line in (DATA / f"solver_{split}_{name}.jsonl").read_text().splitlines():
+        for path in sorted(DATA.glob(f"solver_*_{name}.jsonl")):  # tuning, held-out, chip's key chains
+            for line in path.read_text().splitlines():
                 row = json.loads(line)
                 yield name, row["id"], row["stl"], [(t, x, y) for x, y, t in row["witness"]]
 
