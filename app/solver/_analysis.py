@@ -224,8 +224,8 @@ def _extend(alternatives: list[list[Step]], node: Node, anchor: int | None, lo: 
         return _extend(alternatives, body, anchor, lo + node.lo, hi + node.lo)
     if node.op == "and":
         here = next((a for a in node.args if a.op == "box"), None)
-        if here is None:
-            here = next((a for a in node.args if a.op == "alw" and a.lo == 0 and math.isfinite(a.hi) and a.args[0].op == "box"), None)
+        if here is None:  # a dwell where the conjunction holds: `always[0, 3] in(A) and eventually[0, 9] in(B)`
+            here = next((a for a in node.args if _is_dwell(a)), None)
         if here is None:
             for arg in node.args:
                 alternatives = _extend(alternatives, arg, anchor, lo, hi)
@@ -245,6 +245,10 @@ def _extend(alternatives: list[list[Step]], node: Node, anchor: int | None, lo: 
             extended.extend(_extend(alternatives, arg, anchor, lo, hi))
         return extended[:MAX_SEQUENCES]
     return alternatives
+
+
+def _is_dwell(node: Node) -> bool:
+    return node.op == "alw" and node.lo == 0 and math.isfinite(node.hi) and node.args[0].op == "box"
 
 
 def _contains(outer: Box, inner: Box) -> bool:

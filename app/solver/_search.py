@@ -437,7 +437,9 @@ class Planner:
                     goal = (lo + hi) / 2
                 slack = max(0.0, round(goal - timeline.earliest[index], 3))
                 new_visits = list(plan.visits)
-                dwell = max(new_visits[index].dwell, step.dwell + 2 * TIME_MARGIN) if step.dwell > 0 else new_visits[index].dwell
+                dwell = new_visits[index].dwell
+                if step.dwell > 0:
+                    dwell = max(dwell, step.dwell + 2 * TIME_MARGIN)
                 new_visits[index] = replace(new_visits[index], slack=slack, dwell=dwell)
                 plan = replace(plan, visits=tuple(new_visits))
                 arrival[i] = timeline.earliest[index] + slack
@@ -564,9 +566,10 @@ def local_search(
     """Climb until a plan meets the margin and `accept` (e.g. a tracking check) or the effort is spent.
 
     The margin is a wish, not a requirement (a ladder, not a wall): after `patience` kicks or
-    `FLAT_SHARE` of the effort without progress in robustness it is lowered (down to 0, where only rho >= 0 is asked) and the most robust plan found so
-    far with rho >= 0 is tried; when the effort is spent, the best untried ones are (up to
-    `LADDER_TRIES` in all). A plan `accept` refuses raises the margin again.
+    `FLAT_SHARE` of the effort without progress in robustness it is lowered (down to 0, where only
+    rho >= 0 is asked) and the most robust plan found so far with rho >= 0 is tried; when the effort
+    is spent, the best untried ones are (up to `LADDER_TRIES` in all). A plan `accept` refuses raises
+    the margin again.
     Returns (accepted evaluation or None, best evaluation seen).
     """
     stats = planner.stats
