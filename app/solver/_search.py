@@ -1,13 +1,15 @@
 """Local search over visit plans, guided by robustness.
 
-A plan is a sequence of visits (target, slack before arrival, dwell after arrival), a final hold and a
-pace. Its timed path: from the start, each leg follows a shortest path that keeps clear of hard
+A plan is a sequence of visits (target, slack before arrival, dwell after arrival), a final hold, a
+pace and a turn share. Its timed path: from the start, each leg follows a shortest path that keeps clear of hard
 obstacles, of gated boxes whose key has not been visited yet and (where possible) of every other
 region; each segment takes its length at the pace plus time to turn onto it; slack slows a leg down,
-dwell holds the robot at the target point. The search climbs the objective's shortfall (see
-`_score`), with moves that insert a visit (fetching the keys of the gates the leg needs first),
+dwell holds the robot at the target point. The search starts from the formula's visit sequences
+(`sequence_plans`) and climbs the objective's shortfall (see
+`_score`), with moves that insert a visit (fetching the keys of the gates the leg needs first, in the
+order that makes the tour shortest),
 delete, swap or retarget one, set a slack, a dwell or the final hold to a time the formula mentions,
-or change the pace. Plateaus are left by random kicks from the best plan.
+or change the pace or the turn share. Plateaus are left by random kicks from the best plan.
 
 The search spends an `Effort` budget: per plan evaluated one unit plus its signal's samples times the
 formula's temporal work (`temporal_work`: 1 per eventually / always, 3 per until, whose windows cost
@@ -19,16 +21,16 @@ wall clock is only a safety cap (and a cancel check), both polled between evalua
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 import random
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
-import numpy as np
-
-from app.solver._analysis import SpecInfo, Target
-from app.solver._geometry import PathPlanner, segments_hit
+from app.solver._analysis import SpecInfo, Step, Target
+from app.solver._geometry import PathPlanner
 from app.solver._ir import Box, Node, walk
 from app.solver._score import Objective
 from app.stl import Signal, hold_to_horizon
@@ -36,8 +38,11 @@ from app.stl import Signal, hold_to_horizon
 HARD_MARGINS = (0.35, 0.22, 0.12)
 SOFT_EXTRA = 0.1
 TIME_MARGIN = 0.6
-PACES = (0.7, 0.85, 0.95)  # tight deadlines need more than the comfortable 70 % of v_max
+PACES = (0.7, 0.85, 0.95, 1.0)  # tight deadlines need more than the comfortable 70 % of v_max
 TURN_ALLOWANCE = 1.5  # time to turn by an angle: this many times angle / w_max (raised on refusals)
+# share of that allowance a plan gives its corners: 2/3 of 1.5 is just the time to turn at w_max, for
+# deadlines the comfortable corners would miss (a tour through five doors has some thirty)
+TURN_SHARES = (1.0, 2 / 3)
 
 
 @dataclass(frozen=True)
@@ -52,10 +57,11 @@ class Plan:
     visits: tuple[Visit, ...] = ()
     hold: float = 1.0
     pace: float = PACES[0]  # nominal speed as a fraction of v_max
+    turn_share: float = TURN_SHARES[0]
 
     def signature(self) -> tuple:
         visits = tuple((v.target, round(v.slack, 2), round(v.dwell, 2)) for v in self.visits)
-        return (visits, round(self.hold, 2), self.pace)
+        return (visits, round(self.hold, 2), self.pace, round(self.turn_share, 3))
 
 
 @dataclass
@@ -78,6 +84,9 @@ class Evaluation:
 
 SAMPLE_WORK_PER_UNIT = 1000
 TRACKING_COST = 25  # effort units of one acceptance check (a controller simulation and a verification)
+MAX_TOUR_STATES = 400  # (targets reached, position, open gates) states a key tour may settle
+WINDOW_WEIGHT = 10.0  # a key tour's cost per second on a stretch with a short window (see `_schedule`)
+FLAT_SHARE = 0.1  # a tenth of the effort budget without robustness progress lowers the margin, as `patience` kicks do
 LADDER_TRIES = 6  # untracked candidates with rho >= 0 tried when the search stops without an accepted plan
 
 
@@ -149,6 +158,7 @@ class Planner:
         self.period = period
         self._planners: dict[tuple, PathPlanner] = {}
         self._paths: dict[tuple, list | None] = {}
+        self._reaches: dict[tuple, tuple[Visit, ...] | None] = {}
         self._evals: dict[tuple, Evaluation] = {}
         self.stats = SearchStats()
         self.margin = 0.25
@@ -229,7 +239,8 @@ class Planner:
                 direction = math.atan2(b[1] - a[1], b[0] - a[0])
                 turn = abs((direction - heading + math.pi) % (2 * math.pi) - math.pi)
                 heading = direction
-                pieces.append((b, length / (self.v_max * plan.pace) + self.turn_allowance * turn / self.w_max))
+                turn_time = self.turn_allowance * plan.turn_share * turn / self.w_max
+                pieces.append((b, length / (self.v_max * plan.pace) + turn_time))
             travel = sum(d for _, d in pieces)
             earliest.append(t + travel)
             duration = travel + visit.slack
@@ -282,7 +293,8 @@ class Planner:
             score = self.objective.shortfall(signal, self.margin)
             rho = self.objective.rho(signal)
             total = timeline.waypoints[-1][2]
-            result = Evaluation(plan, timeline, score - 1e-4 * total - 1e-3 * len(plan.visits), rho, score)
+            simplicity = 1e-4 * total + 1e-3 * len(plan.visits) + 1e-3 * (plan.turn_share < 1)
+            result = Evaluation(plan, timeline, score - simplicity, rho, score)
             if rho >= 0:
                 self.found.setdefault((key, total), result)
         self._evals[key] = result
@@ -309,54 +321,129 @@ class Planner:
                 dwell = max(dwell, g.dwell + TIME_MARGIN)
         return dwell
 
-    def reach(self, pos, open_gates: frozenset[int], target: Target, depth: int = 0) -> list[Visit] | None:
-        """Visits that reach `target` from `pos`: the keys of the gates on its way first, then the target."""
-        visits: list[Visit] = []
-        for _ in range(len(self.info.gates) + 1):
-            if self.leg(pos, target.point, open_gates) is not None:
-                return visits + [Visit(target.index, dwell=self.key_dwell(target))]
-            if depth > 6:
-                return None
-            every = frozenset(range(len(self.info.gates)))
-            path = self.leg(pos, target.point, every)
-            if path is None:
-                return None
-            crossed = self._gates_crossed(path, open_gates)
-            if not crossed:
-                return None
-            progressed = False
-            for gate_index in crossed:
-                gate = self.info.gates[gate_index]
-                options = [t for t in self.info.targets if any(k.contains(*t.point) for k in gate.keys)]
-                options.sort(key=lambda t: math.dist(t.point, pos))
-                for key_target in options:
-                    sub = self.reach(pos, open_gates, key_target, depth + 1)
-                    if sub is None:
-                        continue
-                    visits.extend(sub)
-                    for v in sub:
-                        open_gates = open_gates | self.gates_opened_by(self.info.targets[v.target], v.dwell)
-                    pos = key_target.point
-                    progressed = True
-                    break
-                if progressed:
-                    break
-            if not progressed:
-                return None
+    def reach(self, pos, open_gates: frozenset[int], target: Target) -> list[Visit] | None:
+        """Visits that reach `target` from `pos`: the keys of the gates on its way first, then the target.
+
+        The keys are fetched in the order that makes the whole tour shortest (`_key_tour`)."""
+        cache_key = (pos, open_gates, target.index)
+        if cache_key not in self._reaches:
+            tour = self._key_tour(pos, open_gates, (target,), (1.0,))
+            self._reaches[cache_key] = None if tour is None else tour[0]
+        found = self._reaches[cache_key]
+        return None if found is None else list(found)
+
+    def _key_tour(
+        self, pos, open_gates: frozenset[int], targets: tuple[Target, ...], weights: tuple[float, ...]
+    ) -> tuple[tuple[Visit, ...], list[int]] | None:
+        """Visits of `targets` in order, with stops at keys wherever they make the way cheaper or possible
+        (a target inside a closed gate's box only once that gate is open):
+        Dijkstra over (targets reached, position, open gates). A leg costs its length over v_max plus the
+        stop's dwell, times the weight of the target it leads towards (a heavy weight: that stretch has a
+        short window, so keys the later targets need are fetched before it). Returns the visits and the
+        index of each target's visit."""
+        keys = [t for t in self.info.targets if self._opens(t)]
+        tie = itertools.count()
+        frontier: list = [(0.0, next(tie), 0, pos, open_gates, (), ())]
+        settled: set[tuple] = set()
+        while frontier and len(settled) < MAX_TOUR_STATES:
+            cost, _, stage, here, opened, visits, marks = heapq.heappop(frontier)
+            if stage == len(targets):
+                return visits, list(marks)
+            if (stage, here, opened) in settled:
+                continue
+            settled.add((stage, here, opened))
+            target = targets[stage]
+            path = None if self._gated(target, opened) else self.leg(here, target.point, opened)
+            if path is not None:
+                dwell = self.key_dwell(target)
+                cost_to = cost + (_length(path) / self.v_max + dwell) * weights[stage]
+                state = (stage + 1, target.point, opened | self.gates_opened_by(target, dwell))
+                step = (Visit(target.index, dwell=dwell),)
+                heapq.heappush(frontier, (cost_to, next(tie), *state, visits + step, marks + (len(visits),)))
+            for key in keys:
+                dwell = self.key_dwell(key)
+                newly = self.gates_opened_by(key, dwell) - opened
+                if not newly or key.point == here or self._gated(key, opened):
+                    continue
+                path = self.leg(here, key.point, opened)
+                if path is None:
+                    continue
+                cost_to = cost + (_length(path) / self.v_max + dwell) * weights[stage]
+                step = (Visit(key.index, dwell=dwell),)
+                heapq.heappush(frontier, (cost_to, next(tie), stage, key.point, opened | newly, visits + step, marks))
         return None
 
-    def _gates_crossed(self, path, open_gates: frozenset[int]) -> list[int]:
-        p = np.array(path[:-1], dtype=float)
-        q = np.array(path[1:], dtype=float)
-        found: list[tuple[int, int]] = []
-        for i, gate in enumerate(self.info.gates):
-            if i in open_gates:
+    def _gated(self, target: Target, open_gates: frozenset[int]) -> bool:
+        """Whether `target` lies in a box closed until a key (`(not in(A)) until in(B)` with A the target
+        itself): the path planner lets a leg end inside any box, the tour must not."""
+        x, y = target.point
+        return any(b.contains(x, y) for b in self.closed_boxes(open_gates))
+
+    def _opens(self, target: Target) -> bool:
+        return bool(self.gates_opened_by(target, self.key_dwell(target)))
+
+    def sequence_plans(self) -> list[Plan]:
+        """Plans that follow the formula's visit sequences (`SpecInfo.sequences`), one per sequence, pace
+        and turn share."""
+        plans = []
+        for steps in self.info.sequences:
+            for pace in PACES:
+                for share in TURN_SHARES:
+                    plan = self._schedule(steps, Plan(pace=pace, turn_share=share))
+                    if plan is not None:
+                        plans.append(plan)
+        return plans
+
+    def _schedule(self, steps: tuple[Step, ...], plan: Plan) -> Plan | None:
+        """The steps visited group by group (a requirement and the steps nested in it), each group as one
+        key tour, each arrival slowed to land in its step's window.
+
+        Groups go in the order of their windows' ends. Within a group, a step with a finite window after
+        its anchor weighs `WINDOW_WEIGHT` in the tour, so the keys it needs are fetched before the anchor."""
+        by_box = {t.box: t for t in self.info.targets}
+        groups: list[list[int]] = []
+        for i, step in enumerate(steps):
+            if step.box not in by_box:
                 continue
-            boxes = np.array([[b.x_lo, b.x_hi, b.y_lo, b.y_hi] for b in gate.boxes])
-            hit = segments_hit(p, q, boxes).any(axis=1)
-            if hit.any():
-                found.append((int(np.argmax(hit)), i))
-        return [i for _, i in sorted(found)]
+            if step.anchor is None:
+                groups.append([i])
+            elif groups and step.anchor in groups[-1]:
+                groups[-1].append(i)
+        groups.sort(key=lambda g: (steps[g[0]].hi, steps[g[0]].lo))
+        arrival: dict[int, float] = {}
+        for group in groups:
+            k = len(plan.visits)
+            targets = tuple(by_box[steps[i].box] for i in group)
+            weights = tuple(
+                WINDOW_WEIGHT if steps[i].anchor is not None and math.isfinite(steps[i].hi) else 1.0 for i in group
+            )
+            tour = self._key_tour(self.position_before(plan, k), self.open_gates_before(plan, k), targets, weights)
+            if tour is None:
+                continue
+            visits, marks = tour
+            plan = replace(plan, visits=plan.visits + visits)
+            for i, mark in zip(group, marks):
+                step, index = steps[i], k + mark
+                timeline = self.timeline(plan)
+                if not timeline.feasible:
+                    return None
+                origin = 0.0 if step.anchor is None else arrival[step.anchor]
+                lo, hi = origin + step.lo, origin + step.hi
+                if step.early:
+                    goal = lo - TIME_MARGIN
+                elif hi - lo > 2 * TIME_MARGIN:
+                    goal = lo + TIME_MARGIN
+                else:
+                    goal = (lo + hi) / 2
+                slack = max(0.0, round(goal - timeline.earliest[index], 3))
+                new_visits = list(plan.visits)
+                dwell = new_visits[index].dwell
+                if step.dwell > 0:
+                    dwell = max(dwell, step.dwell + 2 * TIME_MARGIN)
+                new_visits[index] = replace(new_visits[index], slack=slack, dwell=dwell)
+                plan = replace(plan, visits=tuple(new_visits))
+                arrival[i] = timeline.earliest[index] + slack
+        return plan if plan.visits else None
 
     def neighbours(self, plan: Plan, current: Evaluation) -> list[Callable[[], Plan | None]]:
         """The moves from `plan`, each a thunk building the neighbour (inserts plan paths: built lazily)."""
@@ -445,11 +532,18 @@ class Planner:
         for pace in PACES:
             if pace != plan.pace:
                 out.append(lambda pace=pace: replace(plan, pace=pace))
+        for share in TURN_SHARES:
+            if share != plan.turn_share:
+                out.append(lambda share=share: replace(plan, turn_share=share))
         end = timeline.waypoints[-1][2] - plan.hold
         for hold in {0.5, 1.0, 3.0, *(c + TIME_MARGIN - end for c in times)}:
             if hold > 0 and abs(hold - plan.hold) > 1e-6:
                 out.append(lambda hold=hold: replace(plan, hold=hold))
         return out
+
+
+def _length(path: list[tuple[float, float]]) -> float:
+    return sum(math.dist(a, b) for a, b in zip(path, path[1:]))
 
 
 def _dedupe(waypoints: list[tuple[float, float, float]]) -> list[tuple[float, float, float]]:
@@ -471,21 +565,23 @@ def local_search(
 ) -> tuple[Evaluation | None, Evaluation]:
     """Climb until a plan meets the margin and `accept` (e.g. a tracking check) or the effort is spent.
 
-    The margin is a wish, not a requirement (a ladder, not a wall): after `patience` kicks without
-    progress it is lowered (down to 0, where only rho >= 0 is asked) and the most robust plan found so
-    far with rho >= 0 is tried; when the effort is spent, the best untried ones are (up to
-    `LADDER_TRIES` in all). A plan `accept` refuses raises the margin again.
+    The margin is a wish, not a requirement (a ladder, not a wall): after `patience` kicks or
+    `FLAT_SHARE` of the effort without progress in robustness it is lowered (down to 0, where only
+    rho >= 0 is asked) and the most robust plan found so far with rho >= 0 is tried; when the effort
+    is spent, the best untried ones are (up to `LADDER_TRIES` in all). A plan `accept` refuses raises
+    the margin again.
     Returns (accepted evaluation or None, best evaluation seen).
     """
     stats = planner.stats
     planner.effort = effort
-    seeds = list(initial) if initial else [Plan()]
+    seeds = list(initial) if initial else [Plan(), *planner.sequence_plans()]
     current = max((planner.evaluate(p) for p in seeds), key=lambda e: e.score)
     best = current
     tabu: set[tuple] = {current.plan.signature()}
     rejected: set[tuple] = set()
     ladder_tries = 0
     stale = 0
+    progress_at = 0  # effort used when the shortfall last improved (or the margin last changed)
     best_rho = -math.inf
 
     def tried(e: Evaluation) -> bool:
@@ -527,17 +623,25 @@ def local_search(
             planner.reset_scores(planner.margin + 0.15)
             current = best = planner.evaluate(current.plan)
             stale = 0
-        stats.steps += 1
-        effort.spend()
-        improved = _best_neighbour(planner, current, rng, effort)
-        if improved is not None:
-            current = improved
-            tabu.add(current.plan.signature())
-            if current.score > best.score:
-                best = current
-                stale = 0
-            continue
-        stale += 1
+            progress_at = effort.used
+        if planner.margin > 0 and effort.used - progress_at >= FLAT_SHARE * effort.units:
+            # long plans of a costly spec climb a few steps per tenth of the budget, each by the
+            # tie-breaker alone: the kicks that count `patience` would never come
+            stale = patience
+        elif stale < patience or planner.margin <= 0:
+            stats.steps += 1
+            effort.spend()
+            improved = _best_neighbour(planner, current, rng, effort)
+            if improved is not None:
+                current = improved
+                tabu.add(current.plan.signature())
+                if current.score > best.score:
+                    if current.shortfall > best.shortfall + 1e-6:  # progress is robustness, not the tie-breaker
+                        stale = 0
+                        progress_at = effort.used
+                    best = current
+                continue
+            stale += 1
         if stale >= patience and planner.margin > 0:
             planner.reset_scores(planner.margin * 0.4 if planner.margin > 0.05 else 0.0)
             accepted = ladder(1)
@@ -546,6 +650,7 @@ def local_search(
             best = planner.evaluate(best.plan)
             current = planner.evaluate(current.plan)
             stale = 0
+            progress_at = effort.used
             continue
         # plateau: kick from the best plan (or the current one) with a few random moves
         stats.kicks += 1
