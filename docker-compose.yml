@@ -42,7 +42,7 @@ services:
 
   api:
     build: .
-    command: ["t3", "serve", "--host", "0.0.0.0", "--port", "8000", "--viewer-port", "8080", "--no-worker", "--no-migrate"]
+    command: ["t3", "serve", "--host", "0.0.0.0", "--port", "8000", "--viewer-port", "8080", "--workers", "0", "--no-migrate"]
     environment:
       <<: *t3-environment
       T3_VIEWER_URL: http://127.0.0.1:8080/  # as the browser on this machine reaches the published port

@@ -98,6 +98,11 @@ class Worker:
     async def _db_call(self, function, *args):
         return await asyncio.get_running_loop().run_in_executor(self._db_threads, function, *args)
 
+    @property
+    def stopping(self) -> bool:
+        """Whether `stop()` was called."""
+        return self._stopping.is_set()
+
     def stop(self) -> None:
         """Stop claiming and wind down (see the module docstring); a second call releases at once."""
         if self._stopping.is_set():

@@ -7,6 +7,7 @@ import asyncio
 import functools
 import logging
 import signal
+import sys
 from typing import Annotated
 
 import typer
@@ -26,6 +27,8 @@ from app.storage import Database
 from app.storage.cli import DataDirOption, require_current_schema
 from workers import PlanRunner, Worker
 
+log = logging.getLogger(__name__)
+
 RunnerOption = Annotated[
     str, typer.Option(help="the worker's PlanRunner factory, 'package.module:factory'", show_default=True)
 ]
@@ -37,6 +40,9 @@ def worker(
     ] = None,
     data_dir: DataDirOption = None,
     runner: RunnerOption = DEFAULT_RUNNER,
+    stop_when_stdin_closes: Annotated[
+        bool, typer.Option(help="also stop gracefully when standard input closes (how `t3 serve` starts its workers)")
+    ] = False,
 ) -> None:
     """Run queued plans: claim, lease, heartbeat, store attempts. SIGTERM stops it gracefully."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -50,16 +56,34 @@ def worker(
     db.log_library(other_writers=True)
     try:
         plan_runner = factory(configuration, db)
-        asyncio.run(_work(Worker(db, configuration.service, plan_runner, concurrency=concurrency)))
+        worker = Worker(db, configuration.service, plan_runner, concurrency=concurrency)
+        asyncio.run(_work(worker, stop_when_stdin_closes=stop_when_stdin_closes))
     finally:
         db.dispose()
 
 
-async def _work(worker: Worker) -> None:
+async def _work(worker: Worker, *, stop_when_stdin_closes: bool) -> None:
     loop = asyncio.get_running_loop()
     for signum in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(signum, worker.stop)
-    await worker.run()
+    if not stop_when_stdin_closes:
+        await worker.run()
+        return
+    stdin = asyncio.StreamReader()
+    transport, _ = await loop.connect_read_pipe(lambda: asyncio.StreamReaderProtocol(stdin), sys.stdin)
+    watching = asyncio.create_task(_stop_at_end_of(stdin, worker))
+    try:
+        await worker.run()
+    finally:
+        watching.cancel()
+        transport.close()
+
+
+async def _stop_at_end_of(stdin: asyncio.StreamReader, worker: Worker) -> None:
+    await stdin.read()
+    if not worker.stopping:  # after a SIGTERM, a second stop() would end the grace period
+        log.warning("worker %s: standard input closed (its `t3 serve` is gone); stopping", worker.worker_id)
+        worker.stop()
 
 
 class _EvalWiring:

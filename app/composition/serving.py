@@ -1,4 +1,4 @@
-"""`t3 serve`: migrations, the API, an embedded worker and the replay page in one process, built here."""
+"""`t3 serve`: migrations, the API and the replay page in one process, its worker processes beside it."""
 
 import asyncio
 import contextlib
@@ -17,17 +17,17 @@ from pydantic import SecretStr
 from app.composition.configuration import Configuration, load_configuration
 from app.composition.runner import DEFAULT_RUNNER, RunnerNotFound, load_runner_factory
 from app.composition.web import api_app
+from app.composition.worker_processes import WorkerProcesses, worker_command
 from app.storage.cli import DataDirOption, require_current_schema
 from app.storage.db import Database, redacted_url
 from app.storage.migrate import upgrade
-from workers import Worker
 
 if TYPE_CHECKING:
     from app.viewer import ViewerServer
 
 
 class _ApiServer(uvicorn.Server):
-    """uvicorn without its own signal handling: `t3 serve` stops the API and the worker together."""
+    """uvicorn without its own signal handling: `t3 serve` stops the API and its workers together."""
 
     @contextlib.contextmanager
     def capture_signals(self) -> Iterator[None]:
@@ -44,13 +44,14 @@ def _llm_summary(configuration: Configuration) -> str:
     )
 
 
-def _load_worker(configuration: Configuration, database: Database, runner: str) -> Worker:
-    """The embedded worker; its runner shares the API's `database` (one engine per process)."""
+def _worker_processes(configuration: Configuration, count: int, runner: str) -> WorkerProcesses:
+    """The supervised workers; `runner` is checked here, so a wrong one is one error, not workers dying."""
     try:
-        plan_runner = load_runner_factory(runner)(configuration, database)
+        load_runner_factory(runner)
     except RunnerNotFound as exc:
-        raise typer.BadParameter(f"{exc} (or pass --no-worker to run the API alone)", param_hint="--runner") from None
-    return Worker(database, configuration.service, plan_runner)
+        raise typer.BadParameter(f"{exc} (or pass --workers 0 to run the API alone)", param_hint="--runner") from None
+    settings = configuration.service
+    return WorkerProcesses(count, worker_command(settings.data_dir, runner), grace_seconds=settings.grace_seconds)
 
 
 def _start_viewer(configuration: Configuration, database: Database, port: int) -> "ViewerServer":
@@ -103,24 +104,18 @@ def _lock_sqlite_file(database: Database) -> IO[str] | None:
     return lock
 
 
-async def _serve(server: _ApiServer, sock: socket.socket, worker: Worker | None, announce: str) -> None:
+async def _serve(server: _ApiServer, sock: socket.socket, workers: WorkerProcesses | None, announce: str) -> None:
     loop = asyncio.get_running_loop()
-    stopping = False
 
     def stop() -> None:
-        # Once only: a second Worker.stop() would release the in-flight plans without their grace period.
-        nonlocal stopping
-        if stopping:
-            return
-        stopping = True
         server.should_exit = True
-        if worker is not None:
-            worker.stop()
+        if workers is not None:
+            workers.stop()  # once: a second SIGTERM would release their in-flight plans without the grace period
 
     for signum in (signal.SIGTERM, signal.SIGINT):
         loop.add_signal_handler(signum, stop)
+    working = asyncio.create_task(workers.run()) if workers is not None else None
     api = asyncio.create_task(server.serve(sockets=[sock]))
-    working = asyncio.create_task(worker.run()) if worker is not None else None
     while not server.started and not api.done():
         await asyncio.sleep(0.02)
     if server.started:
@@ -138,17 +133,19 @@ def serve(
     host: Annotated[str | None, typer.Option(help="address to bind; default T3_API_HOST or 127.0.0.1")] = None,
     port: Annotated[int | None, typer.Option(help="port; default T3_API_PORT or 8000 (0: any free port)")] = None,
     data_dir: DataDirOption = None,
-    worker: Annotated[bool, typer.Option(help="run an embedded worker in the same process")] = True,
+    workers: Annotated[
+        int, typer.Option(min=0, help="worker processes to start and supervise (0: none; run `t3 worker` apart)")
+    ] = 1,
     migrate: Annotated[bool, typer.Option(help="apply database migrations before starting")] = True,
     runner: Annotated[
-        str, typer.Option(help="the worker's PlanRunner factory, 'package.module:factory'", show_default=True)
+        str, typer.Option(help="the workers' PlanRunner factory, 'package.module:factory'", show_default=True)
     ] = DEFAULT_RUNNER,
     viewer: Annotated[bool, typer.Option(help="serve the replay page beside the API")] = True,
     viewer_port: Annotated[
         int, typer.Option(min=0, max=65535, help="port of the replay page (0: any free one; a taken port moves up)")
     ] = 8080,
 ) -> None:
-    """Run the service on one machine: migrations, the API, a worker and the replay page, on SQLite."""
+    """Run the service on one machine: migrations, the API, worker processes and the replay page, on SQLite."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     configuration = load_configuration(data_dir=data_dir, api_host=host, api_port=port)
     settings = configuration.service
@@ -164,10 +161,10 @@ def serve(
         logging.getLogger(__name__).warning(
             "another `t3 serve` already uses %s: two processes write one SQLite file", database.engine.url.database
         )
-    database.log_library(other_writers=not worker or (database.is_sqlite and lock is None))
+    database.log_library(other_writers=True)  # worker processes, its own or `t3 worker`s
     replay_page = None
     try:
-        embedded = _load_worker(configuration, database, runner) if worker else None
+        supervised = _worker_processes(configuration, workers, runner) if workers else None
         if viewer:
             configuration = _with_viewer_token_secret(configuration)
             settings = configuration.service
@@ -185,10 +182,14 @@ def serve(
             proxy_headers=False,
         )
         parts = [f"database {redacted_url(url)}"]
-        parts.append(f"worker: {embedded.concurrency} plans at once" if embedded else "worker: none (--no-worker)")
+        processes = f"{workers} process" + ("es" if workers > 1 else "")
+        parts.append(
+            f"workers: {processes}, {settings.worker_concurrency} plans at once each" if supervised
+            else "workers: none (--workers 0)"
+        )
         parts.append(f"replay page: {replay_page.url}" if replay_page else "replay page: none")
         parts.append(_llm_summary(configuration))
-        asyncio.run(_serve(_ApiServer(config), sock, embedded, "; ".join(parts)))
+        asyncio.run(_serve(_ApiServer(config), sock, supervised, "; ".join(parts)))
     finally:
         if replay_page is not None:
             replay_page.stop()

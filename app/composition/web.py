@@ -14,8 +14,8 @@ from app.storage import Database
 
 
 def api_app(configuration: Configuration, database: Database | None = None) -> FastAPI:
-    """The API for `configuration`; `database` (None: one of its own, closed at shutdown) is shared with an
-    embedded worker by `t3 serve`."""
+    """The API for `configuration`; `database` (None: one of its own, closed at shutdown) is shared with the
+    replay page by `t3 serve`."""
     rule = functools.partial(choose_backend, llm=configuration.llm)
     isolation = functools.partial(isolation_level, configuration.sandbox.bubblewrap)
     return create_app(configuration.service, choose_backend=rule, sandbox_isolation=isolation, database=database)

@@ -133,9 +133,8 @@ class Database:
         if other_writers and sqlite3.sqlite_version_info < SQLITE_FIXED_WAL_RESET:
             log.warning(
                 "SQLite %s has the WAL-reset corruption bug fixed in 3.51.3, which needs several processes "
-                "writing one database: on SQLite run `t3 serve` with its embedded worker (raise "
-                "T3_WORKER_CONCURRENCY for more plans at once), or use PostgreSQL "
-                "(DATABASE_URL=postgresql+psycopg://...) for separate workers",
+                "writing one database, as the API and its worker processes do: use PostgreSQL "
+                "(DATABASE_URL=postgresql+psycopg://...) or a Python built with SQLite 3.51.3 or newer",
                 sqlite3.sqlite_version,
             )
 

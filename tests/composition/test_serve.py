@@ -1,6 +1,7 @@
-"""`t3 serve` as a user runs it: one subprocess with migrations, the API, the embedded worker and the viewer.
+"""`t3 serve` as a user runs it: one subprocess with migrations, the API and the viewer, and the worker
+processes it starts and supervises.
 
-The full lifecycle: a plan is submitted over HTTP, the embedded worker runs the real cascade against
+The full lifecycle: a plan is submitted over HTTP, serve's worker process runs the real cascade against
 the scripted OpenAI-compatible server (a wrong answer first, so the feedback loop runs), the client
 follows the events to the end and reads the verified plan and its retry history. With no LLM configured
 the same runs offline on the solver backend and the reference controller.
@@ -88,7 +89,7 @@ def test_serve_migrates_answers_never_logs_keys_and_stops_on_sigterm(tmp_path):
     from app.storage.plans import create_api_key
 
     data_dir = tmp_path / "data"
-    with t3_serve(data_dir, "--no-worker") as served:
+    with t3_serve(data_dir, "--workers", "0") as served:
         with httpx2.Client(base_url=served.url, timeout=10) as http:
             assert http.get("/readyz").json()["status"] == "ready"  # `t3 serve` migrated the new database
             response = http.post("/plans", json={"scenario": "household", "stl": "eventually(in(Kitchen))", "backend": "llm"})
@@ -105,7 +106,7 @@ def test_serve_migrates_answers_never_logs_keys_and_stops_on_sigterm(tmp_path):
         assert served.process.wait(timeout=20) == 0
         output = served.startup_log + served.process.stdout.read()
     assert f"SQLite library {sqlite3.sqlite_version}, database {data_dir.resolve() / 't3.sqlite'}" in output
-    # --no-worker: separate worker processes will write too, which an old SQLite's WAL-reset bug needs.
+    # --workers 0: separate worker processes will write too, which an old SQLite's WAL-reset bug needs.
     assert ("WAL-reset corruption bug" in output) == (sqlite3.sqlite_version_info < SQLITE_FIXED_WAL_RESET)
     assert "GET /plans" in output  # the access log ran, and names no key
     assert key not in output and wrong not in output and key[8:20] not in output
@@ -156,30 +157,6 @@ def test_serve_no_migrate_on_an_empty_database_says_what_to_run(tmp_path):
     message = re.sub(r"[\s│]+", " ", result.stderr)  # typer's error box wraps the line
     assert result.returncode == 2
     assert "is at schema empty, `t3 serve` needs" in message and "run `t3 migrate` or drop --no-migrate" in message
-
-
-def test_serve_embedded_worker_shares_the_api_database(tmp_path):
-    """`t3 serve` opens one engine: the worker's runner factory gets the API's Database."""
-    from app.composition import load_configuration
-    from app.composition.serving import _load_worker
-    from app.storage import Database
-
-    configuration = load_configuration(data_dir=tmp_path)
-    database = Database.from_settings(configuration.service)
-    try:
-        worker = _load_worker(configuration, database, "tests.composition.test_serve:runner_keeping_its_database")
-        assert worker.runner.database is database
-    finally:
-        database.dispose()
-
-
-class _DatabaseKeepingRunner:
-    def __init__(self, database) -> None:
-        self.database = database
-
-
-def runner_keeping_its_database(configuration, db=None) -> _DatabaseKeepingRunner:
-    return _DatabaseKeepingRunner(db)
 
 
 @pytest.mark.slow
@@ -382,21 +359,110 @@ def test_serve_on_a_taken_port_says_so_in_one_line_before_starting_anything(tmp_
     assert not (tmp_path / "data" / "t3.sqlite").exists()  # nothing started: no migration, no worker
 
 
+def _scripted_plan(http: httpx2.Client, **script) -> str:
+    """Submit a plan for the scripted runner (tests/workers/runners.py); its id."""
+    body = {"scenario": "household", "instruction": json.dumps(script), "stl": "eventually(in(Kitchen))"}
+    created = http.post("/plans", json=body)
+    assert created.status_code == 202, created.text
+    return created.json()["id"]
+
+
+def _runs(runs_log: Path) -> list[tuple[str, int, int, str]]:
+    """The scripted runner's "<plan id> <run> <pid> start|end" lines."""
+    if not runs_log.exists():
+        return []
+    return [(plan_id, int(run), int(pid), what) for plan_id, run, pid, what in map(str.split, runs_log.read_text().splitlines())]
+
+
+def _wait_until(condition, timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out after {timeout}s waiting for {what}"
+        time.sleep(0.1)
+
+
+def _parent_pid(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[1])
+
+
+def _stop(served: Served) -> str:
+    """SIGTERM `t3 serve`; everything it wrote after its start."""
+    served.process.send_signal(signal.SIGTERM)
+    output, _ = served.process.communicate(timeout=40)
+    assert served.process.returncode == 0, output
+    return output
+
+
+@pytest.mark.timeout(120)
+def test_serve_plans_in_a_worker_process_and_restarts_it_when_killed(tmp_path):
+    """The plan runs in a child process of serve, not in serve. SIGKILLed mid-plan, that worker is started again
+    and the new one re-runs the plan at once: the killed pid's lease is released at its start."""
+    runs_log = tmp_path / "runs.log"
+    with t3_serve(tmp_path / "data", "--runner", "tests.workers.runners:scripted", env={"T3_TEST_RUN_LOG": str(runs_log)}) \
+            as served, httpx2.Client(base_url=served.url, timeout=10) as http:
+        plan_id = _scripted_plan(http, attempts=1, hang_on_first_claim=True)
+        _wait_until(lambda: _runs(runs_log), 60, "the first run to start")
+        [(_, _, first_pid, _)] = _runs(runs_log)
+        assert first_pid != served.process.pid and _parent_pid(first_pid) == served.process.pid
+        os.kill(first_pid, signal.SIGKILL)
+        plan = _poll_until_finished(http, plan_id, timeout=60)
+        output = _stop(served)
+    assert (plan["status"], plan["attempts"]) == ("succeeded", 2), plan["reason"]
+    _, (_, second_run, second_pid, _), _ = runs = _runs(runs_log)
+    assert [what for *_, what in runs] == ["start", "start", "end"] and runs[1][1:3] == runs[2][1:3]
+    assert second_run == 2 and second_pid not in (first_pid, served.process.pid)
+    assert f"worker process 0 (pid {first_pid}) exited (killed by SIGKILL); starting it again in 1.0s" in output
+    assert f"plan {plan_id}: its worker process on this host is gone; re-queued" in output
+    assert f"worker process 0 (pid {second_pid}) stopped (exit status 0)" in output
+
+
 @pytest.mark.slow
 def test_serve_sigterm_lets_an_in_flight_plan_finish_in_its_grace_period(tmp_path):
-    """One SIGTERM: the embedded worker stops claiming and the running plan finishes; it is never released
-    (re-queued and redone) by a second stop."""
-    script = json.dumps({"attempts": 3, "sleep": 1.0})
-    with t3_serve(tmp_path / "data", "--runner", "tests.workers.runners:scripted") as served:
+    """One SIGTERM: serve passes it on once, its worker process stops claiming and the running plan finishes;
+    it is never released (re-queued and redone) by a second stop."""
+    runs_log = tmp_path / "runs.log"
+    with t3_serve(tmp_path / "data", "--runner", "tests.workers.runners:scripted", env={"T3_TEST_RUN_LOG": str(runs_log)}) \
+            as served:
         with httpx2.Client(base_url=served.url, timeout=10) as http:
-            plan_id = http.post("/plans", json={"scenario": "household", "instruction": script, "stl": "eventually(in(Kitchen))"}).json()["id"]
-            deadline = time.monotonic() + 30
-            while http.get(f"/plans/{plan_id}").json()["status"] != "running" and time.monotonic() < deadline:
-                time.sleep(0.1)
-        served.process.send_signal(signal.SIGTERM)
-        output, _ = served.process.communicate(timeout=30)
+            plan_id = _scripted_plan(http, attempts=3, sleep=1.0)
+            _wait_until(lambda: http.get(f"/plans/{plan_id}").json()["status"] == "running", 60, "the plan to run")
+        output = _stop(served)
     assert "stop again" not in output, output
     database = sqlite3.connect(tmp_path / "data" / "t3.sqlite")
     status, claims = database.execute("SELECT status, claims FROM plans WHERE id = ?", (plan_id,)).fetchone()
     database.close()
     assert (status, claims) == ("succeeded", 1), output
+    (_, _, pid, started), (_, _, pid_at_end, ended) = _runs(runs_log)
+    assert (started, ended) == ("start", "end") and pid == pid_at_end != served.process.pid
+    assert f"worker process 0 (pid {pid}) stopped (exit status 0)" in output
+
+
+def test_serve_killed_outright_leaves_no_worker_process_behind(tmp_path):
+    """SIGKILL gives serve no chance to stop its workers: each notices its standard input close and stops."""
+    from app.storage.queue import process_alive
+
+    with t3_serve(tmp_path / "data", "--workers", "2", "--no-viewer") as served:
+        output = served.startup_log
+        while output.count(" started: concurrency") < 2:
+            line = served.process.stdout.readline()
+            assert line, output
+            output += line
+        pids = [int(pid) for pid in re.findall(r"worker process \d started \(pid (\d+)\)", output)]
+        assert len(pids) == 2 and "workers: 2 processes, 4 plans at once each" in output
+        served.process.kill()
+        served.process.wait(10)
+        _wait_until(lambda: not any(map(process_alive, pids)), 20, "both worker processes to stop")
+
+
+def test_serve_with_a_runner_that_does_not_import_says_so_and_starts_nothing(tmp_path):
+    clean = {key: value for key, value in os.environ.items() if not key.startswith(("T3_", "DATABASE_URL"))}
+    done = subprocess.run(
+        [sys.executable, "-m", "app", "serve", "--port", "0", "--no-viewer", "--runner", "tests.nowhere:factory",
+         "--data-dir", str(tmp_path / "data")],
+        cwd=REPO_ROOT, env=clean, capture_output=True, text=True, timeout=60,
+    )
+    message = re.sub(r"[\s│]+", " ", done.stderr)
+    assert done.returncode == 2, done.stderr
+    assert "runner 'tests.nowhere:factory': cannot import tests.nowhere" in message
+    assert "(or pass --workers 0 to run the API alone)" in message
+    assert "worker process 0 started" not in done.stderr
