@@ -79,7 +79,9 @@ def _with_viewer_token_secret(configuration: Configuration) -> Configuration:
 
 def _bind_api_socket(host: str, port: int) -> socket.socket:
     """The API's socket, bound before the worker and the viewer start: a taken port is one clear line."""
-    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM)
+    # IPPROTO_TCP named: asyncio sets TCP_NODELAY only on connections of such a socket; without it every
+    # keep-alive response waits ~40 ms for the client's delayed ACK (Nagle).
+    sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     try:
         sock.bind((host, port))

@@ -466,3 +466,36 @@ def test_serve_with_a_runner_that_does_not_import_says_so_and_starts_nothing(tmp
     assert "runner 'tests.nowhere:factory': cannot import tests.nowhere" in message
     assert "(or pass --workers 0 to run the API alone)" in message
     assert "worker process 0 started" not in done.stderr
+
+
+def test_serve_api_connections_have_tcp_nodelay():
+    """The API's connections get TCP_NODELAY: else each keep-alive response waits for a delayed ACK (~40 ms)."""
+    import asyncio
+
+    from app.composition.serving import _bind_api_socket
+
+    async def accepted_nodelay() -> int:
+        sock = _bind_api_socket("127.0.0.1", 0)
+        connected = asyncio.get_running_loop().create_future()
+        server = await asyncio.get_running_loop().create_server(lambda: _Accepting(connected), sock=sock)
+        _, writer = await asyncio.open_connection(*sock.getsockname())
+        transport = await connected
+        nodelay = transport.get_extra_info("socket").getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY)
+        writer.close()
+        transport.close()
+        server.close()
+        await server.wait_closed()
+        return nodelay
+
+    assert asyncio.run(accepted_nodelay()) != 0
+
+
+class _Accepting:
+    def __init__(self, connected) -> None:
+        self.connected = connected
+
+    def connection_made(self, transport) -> None:
+        self.connected.set_result(transport)
+
+    def connection_lost(self, exc) -> None:
+        pass
