@@ -1,21 +1,32 @@
-"""Load on the whole service over real HTTP: N plans at K in flight, on SQLite (`t3 serve` with its
-embedded worker) and on PostgreSQL (`t3 serve --no-worker` plus W `t3 worker` processes).
+"""Load on the whole service over real HTTP. Set-ups: `sqlite` (`t3 serve` and the worker process it
+supervises), `postgres` (`t3 serve --workers 0` plus W `t3 worker` processes) and, for comparison,
+`sqlite-in-process` (the API and a worker in one process and one event loop, as `t3 serve` ran before
+its workers became processes; built here, not a `t3 serve` option).
 
 Each plan is a solver-backend request (no LLM), submitted with its own Idempotency-Key (a retry after a
-dropped connection cannot duplicate it) and polled with GET /plans/{id} until it ends. Printed and
+dropped connection cannot duplicate it).
+
+Throughput (default): N plans at K in flight, each polled with GET /plans/{id} until it ends. Printed and
 written as JSON: plans/s, POST and GET p50/p95/p99, lost plans (submitted but not finished, or missing)
 and duplicated plans (more than one plan row, or more than one `finished` event, for one submission).
 `--kill-one` SIGKILLs one planning process halfway (PostgreSQL: one worker, not restarted; SQLite: the
 `t3 serve` process, restarted at once) to show recovery.
 
+`--while-planning`: the API's latency while its workers plan. A backlog of plans keeps every worker slot
+busy (T3_WORKER_CONCURRENCY, 4); once that many run, P probes, one at a time and `--probe-interval` apart,
+each POST /plans (another plan for the backlog) and GET /plans/{id}; the number of running plans is
+sampled after each probe. Printed: POST and GET p50/p95/p99 of the probes and the running plans seen.
+
     .venv/bin/python bench/load_bench.py --plans 500 --in-flight 50 [--setups sqlite postgres] [--workers 3]
         [--kill-one] [--postgres-url postgresql+psycopg://postgres@127.0.0.1:5432/test] [--out FILE]
+    .venv/bin/python bench/load_bench.py --while-planning [--probes 200] [--setups sqlite sqlite-in-process]
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import platform
@@ -53,6 +64,7 @@ class Figures:
     lost: int = 0
     duplicated: int = 0
     retried_requests: int = 0
+    running_seen: list[int] = field(default_factory=list)  # --while-planning: running plans after each probe
 
     def summary(self) -> dict:
         return {
@@ -61,6 +73,7 @@ class Figures:
             "post_ms": _percentiles(self.post_ms), "get_ms": _percentiles(self.get_ms),
             "statuses": dict(self.statuses), "lost": self.lost, "duplicated": self.duplicated,
             "retried_requests": self.retried_requests,
+            "running_seen": _spread(self.running_seen),
         }
 
 
@@ -70,6 +83,10 @@ def _percentiles(values: list[float]) -> dict:
     ordered = sorted(values)
     pick = lambda q: round(ordered[min(len(ordered) - 1, int(q * len(ordered)))], 1)  # noqa: E731
     return {"p50": pick(0.50), "p95": pick(0.95), "p99": pick(0.99), "n": len(values)}
+
+
+def _spread(values: list[int]) -> dict:
+    return {"min": min(values), "median": statistics.median(values), "max": max(values)} if values else {}
 
 
 def _free_port() -> int:
@@ -93,9 +110,12 @@ class Service:
         return subprocess.Popen(argv, env=self.env, stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
 
     def start(self) -> None:
-        serve = [T3, "serve", "--port", str(self.port), "--no-viewer"]
+        if self.setup == "sqlite-in-process":
+            serve = [sys.executable, __file__, "--serve-in-process", str(self.port)]
+        else:
+            serve = [T3, "serve", "--port", str(self.port), "--no-viewer"]
         if self.setup == "postgres":
-            serve.append("--no-worker")
+            serve += ["--workers", "0"]
         self.serve = self._spawn("serve", serve)
         if self.setup == "postgres":
             self.worker_processes = [self._spawn(f"worker{n}", [T3, "worker"]) for n in range(self.workers)]
@@ -123,7 +143,7 @@ class Service:
         self.serve.wait()
         killed = self.serve.pid
         self.start()
-        return f"t3 serve pid {killed} (restarted)"
+        return f"serve pid {killed} (restarted)"
 
     def stop(self) -> None:
         for process in [*self.worker_processes, self.serve]:
@@ -187,6 +207,30 @@ async def _drive(service: Service, figures: Figures, plan_timeout_s: float, kill
     return ids
 
 
+async def _probe_while_planning(service: Service, figures: Figures, args: argparse.Namespace) -> None:
+    """Fill the queue, wait until `args.running` plans run, then time `figures.plans` probes (module docstring)."""
+    body = {"scenario": "household", "stl": STL, "backend": "solver"}
+    untimed = Figures(figures.setup, 0, 0)
+    async with httpx2.AsyncClient(base_url=service.url, timeout=30) as client:
+
+        async def running() -> int:
+            return (await _request(client, untimed, "GET", "/plans", params={"status": "running", "limit": 1})).json()["count"]
+
+        await asyncio.gather(*(_request(client, untimed, "POST", "/plans", json=body) for _ in range(args.backlog)))
+        deadline = time.monotonic() + 120
+        while await running() < args.running:
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"{figures.setup}: {args.running} plans never ran at once (see {service.log_dir})")
+            await asyncio.sleep(0.2)
+        for _ in range(figures.plans):
+            response = await _request(client, figures, "POST", "/plans", json=body)
+            if response.status_code != 202:
+                raise RuntimeError(f"POST /plans answered {response.status_code}: {response.text[:300]}")
+            await _request(client, figures, "GET", f"/plans/{response.json()['id']}")
+            figures.running_seen.append(await running())
+            await asyncio.sleep(args.probe_interval)
+
+
 def _count_losses(database_url: str, ids: dict[str, str], figures: Figures) -> None:
     engine = sa.create_engine(database_url)
     with engine.connect() as connection:
@@ -209,8 +253,8 @@ def run_setup(setup: str, args: argparse.Namespace, work: Path) -> Figures:
         "T3_LEASE_SECONDS": "10", "T3_HEARTBEAT_SECONDS": "2", "T3_REAPER_INTERVAL_SECONDS": "2",
     }
     schema = None
-    if setup == "sqlite":
-        data_dir = work / "sqlite"
+    if setup.startswith("sqlite"):
+        data_dir = work / setup
         env["T3_DATA_DIR"] = str(data_dir)
         env.pop("DATABASE_URL", None)
         env.pop("T3_DATABASE_URL", None)
@@ -228,15 +272,23 @@ def run_setup(setup: str, args: argparse.Namespace, work: Path) -> Figures:
     log_dir = work / f"logs-{setup}"
     log_dir.mkdir(parents=True)
     service = Service(setup, env, args.workers, log_dir)
-    figures = Figures(setup=setup if setup == "sqlite" else f"postgres+{args.workers}w", plans=args.plans, in_flight=args.in_flight)
+    name = f"postgres+{args.workers}w" if setup == "postgres" else setup
+    if args.while_planning:
+        figures = Figures(setup=name, plans=args.probes, in_flight=1)
+    else:
+        figures = Figures(setup=name, plans=args.plans, in_flight=args.in_flight)
     service.start()
     try:
         started = time.monotonic()
-        ids = asyncio.run(_drive(service, figures, args.plan_timeout, args.kill_one))
+        if args.while_planning:
+            asyncio.run(_probe_while_planning(service, figures, args))
+        else:
+            ids = asyncio.run(_drive(service, figures, args.plan_timeout, args.kill_one))
         figures.wall_s = time.monotonic() - started
     finally:
         service.stop()
-    _count_losses(database_url, ids, figures)
+    if not args.while_planning:
+        _count_losses(database_url, ids, figures)
     if schema is not None:
         admin = sa.create_engine(args.postgres_url)
         with admin.begin() as connection:
@@ -245,37 +297,96 @@ def run_setup(setup: str, args: argparse.Namespace, work: Path) -> Figures:
     return figures
 
 
+def _print_throughput(results: list[dict]) -> None:
+    print(f"{'setup':<18} {'killed':<8} {'plans/s':>8} {'POST p50/p95/p99 ms':>22} {'GET p50/p95/p99 ms':>22} {'lost':>5} {'dup':>4}  statuses")
+    for row in results:
+        post, get = row["post_ms"], row["get_ms"]
+        print(
+            f"{row['setup']:<18} {'yes' if row['killed'] else 'no':<8} {row['plans_per_s']:>8} "
+            f"{post['p50']:>7}/{post['p95']}/{post['p99']:<8} {get.get('p50', '-'):>7}/{get.get('p95', '-')}/{get.get('p99', '-'):<8} "
+            f"{row['lost']:>5} {row['duplicated']:>4}  {row['statuses']}"
+        )
+
+
+def _print_while_planning(results: list[dict]) -> None:
+    print(f"{'setup':<18} {'POST p50/p95/p99 ms':>22} {'GET p50/p95/p99 ms':>22}  running plans min/median/max")
+    for row in results:
+        post, get, seen = row["post_ms"], row["get_ms"], row["running_seen"]
+        print(
+            f"{row['setup']:<18} {post['p50']:>7}/{post['p95']}/{post['p99']:<8} {get['p50']:>7}/{get['p95']}/{get['p99']:<8}  "
+            f"{seen['min']}/{seen['median']}/{seen['max']}"
+        )
+
+
+def serve_in_process(port: int) -> None:
+    """The `sqlite-in-process` set-up: the API and a worker sharing one process, one event loop and the GIL."""
+    import uvicorn
+
+    from app.composition import api_app, cascade_runner, load_configuration
+    from app.storage import Database, upgrade
+    from workers import Worker
+
+    class ApiServer(uvicorn.Server):
+        def capture_signals(self):  # SIGTERM is handled below, for the API and the worker together
+            return contextlib.nullcontext()
+
+    configuration = load_configuration()
+    upgrade(configuration.service.sqlalchemy_url)
+    database = Database.from_settings(configuration.service)
+    worker = Worker(database, configuration.service, cascade_runner(configuration, database))
+    server = ApiServer(uvicorn.Config(api_app(configuration, database), host="127.0.0.1", port=port, log_level="warning"))
+
+    async def run() -> None:
+        loop = asyncio.get_running_loop()
+        for signum in (signal.SIGTERM, signal.SIGINT):
+            loop.add_signal_handler(signum, lambda: setattr(server, "should_exit", True))
+        working = asyncio.create_task(worker.run())
+        await server.serve()
+        worker.stop()
+        await working
+
+    try:
+        asyncio.run(run())
+    finally:
+        database.dispose()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--plans", type=int, default=500)
     parser.add_argument("--in-flight", type=int, default=50)
-    parser.add_argument("--setups", nargs="+", choices=["sqlite", "postgres"], default=["sqlite", "postgres"])
+    parser.add_argument("--setups", nargs="+", choices=["sqlite", "sqlite-in-process", "postgres"], default=None,
+                        help="default: sqlite postgres (throughput), sqlite sqlite-in-process (--while-planning)")
     parser.add_argument("--workers", type=int, default=3, help="worker processes on PostgreSQL")
     parser.add_argument("--kill-one", action="store_true", help="SIGKILL one planning process halfway")
     parser.add_argument("--plan-timeout", type=float, default=600.0, help="seconds one plan may take to end")
     parser.add_argument("--postgres-url", default=os.environ.get("T3_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"))
-    parser.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "load_bench.json")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="default bench/results/load_bench.json (--while-planning: load_bench_while_planning.json)")
+    parser.add_argument("--while-planning", action="store_true", help="the API's latency while its workers plan")
+    parser.add_argument("--probes", type=int, default=200, help="--while-planning: timed POST + GET pairs")
+    parser.add_argument("--probe-interval", type=float, default=0.1, help="--while-planning: seconds between probes")
+    parser.add_argument("--backlog", type=int, default=100, help="--while-planning: plans queued before the probes")
+    parser.add_argument("--running", type=int, default=4, help="--while-planning: plans running when the probes start")
+    parser.add_argument("--serve-in-process", type=int, metavar="PORT", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.serve_in_process is not None:
+        serve_in_process(args.serve_in_process)
+        return
+    if args.setups is None:
+        args.setups = ["sqlite", "sqlite-in-process"] if args.while_planning else ["sqlite", "postgres"]
+    if args.out is None:
+        args.out = ROOT / "bench" / "results" / ("load_bench_while_planning.json" if args.while_planning else "load_bench.json")
 
     results = []
     with tempfile.TemporaryDirectory(prefix="t3-load-bench-") as work:
         for setup in args.setups:
             results.append(run_setup(setup, args, Path(work)).summary())
 
-    header = f"{'setup':<14} {'killed':<8} {'plans/s':>8} {'POST p50/p95/p99 ms':>22} {'GET p50/p95/p99 ms':>22} {'lost':>5} {'dup':>4}  statuses"
-    print(header)
-    for row in results:
-        post, get = row["post_ms"], row["get_ms"]
-        print(
-            f"{row['setup']:<14} {'yes' if row['killed'] else 'no':<8} {row['plans_per_s']:>8} "
-            f"{post['p50']:>7}/{post['p95']}/{post['p99']:<8} {get.get('p50', '-'):>7}/{get.get('p95', '-')}/{get.get('p99', '-'):<8} "
-            f"{row['lost']:>5} {row['duplicated']:>4}  {row['statuses']}"
-        )
+    (_print_while_planning if args.while_planning else _print_throughput)(results)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(
-        {"machine": {"python": platform.python_version(), "cpus": os.cpu_count()}, "argv": sys.argv[1:], "results": results},
-        indent=2,
-    ))
+    machine = {"python": platform.python_version(), "cpus": os.cpu_count(), "load_average_at_end": os.getloadavg()}
+    args.out.write_text(json.dumps({"machine": machine, "argv": sys.argv[1:], "results": results}, indent=2))
     print(f"written {args.out}")
 
 
