@@ -127,7 +127,7 @@ def test_serve_signs_viewer_links_its_own_replay_page_accepts_once_keys_exist(tm
     from app.storage.plans import create_api_key
 
     data_dir = tmp_path / "data"
-    with t3_serve(data_dir, "--no-worker") as served, httpx2.Client(base_url=served.url, timeout=10) as http:
+    with t3_serve(data_dir, "--workers", "0") as served, httpx2.Client(base_url=served.url, timeout=10) as http:
         database = Database.from_settings(Settings(data_dir=data_dir))
         with database.write() as session:
             key = create_api_key(session, "ops").raw_key
