@@ -70,7 +70,7 @@ class WorkerProcesses:
                 del self._running[slot]
                 process.stdin.close()
             if self._stopping.is_set():
-                log.info("worker process %d (pid %d) stopped (exit status %d)", slot, process.pid, code)
+                log.info("worker process %d (pid %d) stopped (%s)", slot, process.pid, _exit_status(code))
                 return
             quick_exits = 0 if loop.time() - started >= STEADY_RUN_S else quick_exits + 1
             delay = RESTART_DELAYS_S[min(quick_exits, len(RESTART_DELAYS_S) - 1)]

@@ -340,6 +340,14 @@ def test_serve_cancels_a_running_plan_through_its_worker(tmp_path):
     assert took < 30  # the 60 s LLM call did not hold the plan
 
 
+def test_a_second_serve_on_one_sqlite_file_warns_that_two_processes_write_it(tmp_path):
+    data_dir = tmp_path / "data"
+    with t3_serve(data_dir, "--workers", "0", "--no-viewer") as first, t3_serve(data_dir, "--workers", "0", "--no-viewer") as second:
+        pass
+    warning = f"another `t3 serve` already uses {data_dir.resolve() / 't3.sqlite'}: two processes write one SQLite file"
+    assert warning not in first.startup_log and warning in second.startup_log
+
+
 def test_serve_on_a_taken_port_says_so_in_one_line_before_starting_anything(tmp_path):
     with socket.socket() as taken:
         taken.bind(("127.0.0.1", 0))
