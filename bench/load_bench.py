@@ -19,7 +19,7 @@ sampled after each probe. Printed: POST and GET p50/p95/p99 of the probes and th
 
     .venv/bin/python bench/load_bench.py --plans 500 --in-flight 50 [--setups sqlite postgres] [--workers 3]
         [--kill-one] [--postgres-url postgresql+psycopg://postgres@127.0.0.1:5432/test] [--out FILE]
-    .venv/bin/python bench/load_bench.py --while-planning [--probes 200] [--setups sqlite sqlite-in-process]
+    .venv/bin/python bench/load_bench.py --while-planning [--probes 400] [--setups sqlite sqlite-in-process]
 """
 
 from __future__ import annotations
@@ -86,7 +86,10 @@ def _percentiles(values: list[float]) -> dict:
 
 
 def _spread(values: list[int]) -> dict:
-    return {"min": min(values), "median": statistics.median(values), "max": max(values)} if values else {}
+    if not values:
+        return {}
+    share = {str(count): round(samples / len(values), 3) for count, samples in sorted(Counter(values).items())}
+    return {"min": min(values), "median": statistics.median(values), "max": max(values), "share": share}
 
 
 def _free_port() -> int:
@@ -216,7 +219,9 @@ async def _probe_while_planning(service: Service, figures: Figures, args: argpar
         async def running() -> int:
             return (await _request(client, untimed, "GET", "/plans", params={"status": "running", "limit": 1})).json()["count"]
 
-        await asyncio.gather(*(_request(client, untimed, "POST", "/plans", json=body) for _ in range(args.backlog)))
+        backlog = await asyncio.gather(*(_request(client, untimed, "POST", "/plans", json=body) for _ in range(args.backlog)))
+        if refused := [response for response in backlog if response.status_code != 202]:
+            raise RuntimeError(f"POST /plans answered {refused[0].status_code}: {refused[0].text[:300]}")
         deadline = time.monotonic() + 120
         while await running() < args.running:
             if time.monotonic() > deadline:
@@ -246,10 +251,11 @@ def _count_losses(database_url: str, ids: dict[str, str], figures: Figures) -> N
 
 
 def run_setup(setup: str, args: argparse.Namespace, work: Path) -> Figures:
+    plans = args.backlog + args.probes if args.while_planning else args.plans
     env = {
         **{name: value for name, value in os.environ.items() if not name.startswith("T3_LLM_")},
-        "T3_MAX_PLANS_IN_FLIGHT_PER_KEY": str(args.plans + 1),
-        "T3_MAX_PLANS_PER_MINUTE_PER_KEY": str(args.plans * 10 + 1),
+        "T3_MAX_PLANS_IN_FLIGHT_PER_KEY": str(plans + 1),
+        "T3_MAX_PLANS_PER_MINUTE_PER_KEY": str(plans * 10 + 1),
         "T3_LEASE_SECONDS": "10", "T3_HEARTBEAT_SECONDS": "2", "T3_REAPER_INTERVAL_SECONDS": "2",
     }
     schema = None
@@ -309,12 +315,12 @@ def _print_throughput(results: list[dict]) -> None:
 
 
 def _print_while_planning(results: list[dict]) -> None:
-    print(f"{'setup':<18} {'POST p50/p95/p99 ms':>22} {'GET p50/p95/p99 ms':>22}  running plans min/median/max")
+    print(f"{'setup':<18} {'POST p50/p95/p99 ms':>22} {'GET p50/p95/p99 ms':>22}  running plans min/median/max, share of samples")
     for row in results:
         post, get, seen = row["post_ms"], row["get_ms"], row["running_seen"]
         print(
             f"{row['setup']:<18} {post['p50']:>7}/{post['p95']}/{post['p99']:<8} {get['p50']:>7}/{get['p95']}/{get['p99']:<8}  "
-            f"{seen['min']}/{seen['median']}/{seen['max']}"
+            f"{seen['min']}/{seen['median']}/{seen['max']}, {seen['share']}"
         )
 
 
@@ -364,9 +370,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None,
                         help="default bench/results/load_bench.json (--while-planning: load_bench_while_planning.json)")
     parser.add_argument("--while-planning", action="store_true", help="the API's latency while its workers plan")
-    parser.add_argument("--probes", type=int, default=200, help="--while-planning: timed POST + GET pairs")
+    parser.add_argument("--probes", type=int, default=400, help="--while-planning: timed POST + GET pairs")
     parser.add_argument("--probe-interval", type=float, default=0.1, help="--while-planning: seconds between probes")
-    parser.add_argument("--backlog", type=int, default=100, help="--while-planning: plans queued before the probes")
+    parser.add_argument("--backlog", type=int, default=600, help="--while-planning: plans queued before the probes")
     parser.add_argument("--running", type=int, default=4, help="--while-planning: plans running when the probes start")
     parser.add_argument("--serve-in-process", type=int, metavar="PORT", help=argparse.SUPPRESS)
     args = parser.parse_args()
