@@ -6,9 +6,11 @@ from __future__ import annotations
 import asyncio
 import functools
 import logging
+import os
 import signal
+import stat
 import sys
-from typing import Annotated
+from typing import IO, Annotated
 
 import typer
 
@@ -46,6 +48,12 @@ def worker(
 ) -> None:
     """Run queued plans: claim, lease, heartbeat, store attempts. SIGTERM stops it gracefully."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if stop_when_stdin_closes and not _is_stream(sys.stdin):
+        raise typer.BadParameter(
+            "standard input is not a pipe, socket or terminal, so its writer's end cannot be seen: give a pipe "
+            "(as `t3 serve` does) or drop the option",
+            param_hint="--stop-when-stdin-closes",
+        )
     configuration = load_configuration(data_dir=data_dir)
     require_current_schema(configuration.service.sqlalchemy_url, "worker")
     try:
@@ -60,6 +68,11 @@ def worker(
         asyncio.run(_work(worker, stop_when_stdin_closes=stop_when_stdin_closes))
     finally:
         db.dispose()
+
+
+def _is_stream(file: IO) -> bool:
+    mode = os.fstat(file.fileno()).st_mode
+    return stat.S_ISFIFO(mode) or stat.S_ISSOCK(mode) or stat.S_ISCHR(mode)
 
 
 async def _work(worker: Worker, *, stop_when_stdin_closes: bool) -> None:
