@@ -117,11 +117,12 @@ class ViewerServer:
             return list(self._sessions.values())
 
     def wait_for_session(self, timeout: float = 10.0) -> ReplaySession:
-        """The first tab's session once it is built (for tests and scripts driving a browser)."""
+        """The first tab's session once it has drawn its first content (for tests and scripts driving a
+        browser: a plan shown before that would be replaced by the tab's own first plan)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             sessions = self.sessions()
-            if sessions:
+            if sessions and sessions[0].opened.wait(max(0.0, deadline - time.monotonic())):
                 return sessions[0]
             time.sleep(0.05)
         raise TimeoutError(f"no browser connected to {self.url} within {timeout} s")

@@ -68,6 +68,7 @@ class ReplaySession:
         self.playing = False
         self._clock = time.monotonic()  # when the replay last moved on
         self.closed = False  # the tab went away: nothing more is sent to it
+        self.opened = threading.Event()  # set once `open` has drawn the tab's first content
         self._build_gui()
         draw.draw_robot(self.scene)
         draw.place_robot(self.scene, 0.0, 0.0, 0.0, visible=False)
@@ -128,6 +129,12 @@ class ReplaySession:
 
         Nothing is drawn or listed before this, so a `?plan=<id>` link never shows another plan first.
         """
+        try:
+            self._open(access)
+        finally:
+            self.opened.set()
+
+    def _open(self, access: Access) -> None:
         with self._lock:
             self.access = access
         if isinstance(access, Refused):

@@ -15,6 +15,7 @@ from app.storage.viewer_tokens import issue_viewer_token
 from app.viewer import DatabasePlanSource, ViewerServer
 from app.viewer.access import KeyAccess, Refused
 from app.viewer.session import NO_ACCESS
+from tests.utils.waiting import wait_for
 from tests.viewer.conftest import ProtocolTab
 from tests.viewer.plans import give_to, older, store_chip_plan, store_household_plan
 
@@ -56,19 +57,9 @@ def keyed_viewer(db, keyed):
         yield server
 
 
-def _wait(condition, timeout: float = 10.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"{what} did not happen within {timeout} s")
-
-
 def _opened(viewer: ViewerServer):
     session = viewer.wait_for_session()
-    _wait(lambda: session.access is not None and session.details.content != "### Loading the plan…",
+    wait_for(lambda: session.access is not None and session.details.content != "### Loading the plan…",
           what="the tab's access decided and shown")
     return session
 
@@ -85,7 +76,7 @@ def test_a_valid_token_shows_its_plan_and_lists_only_its_keys_plans(keyed_viewer
     with ProtocolTab(keyed_viewer.port, plan=keyed.alice_chip,
                      token=keyed.token(keyed.alice_chip, keyed.alice)) as tab:
         session = _opened(keyed_viewer)
-        _wait(lambda: session.shown.plan_id == keyed.alice_chip, what="the token's plan shown")
+        wait_for(lambda: session.shown.plan_id == keyed.alice_chip, what="the token's plan shown")
         assert session.access == KeyAccess(keyed.alice_chip, keyed.alice)
         assert session.scene.get_handle_by_name("/map/regions/wall1") is not None  # the chip map
         assert _listed(session) == {keyed.alice_chip[:8], keyed.alice_household[:8]}
@@ -99,10 +90,10 @@ def test_a_valid_token_shows_its_plan_and_lists_only_its_keys_plans(keyed_viewer
 def test_live_updates_list_new_plans_of_the_tokens_key_only(db, keyed_viewer, keyed):
     with ProtocolTab(keyed_viewer.port, plan=keyed.alice_chip, token=keyed.token(keyed.alice_chip, keyed.alice)):
         session = _opened(keyed_viewer)
-        _wait(lambda: session.shown.plan_id == keyed.alice_chip, what="the token's plan shown")
+        wait_for(lambda: session.shown.plan_id == keyed.alice_chip, what="the token's plan shown")
         bobs = give_to(db, store_chip_plan(db, older(5)), keyed.bob)
         alices = give_to(db, store_chip_plan(db, older(1)), keyed.alice)
-        _wait(lambda: alices[:8] in _listed(session), what="alice's new plan listed")
+        wait_for(lambda: alices[:8] in _listed(session), what="alice's new plan listed")
         assert bobs[:8] not in _listed(session)
         assert session.shown.plan_id == keyed.alice_chip  # a linked tab stays on its plan
 
@@ -110,7 +101,7 @@ def test_live_updates_list_new_plans_of_the_tokens_key_only(db, keyed_viewer, ke
 def test_the_token_decides_the_plan_whatever_the_plan_parameter_says(keyed_viewer, keyed):
     with ProtocolTab(keyed_viewer.port, plan=keyed.bob_household, token=keyed.token(keyed.alice_chip, keyed.alice)):
         session = _opened(keyed_viewer)
-        _wait(lambda: session.shown.plan_id == keyed.alice_chip, what="the token's plan shown")
+        wait_for(lambda: session.shown.plan_id == keyed.alice_chip, what="the token's plan shown")
 
 
 def _refused_tab(db, viewer: ViewerServer, keyed: Keyed, token: str | None) -> tuple[Refused, bytes]:

@@ -20,6 +20,7 @@ from app.scenarios import load_scenario
 from app.storage import DatabaseSink, claim_next
 from app.viewer import DatabasePlanSource, ViewerServer
 from app.viewer.scene import SOLID_KINDS
+from tests.utils.waiting import wait_for
 from tests.viewer.conftest import ProtocolTab
 from tests.viewer.plans import HOUSEHOLD_STL, REFUSED_TASK, household_attempts, queue_plan
 
@@ -27,16 +28,6 @@ from tests.viewer.plans import HOUSEHOLD_STL, REFUSED_TASK, household_attempts, 
 def _get(url: str) -> tuple[int, str]:
     with urllib.request.urlopen(url, timeout=10) as response:
         return response.status, response.read().decode()
-
-
-def _wait(condition, timeout: float = 5.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"{what} did not happen within {timeout} s")
 
 
 def test_page_is_served_self_contained_on_a_read_back_port(viewer):
@@ -59,7 +50,7 @@ def test_a_taken_port_moves_and_is_read_back(db):
 
 def test_newest_plan_is_shown_with_regions_path_and_robot(viewer, stored, tab):
     session = viewer.wait_for_session()
-    _wait(lambda: session.shown.plan_id == stored["household"], what="the newest plan shown")
+    wait_for(lambda: session.shown.plan_id == stored["household"], what="the newest plan shown")
     scene = session.scene
     for region in load_scenario("household").regions:
         box = scene.get_handle_by_name(f"/map/regions/{region.name}")
@@ -109,7 +100,7 @@ def test_walls_stand_apart_from_goals(viewer, stored, tab):
 
 def test_every_attempt_is_drawn_with_its_violations(viewer, stored, tab):
     session = viewer.wait_for_session()
-    _wait(lambda: session.shown.plan_id == stored["household"], what="the newest plan shown")
+    wait_for(lambda: session.shown.plan_id == stored["household"], what="the newest plan shown")
     scene = session.scene
 
     session.show_attempt(0)  # refused task path through the LivingRoom
@@ -141,7 +132,7 @@ def test_every_attempt_is_drawn_with_its_violations(viewer, stored, tab):
 
 def test_play_pause_speed_and_scrub(viewer, stored, tab):
     session = viewer.wait_for_session()
-    _wait(lambda: session.shown.attempt_seq == 5, what="the trajectory shown")
+    wait_for(lambda: session.shown.attempt_seq == 5, what="the trajectory shown")
     robot = session.scene.get_handle_by_name("/robot")
     start = np.array(robot.position)
 
@@ -173,7 +164,7 @@ def test_play_pause_speed_and_scrub(viewer, stored, tab):
 
     session.speed_dropdown.value = "4x"
     session.toggle_play()
-    _wait(lambda: not session.playing, timeout=3, what="the replay reaching its end")
+    wait_for(lambda: not session.playing, timeout=3, what="the replay reaching its end")
     assert session.time == pytest.approx(track.duration)
 
 
@@ -187,23 +178,23 @@ def test_new_attempts_and_plans_appear_live(db, viewer):
     with ProtocolTab(viewer.port):
         session = viewer.wait_for_session()
         # the scene and the picker are updated one after the other on viser's thread: wait for both
-        _wait(lambda: session.shown.plan_id == plan_id and "running" in session.plan_dropdown.value,
+        wait_for(lambda: session.shown.plan_id == plan_id and "running" in session.plan_dropdown.value,
               what="the running plan shown and picked")
         assert session.shown.attempt_seq == 0
 
         asyncio.run(sink.record(attempts[1]))
         asyncio.run(sink.record(attempts[2]))
-        _wait(lambda: session.shown.attempt_seq == 2, what="the newest attempt followed")
+        wait_for(lambda: session.shown.attempt_seq == 2, what="the newest attempt followed")
         assert len(session.attempt_dropdown.options) == 3
         assert session.shown.track.kind == "timed"
 
         session.show_attempt(0)  # the user's pick sticks while more attempts arrive
         asyncio.run(sink.record(attempts[3]))
-        _wait(lambda: len(session.attempt_dropdown.options) == 4, what="the fourth attempt listed")
+        wait_for(lambda: len(session.attempt_dropdown.options) == 4, what="the fourth attempt listed")
         assert session.shown.attempt_seq == 0 and "#0 task" in session.attempt_dropdown.value
 
         other = queue_plan(db, PlanRequest(scenario="navigation", instruction="new", stl="eventually in(G1)"))
-        _wait(lambda: any(other[:8] in option for option in session.plan_dropdown.options), what="the new plan listed")
+        wait_for(lambda: any(other[:8] in option for option in session.plan_dropdown.options), what="the new plan listed")
         assert session.shown.plan_id == plan_id
 
         assert session.show_plan(other)  # queued: nothing to replay yet
@@ -216,7 +207,7 @@ def test_new_attempts_and_plans_appear_live(db, viewer):
 def test_a_plan_whose_scenario_is_gone_says_so(db, stored, viewer, tab):
     gone = queue_plan(db, PlanRequest(scenario="attic", instruction="x", stl="eventually in(Loft)"))
     session = viewer.wait_for_session()
-    _wait(lambda: session.shown.plan_id is not None, what="a plan shown")
+    wait_for(lambda: session.shown.plan_id is not None, what="a plan shown")
     assert session.show_plan(gone)
     assert "Cannot draw this plan" in session.details.content and "attic" in session.details.content
     assert session.scene.get_handle_by_name("/map/regions/Kitchen") is None
@@ -243,7 +234,7 @@ def test_polygon_regions_are_drawn_as_meshes(db, tmp_path):
     plan_id = queue_plan(db, PlanRequest(scenario="yard", instruction="reach the shed", stl="eventually in(Shed)"))
     with ViewerServer(DatabasePlanSource(db), port=0, scenarios_folder=folder) as viewer, ProtocolTab(viewer.port):
         session = viewer.wait_for_session()
-        _wait(lambda: session.shown.plan_id == plan_id, what="the yard plan shown")
+        wait_for(lambda: session.shown.plan_id == plan_id, what="the yard plan shown")
         pond = session.scene.get_handle_by_name("/map/regions/Pond")
         vertices = np.asarray(pond.vertices)
         assert np.allclose(vertices[:, :2].min(axis=0), (1.5, 2)) and np.allclose(vertices[:, :2].max(axis=0), (5, 5))
@@ -272,7 +263,7 @@ def test_plans_written_by_another_process_appear(db, viewer, tab):
                              cwd=Path(__file__).resolve().parents[2])
     assert written.returncode == 0, written.stderr
     plan_id = written.stdout.split()[-1]
-    _wait(lambda: session.shown.plan_id == plan_id, timeout=10, what="the other process's plan shown")
+    wait_for(lambda: session.shown.plan_id == plan_id, timeout=10, what="the other process's plan shown")
     assert session.shown.attempt_seq == 5 and session.scene.get_handle_by_name("/path/line") is not None
 
 
@@ -292,7 +283,7 @@ def test_a_plan_link_draws_that_plan_first(db, stored):
     source = RecordingSource(db)
     with ViewerServer(source, port=0, poll_seconds=0.2) as viewer, ProtocolTab(viewer.port, plan=stored["chip"]):
         session = viewer.wait_for_session()
-        _wait(lambda: session.shown.plan_id == stored["chip"], what="the linked (older) plan shown")
+        wait_for(lambda: session.shown.plan_id == stored["chip"], what="the linked (older) plan shown")
         time.sleep(0.5)  # a poll round or two: nothing switches it to the newest
         assert session.shown.plan_id == stored["chip"]
         assert set(source.loaded) == {stored["chip"]}, "another plan was loaded for the tab"
@@ -317,7 +308,7 @@ def test_a_tab_says_loading_until_its_plan_is_known(db, stored, viewer):
 def test_an_unknown_plan_link_says_not_found(db, stored, viewer):
     with ProtocolTab(viewer.port, plan="doesnotexist"):
         session = viewer.wait_for_session()
-        _wait(lambda: "Plan not found" in session.details.content, what="the not-found notice")
+        wait_for(lambda: "Plan not found" in session.details.content, what="the not-found notice")
         assert "doesnotexist" in session.details.content
         time.sleep(0.5)
         store_household = stored["household"]
@@ -340,7 +331,7 @@ def test_a_failed_plan_without_a_track_cannot_be_played_and_says_its_reason_once
                                        stl=HOUSEHOLD_STL))
     with ProtocolTab(viewer.port):
         session = viewer.wait_for_session()
-        _wait(lambda: session.shown.plan_id == plan_id, what="the failed plan shown")
+        wait_for(lambda: session.shown.plan_id == plan_id, what="the failed plan shown")
         assert session.shown.track is None
         assert session.play_button.disabled and session.time_slider.disabled
         session.toggle_play()
@@ -350,7 +341,7 @@ def test_a_failed_plan_without_a_track_cannot_be_played_and_says_its_reason_once
 
 def test_the_page_has_a_time_legend_and_a_metre_scale(viewer, stored, tab):
     session = viewer.wait_for_session()
-    _wait(lambda: session.shown.attempt_seq == 5, what="the trajectory shown")
+    wait_for(lambda: session.shown.attempt_seq == 5, what="the trajectory shown")
     legend = session.legend.content
     assert "Path colour = time" in legend and "0 s" in legend and "6.00 s" in legend
     assert "rgb(68,1,84)" in legend and "rgb(253,231,37)" in legend  # the ramp the path is drawn with
