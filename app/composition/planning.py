@@ -19,7 +19,7 @@ from app.composition.backend import BACKENDS, FALLBACKS, planners_for
 from app.composition.configuration import load_configuration
 from app.composition.runner import trajectory_stage
 from app.contracts import MemorySink, PlanRefused
-from app.domain import Attempt, PlanOutcome, PlanRequest, Stage
+from app.domain import Attempt, Budgets, PlanOutcome, PlanRequest, Stage
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
 from app.scenarios import ScenarioError, load_scenario
@@ -38,6 +38,9 @@ def plan(
     logical_mode: str = typer.Option(
         "relaxed", "--logical-mode", help="relaxed (sound) | untimed (the T3 authors' bound dropping)"
     ),
+    solver_effort: Optional[int] = typer.Option(
+        None, "--solver-effort", min=1, help="effort units per solver search (default: the solver's own)"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print the plan resource as JSON"),
 ) -> None:
     """Plan one instruction or STL formula in-process and print the outcome and every attempt."""
@@ -51,10 +54,11 @@ def plan(
         _fail(f"--fallback can only be {' or '.join(FALLBACKS)}, not {fallback!r}")
     try:
         request = PlanRequest(
-            scenario=scenario, stl=stl, instruction=instruction, backend=backend, fallback=fallback, model=model
+            scenario=scenario, stl=stl, instruction=instruction, backend=backend, fallback=fallback, model=model,
+            budgets=Budgets(solver_effort=solver_effort),
         )
     except ValidationError as exc:
-        _fail("; ".join(f"--{'.'.join(map(str, error['loc']))}: {error['msg']}" for error in exc.errors()))
+        _fail("; ".join(f"--{'.'.join(map(str, error['loc'])).replace('_', '-')}: {error['msg']}" for error in exc.errors()))
     configuration = load_configuration()
     try:
         loaded = load_scenario(scenario, configuration.service.scenarios_dir)

@@ -14,14 +14,10 @@ from app.storage import FINAL_STATUSES
 from tests.api.conftest import NO_LLM, fresh_settings, live_server
 from tests.cascade.conftest import StageScript, times_reply, waypoints_reply
 from tests.utils.events import read_events
+from tests.utils.planning import SEAM
 from tests.utils.workers import FAST, finished_plans, run_worker
 from workers import Worker
 
-# unsatisfiable but for rho = 0 exactly, and not provably so: the solver searches until its effort is spent
-SEAM = (
-    "eventually[0, 6] in(Bedroom) and always (in(Bedroom) implies eventually[0, 12] in(RestRoom2)) "
-    "and always (in(RestRoom2) implies eventually[0, 20] in(Bedroom))"
-)
 SPEC = "eventually[0,10](in(LivingRoom)) and eventually[0,20](in(Kitchen)) and always(not in(Bedroom))"
 
 

@@ -11,6 +11,7 @@ import threading
 import pytest
 
 from app.core.paths import REPO_ROOT
+from tests.utils.planning import SEAM
 from tests.utils.workers import KITCHEN, run_worker_without_bubblewrap, without_bubblewrap
 
 
@@ -29,19 +30,16 @@ def test_t3_plan_honours_bubblewrap_required_with_the_workers_refusal(tmp_path):
 
 
 # a household spec the solver needs a few seconds of search for
-SLOW_TO_SOLVE = (
-    "eventually[0,4] (always[0,3] in(LivingRoom) and eventually[0,10] (in(ExerciseRoom) and "
-    "eventually[0,4] in(MasterBedroom))) and always not in(RestRoom)"
-)
 
 
 @pytest.mark.timeout(180)
 def test_t3_plan_on_a_terminal_shows_the_solver_progress_on_stderr_and_keeps_stdout_json(tmp_path):
+    # SEAM makes the search run to its effort budget: a fixed length of search on any machine, fast or slow
     terminal, stderr = pty.openpty()
     env = {key: value for key, value in os.environ.items() if not key.startswith(("T3_", "DATABASE_URL"))}
     process = subprocess.Popen(
-        [sys.executable, "-m", "app", "plan", "--scenario", "household", "--stl", SLOW_TO_SOLVE, "--backend", "solver",
-         "--json"],
+        [sys.executable, "-m", "app", "plan", "--scenario", "household", "--stl", SEAM, "--backend", "solver",
+         "--solver-effort", "3000", "--json"],
         cwd=REPO_ROOT, env={**env, "T3_DATA_DIR": str(tmp_path), "TERM": "xterm"}, stdout=subprocess.PIPE, stderr=stderr,
     )
     os.close(stderr)
@@ -64,8 +62,8 @@ def test_t3_plan_on_a_terminal_shows_the_solver_progress_on_stderr_and_keeps_std
     finally:
         reader.join(10)
         os.close(terminal)
-    assert process.returncode == 0, b"".join(shown).decode(errors="replace")
-    assert json.loads(stdout)["status"] == "succeeded"
+    assert process.returncode == 1, b"".join(shown).decode(errors="replace")  # a plan that ran and failed
+    assert json.loads(stdout)["status"] == "failed"
     lines = set(re.findall(r"planning: [^\r\n\x1b]+", b"".join(shown).decode(errors="replace")))
-    efforts = [line for line in lines if re.fullmatch(r"planning: task: solver search, effort [\d,]+ of 150,000, best rho \S+ *", line)]
+    efforts = [line for line in lines if re.fullmatch(r"planning: task: solver search, effort [\d,]+ of 3,000, best rho \S+ *", line)]
     assert len(efforts) >= 2, sorted(lines)

@@ -5,6 +5,7 @@ import time
 import pytest
 
 from app.solver import solve
+from tests.utils.planning import SEAM
 
 from .conftest import independent_check
 
@@ -45,12 +46,6 @@ PING_PONG = (
 TRAPPED = (
     "eventually in(LivingRoom) and always (in(LivingRoom) implies (always[0, 2] in(LivingRoom) "
     "and eventually[2, 7] in(ExerciseRoom)))"
-)
-# The same ping-pong between the Bedroom and the RestRoom2, which touch along y = 2: it could only end
-# exactly on that seam (rho = 0), so no proof applies and the search must give up at its budget.
-SEAM = (
-    "eventually[0, 6] in(Bedroom) and always (in(Bedroom) implies eventually[0, 12] in(RestRoom2)) "
-    "and always (in(RestRoom2) implies eventually[0, 20] in(Bedroom))"
 )
 
 

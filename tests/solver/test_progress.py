@@ -6,14 +6,9 @@ import pytest
 from app.contracts import MemorySink
 from app.domain import Budgets, PlanRequest
 from app.solver import solve
-from tests.utils.planning import run_request
+from tests.utils.planning import SEAM, run_request
 
-# unsatisfiable but for rho = 0 exactly, and not provably so: the search plateaus until its budget ends
-SEAM = (
-    "eventually[0, 6] in(Bedroom) and always (in(Bedroom) implies eventually[0, 12] in(RestRoom2)) "
-    "and always (in(RestRoom2) implies eventually[0, 20] in(Bedroom))"
-)
-# a household spec the solver needs a few hundred search steps for
+# a household spec the solver needs several search steps for
 SEARCHED = (
     "eventually[0,4] (always[0,3] in(LivingRoom) and eventually[0,10] (in(ExerciseRoom) and "
     "eventually[0,4] in(MasterBedroom))) and always not in(RestRoom)"
@@ -61,8 +56,9 @@ async def test_a_solver_plan_relays_search_and_tracking_progress_to_its_sink(hou
     assert outcome.status == "succeeded", outcome.reason
     assert {stage for stage, _ in sink.reports} == {"task"}  # the time stage reuses the task stage's times
     phases = [data["phase"] for _, data in sink.reports]
-    # a report the loop had not sent yet when a newer one came is skipped, but never the newest
-    assert set(phases) == {"search", "tracking"} and phases[-1] == "tracking"  # the accepted plan was tracked last
+    # a report the loop had not sent yet when a newer one came is skipped, but never the newest: a search
+    # that ends between two turns of the loop may show no `search` report (the API test streams those)
+    assert set(phases) <= {"search", "tracking"} and phases[-1] == "tracking"  # the accepted plan was tracked last
     assert all(data["effort_budget"] == 20_000 for _, data in sink.reports)
     used = [data["effort_used"] for _, data in sink.reports]
     assert used == sorted(used)
