@@ -1,5 +1,6 @@
 """Load on the whole service over real HTTP. Set-ups: `sqlite` (`t3 serve` and the worker process it
-supervises), `postgres` (`t3 serve --workers 0` plus W `t3 worker` processes) and, for comparison,
+supervises), `postgres` (`t3 serve --workers 0` plus W `t3 worker` processes, started at the niceness
+serve gives its own) and, for comparison,
 `sqlite-in-process` (the API and a worker in one process and one event loop, as `t3 serve` ran before
 its workers became processes; built here, not a `t3 serve` option).
 
@@ -44,6 +45,8 @@ from pathlib import Path
 
 import httpx2
 import sqlalchemy as sa
+
+from app.composition.worker_processes import WORKER_NICENESS
 
 ROOT = Path(__file__).resolve().parents[1]
 T3 = str(Path(sys.executable).with_name("t3"))
@@ -121,7 +124,7 @@ class Service:
             serve += ["--workers", "0"]
         self.serve = self._spawn("serve", serve)
         if self.setup == "postgres":
-            self.worker_processes = [self._spawn(f"worker{n}", [T3, "worker"]) for n in range(self.workers)]
+            self.worker_processes = [self._spawn(f"worker{n}", ["nice", "-n", str(WORKER_NICENESS), T3, "worker"]) for n in range(self.workers)]
         self.wait_ready()
 
     def wait_ready(self, timeout: float = 60.0) -> None:

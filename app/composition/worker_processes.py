@@ -2,6 +2,7 @@
 
 Planning is CPU-bound; run in the API's process it would hold the GIL while requests wait. Each worker is
 `python -m app worker` with serve's environment, data folder and runner, and:
+- a lower CPU priority (niceness 10), so that on a small machine requests do not queue behind planning;
 - a process group of its own: a terminal's Ctrl-C reaches serve alone, which sends each worker one SIGTERM
   (a second signal would end the worker's grace period and re-queue its in-flight plans);
 - a pipe as its standard input (`--stop-when-stdin-closes`): when serve dies without stopping it, the
@@ -24,11 +25,14 @@ log = logging.getLogger(__name__)
 RESTART_DELAYS_S = (0.5, 1.0, 2.0, 5.0, 10.0, 30.0)
 STEADY_RUN_S = 60.0  # a worker that ran this long before it exited restarts after the first delay again
 KILL_MARGIN_S = 10.0  # past its grace period, a worker that has not exited after SIGTERM is killed
+# Planning (and the controller sandboxes it starts, which inherit it) yields the cores to the API: at
+# niceness 10 a busy worker gets about a tenth of the scheduler's weight of the API when both want a core.
+WORKER_NICENESS = 10
 
 
 def worker_command(data_dir: Path, runner: str) -> list[str]:
-    """The command line of one supervised worker."""
-    return [sys.executable, "-m", "app", "worker", "--data-dir", str(data_dir), "--runner", runner,
+    """The command line of one supervised worker, at a lower CPU priority than the API (`nice`)."""
+    return ["nice", "-n", str(WORKER_NICENESS), sys.executable, "-m", "app", "worker", "--data-dir", str(data_dir), "--runner", runner,
             "--stop-when-stdin-closes"]
 
 

@@ -412,6 +412,8 @@ def test_serve_plans_in_a_worker_process_and_restarts_it_when_killed(tmp_path):
         _wait_until(lambda: _runs(runs_log), 60, "the first run to start")
         [(_, _, first_pid, _)] = _runs(runs_log)
         assert first_pid != served.process.pid and _parent_pid(first_pid) == served.process.pid
+        # planning yields the cores to the API: the worker runs at a lower CPU priority than serve
+        assert os.getpriority(os.PRIO_PROCESS, first_pid) == min(os.getpriority(os.PRIO_PROCESS, served.process.pid) + 10, 19)
         os.kill(first_pid, signal.SIGKILL)
         plan = _poll_until_finished(http, plan_id, timeout=60)
         output = _stop(served)
