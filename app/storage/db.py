@@ -2,9 +2,10 @@
 
 SQLite (the embedded default) gets WAL, a busy timeout and foreign keys on every connection, and
 SQLAlchemy takes over BEGIN from pysqlite (the documented recipe) so that every write transaction is
-`BEGIN IMMEDIATE`: it takes the write lock up front instead of failing with "database is locked" when
-a deferred read snapshot tries to upgrade. Read-only units (`db.read()`) use a plain deferred BEGIN,
-so readers never wait for writers under WAL. PostgreSQL needs none of this.
+`BEGIN IMMEDIATE` (retried at a short fixed interval while another process writes): it takes the write
+lock up front instead of failing with "database is locked" when a deferred read snapshot tries to upgrade.
+Read-only units (`db.read()`) use a plain deferred BEGIN, so readers never wait for writers under WAL.
+PostgreSQL needs none of this.
 
 Never keep a session open across an LLM call or a simulation: it would hold the write lock.
 """
@@ -13,6 +14,7 @@ import json
 import logging
 import math
 import sqlite3
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -27,6 +29,7 @@ from app.core.config import Settings
 log = logging.getLogger(__name__)
 
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+SQLITE_LOCK_POLL_S = 0.001
 SQLITE_FIXED_WAL_RESET = (3, 51, 3)
 MAX_POOL_OVERFLOW = 64
 _BEGIN_OPTION = "t3_sqlite_begin"
@@ -83,9 +86,35 @@ def create_database_engine(url: str, *, foreign_keys: bool = True, echo: bool = 
     @event.listens_for(engine, "begin")
     def _begin(connection: Any) -> None:
         mode = connection.get_execution_options().get(_BEGIN_OPTION, "IMMEDIATE")
-        connection.exec_driver_sql(f"BEGIN {mode}")
+        if mode == "IMMEDIATE":
+            _begin_immediate(connection.connection.dbapi_connection)
+        else:
+            connection.exec_driver_sql(f"BEGIN {mode}")
 
     return engine
+
+
+def _begin_immediate(dbapi_connection: sqlite3.Connection) -> None:
+    """BEGIN IMMEDIATE, retried every `SQLITE_LOCK_POLL_S` while another process holds the write lock.
+
+    SQLite's own busy handler backs off (1, 2, 5, 10, ... up to 100 ms between tries), so a short
+    transaction of the API could wait 100 ms behind a worker whose writes come one after another;
+    polling at a fixed short interval takes the lock soon after it is free. Gives up, like the busy
+    timeout, after `SQLITE_BUSY_TIMEOUT_MS`.
+    """
+    deadline = time.monotonic() + SQLITE_BUSY_TIMEOUT_MS / 1000
+    dbapi_connection.execute("PRAGMA busy_timeout = 0")
+    try:
+        while True:
+            try:
+                dbapi_connection.execute("BEGIN IMMEDIATE")
+                return
+            except sqlite3.OperationalError as exc:
+                if "locked" not in str(exc) or time.monotonic() > deadline:
+                    raise
+            time.sleep(SQLITE_LOCK_POLL_S)
+    finally:
+        dbapi_connection.execute(f"PRAGMA busy_timeout = {SQLITE_BUSY_TIMEOUT_MS}")
 
 
 class Database:

@@ -411,6 +411,7 @@ def test_serve_plans_in_a_worker_process_and_restarts_it_when_killed(tmp_path):
         plan_id = _scripted_plan(http, attempts=1, hang_on_first_claim=True)
         _wait_until(lambda: _runs(runs_log), 60, "the first run to start")
         [(_, _, first_pid, _)] = _runs(runs_log)
+        _wait_until(lambda: http.get(f"/plans/{plan_id}").json()["attempts"] == 1, 30, "the first run's attempt")
         assert first_pid != served.process.pid and _parent_pid(first_pid) == served.process.pid
         # planning yields the cores to the API: the worker runs at a lower CPU priority than serve
         assert os.getpriority(os.PRIO_PROCESS, first_pid) == min(os.getpriority(os.PRIO_PROCESS, served.process.pid) + 10, 19)

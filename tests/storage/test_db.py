@@ -1,15 +1,17 @@
 """Engine and session behaviour, service settings, value round trips on both databases."""
 
+import sqlite3
 import threading
 from datetime import datetime, timezone
 
 import pytest
 from sqlalchemy import event, select, text
-from sqlalchemy.exc import StatementError
+from sqlalchemy.exc import OperationalError, StatementError
 
 from app.core.config import Settings
 from app.storage import Database, Plan, jsonable
-from app.storage.db import redacted_url
+from app.storage import db as storage_db
+from app.storage.db import SQLITE_BUSY_TIMEOUT_MS, redacted_url
 from tests.storage.databases import add_plans, make_request
 
 
@@ -25,7 +27,11 @@ def test_sqlite_connections_use_wal_busy_timeout_and_foreign_keys(tmp_path):
 def test_sqlite_write_units_begin_immediate_and_reads_deferred(tmp_path):
     db = Database.from_url(f"sqlite:///{tmp_path / 't3.sqlite'}")
     begins: list[str] = []
-    event.listen(db.engine, "before_cursor_execute", lambda c, cur, statement, *a: statement.startswith("BEGIN") and begins.append(statement))
+
+    def trace(dbapi_connection, _record) -> None:  # what SQLite itself runs, whoever sends it
+        dbapi_connection.set_trace_callback(lambda statement: statement.startswith("BEGIN") and begins.append(statement))
+
+    event.listen(db.engine, "connect", trace)
     with db.write() as session:
         session.execute(text("SELECT 1"))
     with db.read() as session:
@@ -110,3 +116,52 @@ def test_settings_refuse_a_heartbeat_as_long_as_the_lease(monkeypatch):
     with pytest.raises(ValueError, match=r"T3_HEARTBEAT_SECONDS \(10.0\) must be shorter than T3_LEASE_SECONDS \(10.0\)") as error:
         Settings(lease_seconds=10, heartbeat_seconds=10)
     assert "secret" not in str(error.value)
+
+
+def _hold_write_lock(path) -> sqlite3.Connection:
+    """Another process's writer, as SQLite sees it: a connection of its own inside BEGIN IMMEDIATE."""
+    other = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+    other.execute("BEGIN IMMEDIATE")
+    return other
+
+
+def test_sqlite_write_waits_while_another_connection_writes_then_goes_on(tmp_path):
+    path = tmp_path / "t3.sqlite"
+    db = Database.from_url(f"sqlite:///{path}")
+    with db.write() as session:
+        session.execute(text("CREATE TABLE t (x)"))
+    other = _hold_write_lock(path)
+    wrote = threading.Event()
+
+    def write() -> None:
+        with db.write() as session:
+            session.execute(text("INSERT INTO t VALUES (1)"))
+        wrote.set()
+
+    writer = threading.Thread(target=write)
+    writer.start()
+    assert not wrote.wait(0.3), "the write did not wait for the lock"
+    other.execute("COMMIT")
+    writer.join(10)
+    assert wrote.is_set()
+    with db.read() as session:
+        assert session.execute(text("SELECT x FROM t")).scalars().all() == [1]
+        assert session.execute(text("PRAGMA busy_timeout")).scalar() == SQLITE_BUSY_TIMEOUT_MS  # restored
+    other.close()
+    db.dispose()
+
+
+def test_sqlite_write_gives_up_after_the_busy_timeout_saying_the_database_is_locked(tmp_path, monkeypatch):
+    monkeypatch.setattr(storage_db, "SQLITE_BUSY_TIMEOUT_MS", 200)
+    path = tmp_path / "t3.sqlite"
+    db = Database.from_url(f"sqlite:///{path}")
+    other = _hold_write_lock(path)
+    try:
+        with pytest.raises(OperationalError, match="database is locked"):
+            with db.write() as session:
+                session.execute(text("SELECT 1"))
+    finally:
+        other.close()
+    with db.write() as session:  # the connection is usable again once the lock is free
+        assert session.execute(text("SELECT 1")).scalar() == 1
+    db.dispose()

@@ -82,8 +82,13 @@ def test_a_valid_token_shows_its_plan_and_lists_only_its_keys_plans(keyed_viewer
         assert _listed(session) == {keyed.alice_chip[:8], keyed.alice_household[:8]}
         assert session.show_plan(keyed.bob_household) is False and session.show_plan(keyed.unowned) is False
         assert session.shown.plan_id == keyed.alice_chip
-        sent = _sent(tab)
-        assert keyed.alice_chip[:8].encode() in sent and keyed.alice_household[:8].encode() in sent
+        listed = (keyed.alice_chip[:8].encode(), keyed.alice_household[:8].encode())
+
+        def received_the_picker() -> bytes | None:  # viser sends from its own thread
+            sent = _sent(tab)
+            return sent if all(plan in sent for plan in listed) else None
+
+        sent = wait_for(received_the_picker, what="the picker's plans sent to the tab")
         assert keyed.bob_household[:8].encode() not in sent and keyed.unowned[:8].encode() not in sent
 
 
