@@ -89,16 +89,22 @@ def _open_stream(live, plan_id: str, opened: threading.Event, stop: threading.Ev
     return thread
 
 
+def _open_streams(live, plan_id: str, count: int, stop: threading.Event) -> list[threading.Thread]:
+    """`count` event streams of `plan_id`, each open (its 200 received) before the next one starts."""
+    threads = []
+    for _ in range(count):
+        opened = threading.Event()
+        threads.append(_open_stream(live, plan_id, opened, stop))
+        assert opened.wait(5)
+    return threads
+
+
 def test_event_streams_per_key_are_capped_and_freed_when_closed(tmp_path, migrated_sqlite):
     with serve(tmp_path, migrated_sqlite, max_event_streams_per_key=2, events_heartbeat_seconds=0.1) as live:
         with live.client() as http:
             plan_id = http.post("/plans", json=PLAN).json()["id"]
         stop = threading.Event()
-        threads = []
-        for _ in range(2):
-            opened = threading.Event()
-            threads.append(_open_stream(live, plan_id, opened, stop))
-            assert opened.wait(5)
+        threads = _open_streams(live, plan_id, 2, stop)
         with live.client() as http:
             refused = http.get(f"/plans/{plan_id}/events")
             body = assert_problem(refused, 429, "too-many-event-streams")
@@ -121,11 +127,7 @@ def test_idle_event_streams_share_one_poller(tmp_path, migrated_sqlite):
         with live.client() as http:
             plan_id = http.post("/plans", json=PLAN).json()["id"]
         stop = threading.Event()
-        threads = []
-        for _ in range(20):
-            opened = threading.Event()
-            threads.append(_open_stream(live, plan_id, opened, stop))
-            assert opened.wait(5)
+        threads = _open_streams(live, plan_id, 20, stop)
         time.sleep(0.3)  # every stream has sent what there is and waits
         queries = []
 

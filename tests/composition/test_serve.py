@@ -29,6 +29,7 @@ import yaml
 from app.core.paths import REPO_ROOT
 from app.storage.db import SQLITE_FIXED_WAL_RESET
 from tests.utils.events import read_events
+from tests.utils.waiting import wait_for
 from tests.viewer.conftest import ProtocolTab
 
 LISTENING = re.compile(r"T3 API listening on (http://127\.0\.0\.1:\d+)")
@@ -382,13 +383,6 @@ def _runs(runs_log: Path) -> list[tuple[str, int, int, str]]:
     return [(plan_id, int(run), int(pid), what) for plan_id, run, pid, what in map(str.split, runs_log.read_text().splitlines())]
 
 
-def _wait_until(condition, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out after {timeout}s waiting for {what}"
-        time.sleep(0.1)
-
-
 def _parent_pid(pid: int) -> int:
     return int(Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[1])
 
@@ -409,9 +403,9 @@ def test_serve_plans_in_a_worker_process_and_restarts_it_when_killed(tmp_path):
     with t3_serve(tmp_path / "data", "--runner", "tests.workers.runners:scripted", env={"T3_TEST_RUN_LOG": str(runs_log)}) \
             as served, httpx2.Client(base_url=served.url, timeout=10) as http:
         plan_id = _scripted_plan(http, attempts=1, hang_on_first_claim=True)
-        _wait_until(lambda: _runs(runs_log), 60, "the first run to start")
+        wait_for(lambda: _runs(runs_log), 60, "the first run to start")
         [(_, _, first_pid, _)] = _runs(runs_log)
-        _wait_until(lambda: http.get(f"/plans/{plan_id}").json()["attempts"] == 1, 30, "the first run's attempt")
+        wait_for(lambda: http.get(f"/plans/{plan_id}").json()["attempts"] == 1, 30, "the first run's attempt")
         assert first_pid != served.process.pid and _parent_pid(first_pid) == served.process.pid
         # planning yields the cores to the API: the worker runs at a lower CPU priority than serve
         assert os.getpriority(os.PRIO_PROCESS, first_pid) == min(os.getpriority(os.PRIO_PROCESS, served.process.pid) + 10, 19)
@@ -436,7 +430,7 @@ def test_serve_sigterm_lets_an_in_flight_plan_finish_in_its_grace_period(tmp_pat
             as served:
         with httpx2.Client(base_url=served.url, timeout=10) as http:
             plan_id = _scripted_plan(http, attempts=3, sleep=1.0)
-            _wait_until(lambda: http.get(f"/plans/{plan_id}").json()["status"] == "running", 60, "the plan to run")
+            wait_for(lambda: http.get(f"/plans/{plan_id}").json()["status"] == "running", 60, "the plan to run")
         output = _stop(served)
     assert "stop again" not in output, output
     database = sqlite3.connect(tmp_path / "data" / "t3.sqlite")
@@ -462,7 +456,7 @@ def test_serve_killed_outright_leaves_no_worker_process_behind(tmp_path):
         assert len(pids) == 2 and "workers: 2 processes, 4 plans at once each" in output
         served.process.kill()
         served.process.wait(10)
-        _wait_until(lambda: not any(map(process_alive, pids)), 20, "both worker processes to stop")
+        wait_for(lambda: not any(map(process_alive, pids)), 20, "both worker processes to stop")
 
 
 def test_serve_with_a_runner_that_does_not_import_says_so_and_starts_nothing(tmp_path):

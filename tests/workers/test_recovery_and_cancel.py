@@ -56,40 +56,31 @@ def _dead_pid() -> int:
     return child.pid
 
 
+async def _cancel_once_running(db, database_url: str, plan_id: str) -> tuple[str, float]:
+    """Run a worker until `plan_id` has its first attempt, cancel it then: (the status the cancel met, the
+    seconds until the plan was stored `cancelled`)."""
+    worker = Worker(db, _settings(database_url), run_scripted)
+    task = asyncio.create_task(worker.run())
+    await _wait_until(lambda: _plan(db, plan_id).attempts_count == 1, timeout=10)
+    with db.write() as session:
+        cancelled_while = request_cancel(session, plan_id)
+    took = await _wait_until(lambda: _plan(db, plan_id).status == "cancelled", timeout=5)
+    worker.stop()
+    await asyncio.wait_for(task, 5)
+    return cancelled_while, took
+
+
 def test_a_cancelled_running_plan_ends_cancelled_within_a_second(db, database_url):
     (plan_id,) = add_plans(db, [_script(attempts=1, hang=True)])
-
-    async def main() -> float:
-        worker = Worker(db, _settings(database_url), run_scripted)
-        task = asyncio.create_task(worker.run())
-        await _wait_until(lambda: _plan(db, plan_id).attempts_count == 1, timeout=10)
-        with db.write() as session:
-            assert request_cancel(session, plan_id) == "running"
-        took = await _wait_until(lambda: _plan(db, plan_id).status == "cancelled", timeout=5)
-        worker.stop()
-        await asyncio.wait_for(task, 5)
-        return took
-
-    took = asyncio.run(main())
+    cancelled_while, took = asyncio.run(_cancel_once_running(db, database_url, plan_id))
+    assert cancelled_while == "running"
     assert took < 1.0, f"the cancel took {took:.2f}s"
     assert _plan(db, plan_id).reason == "cancelled by request"
 
 
 def test_a_runner_ignoring_the_cancel_is_stopped_within_a_second(db, database_url):
     (plan_id,) = add_plans(db, [_script(attempts=1, hang=True, ignore_cancel=True)])
-
-    async def main() -> float:
-        worker = Worker(db, _settings(database_url), run_scripted)
-        task = asyncio.create_task(worker.run())
-        await _wait_until(lambda: _plan(db, plan_id).attempts_count == 1, timeout=10)
-        with db.write() as session:
-            request_cancel(session, plan_id)
-        took = await _wait_until(lambda: _plan(db, plan_id).status == "cancelled", timeout=5)
-        worker.stop()
-        await asyncio.wait_for(task, 5)
-        return took
-
-    took = asyncio.run(main())
+    _, took = asyncio.run(_cancel_once_running(db, database_url, plan_id))
     assert took < 1.0, f"the cancel took {took:.2f}s"
     assert _plan(db, plan_id).reason == "cancelled by request (the run was stopped 0.5s after the cancel)"
 
