@@ -33,6 +33,15 @@ PROGRESS_INTERVAL_S = 1.0
 Progress = tuple[Stage, dict[str, Any]]
 
 
+def _update_held_plan(session: Session, lease: Lease, doing: str, **values: Any) -> None:
+    """Set `values` on the plan while the run holding `lease` still holds it; LeaseLost (naming `doing`) if not."""
+    updated = session.execute(
+        update(Plan).where(held_by(lease)).values(**values).execution_options(synchronize_session=False)
+    ).rowcount
+    if not updated:
+        raise LeaseLost(lease, doing)
+
+
 def _announce_progress(session: Session, lease: Lease, progress: Progress, at: datetime) -> None:
     stage, data = progress
     announce(session, lease.plan_id, "progress", {"stage": stage, "run": lease.token, **data}, at=at)
@@ -42,11 +51,7 @@ def record_progress(db: Database, lease: Lease, progress: Progress) -> None:
     """Announce a `progress` event of the run holding `lease`. Raises LeaseLost."""
     now = utcnow()
     with db.write() as session:
-        updated = session.execute(
-            update(Plan).where(held_by(lease)).values(updated_at=now).execution_options(synchronize_session=False)
-        ).rowcount
-        if not updated:
-            raise LeaseLost(lease, f"report the {progress[0]} stage's progress")
+        _update_held_plan(session, lease, f"report the {progress[0]} stage's progress", updated_at=now)
         _announce_progress(session, lease, progress, now)
 
 
@@ -111,11 +116,7 @@ def record_stage(db: Database, lease: Lease, stage: Stage, *, progress: Progress
     a `stage` event says so."""
     now = utcnow()
     with db.write() as session:
-        updated = session.execute(
-            update(Plan).where(held_by(lease)).values(stage=stage, updated_at=now).execution_options(synchronize_session=False)
-        ).rowcount
-        if not updated:
-            raise LeaseLost(lease, f"start the {stage} stage")
+        _update_held_plan(session, lease, f"start the {stage} stage", stage=stage, updated_at=now)
         if progress is not None:
             _announce_progress(session, lease, progress, now)
         announce(session, lease.plan_id, "stage", {"stage": stage, "run": lease.token}, at=now)
