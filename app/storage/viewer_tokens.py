@@ -1,8 +1,9 @@
 """Short-lived signed viewer tokens: what lets the replay page show one plan to whoever holds its link.
 
 The API puts a token in each plan's `viewer_url` when `T3_VIEWER_TOKEN_SECRET` is set; the viewer
-calls `verify_viewer_token` with the same secret and shows only the plan the token names (and, for a
-plan picker, only plans of the token's owner key). A token is
+reads it with the same secret (`read_viewer_token`, then `ViewerGrant.expired`, to say which of the two
+failed; `verify_viewer_token` does both) and shows only the plan the token names (and, for a plan
+picker, only plans of the token's owner key). A token is
 `<base64url(plan id, owner key id, expiry)>.<base64url(HMAC-SHA256)>`: not secret, but unforgeable
 without the secret, and useless after it expires.
 """
@@ -25,6 +26,9 @@ class ViewerGrant:
     owner_key_id: str | None
     expires_at: int  # Unix seconds
 
+    def expired(self, now: float | None = None) -> bool:
+        return self.expires_at < (time.time() if now is None else now)
+
 
 def issue_viewer_token(secret: str, plan_id: str, owner_key_id: str | None, *, valid_s: float, now: float | None = None) -> str:
     expires_at = int((time.time() if now is None else now) + valid_s)
@@ -35,7 +39,7 @@ def issue_viewer_token(secret: str, plan_id: str, owner_key_id: str | None, *, v
 def verify_viewer_token(secret: str, token: str, *, now: float | None = None) -> ViewerGrant | None:
     """The grant a token carries; None when it is malformed, signed with another secret, or expired."""
     grant = read_viewer_token(secret, token)
-    if grant is None or grant.expires_at < (time.time() if now is None else now):
+    if grant is None or grant.expired(now):
         return None
     return grant
 

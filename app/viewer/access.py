@@ -9,7 +9,6 @@ valid token gets a notice saying why and no plan data. The decision is taken onc
 
 from __future__ import annotations
 
-import time
 from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -93,7 +92,7 @@ def decide_access(
             "invalid-token", "This plan link is not valid",
             "Its token was not made by this service, or the link was cut short. " + _FRESH_LINK,
         )
-    if grant.expires_at < (time.time() if now is None else now):
+    if grant.expired(now):
         until = datetime.fromtimestamp(grant.expires_at, timezone.utc)
         return Refused(
             "expired-token", "This plan link has expired",
