@@ -1,5 +1,7 @@
 """`t3 api-key ...`: make, list and revoke the API's keys; give the plans from before the first key an owner."""
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Annotated
 
@@ -12,10 +14,16 @@ from app.storage.db import Database
 api_keys = typer.Typer(help="API keys: while one exists, every request needs one.", no_args_is_help=True)
 
 
-def _database(data_dir: Path | None) -> Database:
+@contextmanager
+def _database(data_dir: Path | None) -> Iterator[Database]:
+    """The command's database (its schema must be current), disposed of when the command is done."""
     settings = command_settings(data_dir=data_dir)
     require_current_schema(settings.sqlalchemy_url, "api-key")
-    return Database.from_settings(settings)
+    database = Database.from_settings(settings)
+    try:
+        yield database
+    finally:
+        database.dispose()
 
 
 @api_keys.command("create")
@@ -26,13 +34,9 @@ def create_key(
     """Make an API key; it is printed once and stored only as its sha256."""
     from app.storage.plans import create_api_key
 
-    database = _database(data_dir)
-    try:
-        with database.write() as session:
-            new = create_api_key(session, name)
-            key_id = new.record.id
-    finally:
-        database.dispose()
+    with _database(data_dir) as database, database.write() as session:
+        new = create_api_key(session, name)
+        key_id = new.record.id
     typer.echo(f"created API key {key_id} ({name}); it is shown only now, keep it secret:", err=True)
     typer.echo(new.raw_key)
 
@@ -42,14 +46,10 @@ def list_keys(data_dir: DataDirOption = None) -> None:
     """List API keys (id, prefix, name, created, revoked); never the keys themselves."""
     from app.storage.plans import list_api_keys
 
-    database = _database(data_dir)
-    try:
-        with database.read() as session:
-            for key in list_api_keys(session):
-                revoked = f"revoked {key.revoked_at:%Y-%m-%d %H:%M}" if key.revoked_at else "active"
-                typer.echo(f"{key.id}  {key.prefix}...  {key.name}  created {key.created_at:%Y-%m-%d %H:%M}  {revoked}")
-    finally:
-        database.dispose()
+    with _database(data_dir) as database, database.read() as session:
+        for key in list_api_keys(session):
+            revoked = f"revoked {key.revoked_at:%Y-%m-%d %H:%M}" if key.revoked_at else "active"
+            typer.echo(f"{key.id}  {key.prefix}...  {key.name}  created {key.created_at:%Y-%m-%d %H:%M}  {revoked}")
 
 
 @api_keys.command("revoke")
@@ -57,12 +57,8 @@ def revoke_key(key_id: Annotated[str, typer.Argument(help="the key's id (from `t
     """Revoke an API key; requests with it get 401 from now on."""
     from app.storage.plans import revoke_api_key
 
-    database = _database(data_dir)
-    try:
-        with database.write() as session:
-            revoked = revoke_api_key(session, key_id)
-    finally:
-        database.dispose()
+    with _database(data_dir) as database, database.write() as session:
+        revoked = revoke_api_key(session, key_id)
     if not revoked:
         typer.echo(f"no active API key {key_id!r}", err=True)
         raise typer.Exit(1)
@@ -77,12 +73,8 @@ def assign_unowned(
     """Give the plans made before the first API key (they have no owner) to one key, which reads them again."""
     from app.storage.plans import assign_unowned_plans
 
-    database = _database(data_dir)
-    try:
-        with database.write() as session:
-            assigned = assign_unowned_plans(session, to)
-    finally:
-        database.dispose()
+    with _database(data_dir) as database, database.write() as session:
+        assigned = assign_unowned_plans(session, to)
     if assigned is None:
         typer.echo(f"no active API key {to!r}: pass the id of one from `t3 api-key list`", err=True)
         raise typer.Exit(1)
