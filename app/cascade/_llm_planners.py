@@ -18,7 +18,7 @@ from app.cascade import _prompts
 from app.contracts import Feedback, PlanContext, Proposal
 from app.contracts.requests import request_within_budget
 from app.domain import TimedWaypoint, Waypoint
-from app.llm._structured import locate_answer
+from app.llm import locate_answer
 
 _MAX_POINTS = 200
 _MAX_REASONING_CHARS = 40_000

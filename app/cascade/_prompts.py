@@ -1,11 +1,10 @@
 """Prompt rendering: the templates in `prompts/`, the scenario's self-description, few-shot data, and
-the conversation of a stage's retries.
+the turns of a stage's retries.
 
 Templates use `string.Template` (`$name`), so JSON braces in them need no escaping. A retry is a real
-conversation: the first prompt, then per refused answer the model's own reply as the assistant turn and
-the verifier's feedback as the user turn. The history is bounded by an estimate of its tokens: the
-latest turns are kept whole, older ones are summarised (answer and first line of the refusal) in the
-first prompt, never dropped.
+conversation (`app.contracts.conversation`): the first prompt, then per refused answer the model's own
+reply as the assistant turn and the verifier's feedback as the user turn; older turns are summarised
+by their answer and the first line of the refusal.
 """
 
 from __future__ import annotations
@@ -19,6 +18,8 @@ from typing import Any
 
 from app.cascade._timing import legs
 from app.contracts import Feedback, PlanContext
+from app.contracts.conversation import HISTORY_TOKENS, Turn, first_line
+from app.contracts.conversation import conversation as bounded_conversation
 from app.core.paths import PROMPTS_DIR
 from app.domain import Waypoint
 from app.stl import horizon
@@ -28,16 +29,6 @@ _SYSTEM = (
     "against Signal Temporal Logic. Reason step by step and check your answer against every clause "
     "before you give it; the answer itself is JSON."
 )
-# History beyond this estimate (characters / 4) is summarised: small local models have short contexts.
-HISTORY_TOKENS = 6000
-_REPLY_HEAD_CHARS = 1500
-_REPLY_TAIL_CHARS = 1000
-_SUMMARY_CHARS = 240
-
-
-def estimate_tokens(text: str) -> int:
-    """A rough token count (about four characters a token for English and JSON)."""
-    return len(text) // 4 + 1
 
 
 @lru_cache(maxsize=None)
@@ -70,14 +61,6 @@ def _environment(scenario: Any) -> str:
 
 def _points_text(points: Any) -> str:
     return json.dumps(points, separators=(", ", ": "))
-
-
-def quoted_reply(reply: str) -> str:
-    """The model's reply as it goes back into the conversation: whole, or its head and tail (the answer)."""
-    if len(reply) <= _REPLY_HEAD_CHARS + _REPLY_TAIL_CHARS:
-        return reply
-    left_out = len(reply) - _REPLY_HEAD_CHARS - _REPLY_TAIL_CHARS
-    return f"{reply[:_REPLY_HEAD_CHARS]}\n[... {left_out} characters left out ...]\n{reply[-_REPLY_TAIL_CHARS:]}"
 
 
 def refused_output(item: Feedback) -> str:
@@ -121,9 +104,9 @@ def _feedback_turn(item: Feedback, receiver: str, with_answer: bool) -> str:
 
 
 def _summary_line(item: Feedback) -> str:
-    why = _explanation(item).splitlines()[0] if _explanation(item) else ""
-    why = why if len(why) <= _SUMMARY_CHARS else why[: _SUMMARY_CHARS - 3] + "..."
-    return _template("refusal").substitute(stage=item.stage, output=refused_output(item), explanation=why)
+    return _template("refusal").substitute(
+        stage=item.stage, output=refused_output(item), explanation=first_line(_explanation(item))
+    )
 
 
 def conversation(
@@ -133,32 +116,15 @@ def conversation(
 
     `receiver` is the stage asked (feedback from a later stage says that this one passed).
     """
-    turns: list[tuple[str | None, str]] = []
-    for item in feedback:
-        reply = item.reply.strip() if item.reply else ""
-        turn = _feedback_turn(item, receiver, with_answer=not reply)
-        turns.append((quoted_reply(reply) if reply else None, turn))
-    kept, used = 0, 0
-    for assistant, user in reversed(turns):
-        cost = estimate_tokens(user) + (estimate_tokens(assistant) if assistant else 0)
-        if kept and used + cost > history_tokens:
-            break
-        kept, used = kept + 1, used + cost
-    older = feedback[: len(feedback) - kept]
-    if older:
-        first_user += "\n\n" + _template("summary").substitute(
-            count=len(older), refusals="\n".join(_summary_line(item) for item in older)
+    turns = [
+        Turn(
+            reply=item.reply,
+            feedback=_feedback_turn(item, receiver, with_answer=not (item.reply and item.reply.strip())),
+            summary=_summary_line(item),
         )
-    messages = [{"role": "system", "content": _SYSTEM}, {"role": "user", "content": first_user}]
-    for assistant, user in turns[len(turns) - kept :]:
-        if assistant is not None:
-            messages.append({"role": "assistant", "content": assistant})
-            messages.append({"role": "user", "content": user})
-        elif messages[-1]["role"] == "user":
-            messages[-1] = {"role": "user", "content": f"{messages[-1]['content']}\n\n{user}"}
-        else:
-            messages.append({"role": "user", "content": user})
-    return messages
+        for item in feedback
+    ]
+    return bounded_conversation(_SYSTEM, first_user, turns, history_tokens)
 
 
 def _example_answer(example: dict[str, Any], stage: str, answer: dict[str, Any]) -> str:

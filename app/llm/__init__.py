@@ -12,7 +12,7 @@ Model doubles for tests and benchmarks are in `app.llm.testing` (imported explic
 from app.llm._client import LlmClient, LlmReply
 from app.llm._errors import LlmConfigError, LlmError, LlmRequestError, LlmUnavailable, redact
 from app.llm._settings import LlmSettings, LlmStage, ModelSettings, StageOverrides, StructuredOutputMode
-from app.llm._structured import extract_points, parse_structured, split_reasoning
+from app.llm._structured import extract_points, locate_answer, parse_structured, split_reasoning
 
 __all__ = [
     "LlmClient",
@@ -27,6 +27,7 @@ __all__ = [
     "StageOverrides",
     "StructuredOutputMode",
     "extract_points",
+    "locate_answer",
     "parse_structured",
     "redact",
     "split_reasoning",

@@ -11,8 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from app.cascade._prompts import conversation, estimate_tokens
+from app.cascade._prompts import conversation
 from app.contracts import AttemptRecorder, Feedback, MemorySink, PlanContext
+from app.contracts.conversation import estimate_tokens
 from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
 from app.domain import Budgets, Pose, PlanRequest, TimedWaypoint
 from app.llm.testing import ScriptedLlmServer, ScriptedReply

@@ -3,8 +3,7 @@
 import pytest
 from pydantic import BaseModel
 
-from app.llm import extract_points, parse_structured, split_reasoning
-from app.llm._structured import locate_answer
+from app.llm import extract_points, locate_answer, parse_structured, split_reasoning
 
 
 class TaskPlan(BaseModel):
