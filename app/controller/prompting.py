@@ -1,12 +1,22 @@
-"""The controller prompt (prompts/controller.txt) and the code extraction from the LLM's reply."""
+"""The controller prompt (prompts/controller.txt), its retries as a conversation, and the code extraction
+from the LLM's reply.
+
+A retry goes on with the stage's earlier tries (`app.contracts.conversation`, as in the cascade's
+stages): per refused controller the model's own reply as the assistant turn and the refusal
+(prompts/controller_feedback.txt) as the user turn. A controller that was not the model's (the
+cached one or the reference, after it failed on a plan) has its code quoted in the feedback instead.
+"""
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from string import Template
 
+from app.contracts.conversation import Turn, conversation, first_line, quoted_reply
 from app.controller.cases import CaseLibrary
 from app.core.paths import PROMPTS_DIR
 
@@ -16,7 +26,19 @@ _SYSTEM = (
     "answer with one Python code block."
 )
 _PYTHON = ("", "python", "py", "python3")
-_CODE_IN_FEEDBACK_CHARS = 6000
+# A reply's code block is its end: the tail kept of a long reply (or quoted code) holds a whole controller.
+_QUOTED_HEAD_CHARS = 1500
+_QUOTED_TAIL_CHARS = 6000
+
+
+@dataclass(frozen=True)
+class RefusedController:
+    """A refused controller and why (`explanation`): `reply` is the model's reply that gave it, None for
+    a controller from elsewhere, whose `code` the feedback then quotes."""
+
+    explanation: str
+    reply: str | None = None
+    code: str | None = None
 
 
 @lru_cache(maxsize=None)
@@ -24,21 +46,27 @@ def _template(name: str, folder: Path = PROMPTS_DIR) -> Template:
     return Template((folder / f"{name}.txt").read_text())
 
 
-def controller_messages(library: CaseLibrary, refused: tuple[str, str] | None = None) -> list[dict[str, str]]:
-    """Fresh messages for one try; `refused` is (the last refused code, why) when there was one."""
+def controller_messages(library: CaseLibrary, refused: Sequence[RefusedController] = ()) -> list[dict[str, str]]:
+    """The messages for one try: the first prompt, then the conversation of the refusals so far (oldest first)."""
     robot = library.robot
     case_list = "\n".join(f"- {case.name}: {case.description}" for case in library.cases)
-    feedback = ""
-    if refused is not None:
-        code, explanation = refused
-        feedback = _template("controller_feedback").substitute(
-            code=code.strip()[:_CODE_IN_FEEDBACK_CHARS], explanation=explanation.strip()
-        )
     user = _template("controller").substitute(
         kind=robot.kind, dt=f"{robot.dt:g}", v_max=f"{robot.v_max:g}", w_max=f"{robot.w_max:g}",
-        case_count=len(library.cases), case_list=case_list, feedback=feedback,
+        case_count=len(library.cases), case_list=case_list,
     )
-    return [{"role": "system", "content": _SYSTEM}, {"role": "user", "content": user}]
+    turns = [Turn(reply=item.reply, feedback=_feedback(item), summary=_summary(item)) for item in refused]
+    return conversation(_SYSTEM, user, turns, reply_head_chars=_QUOTED_HEAD_CHARS, reply_tail_chars=_QUOTED_TAIL_CHARS)
+
+
+def _summary(item: RefusedController) -> str:
+    return _template("controller_refusal").substitute(explanation=first_line(item.explanation))
+
+
+def _feedback(item: RefusedController) -> str:
+    code = ""
+    if item.reply is None and item.code is not None:
+        code = f"```python\n{quoted_reply(item.code.strip(), _QUOTED_HEAD_CHARS, _QUOTED_TAIL_CHARS)}\n```\n"
+    return _template("controller_feedback").substitute(code=code, explanation=item.explanation.strip())
 
 
 def extract_code(reply: str) -> str | None:

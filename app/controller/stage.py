@@ -2,11 +2,12 @@
 
 For a plan's timed waypoints it
 1. finds a controller for the robot model: the cache, else the LLM (only on the `llm` backend, bounded
-   by `budgets.controller_tries` and the plan's LLM call budget; each refusal's failing cases go into
-   the next prompt), else, or when the LLM gives no passing controller and `fallback_to_reference` is
-   set, the bundled reference; every candidate passes motional verification on the case library
-   before it is used. Plans on the `solver` and `translate+solver` backends (and an `llm` plan once
-   its fallback solver has taken over) never ask an LLM for a controller: cache, then reference;
+   by `budgets.controller_tries` and the plan's LLM call budget; the tries are one conversation: the
+   model's reply, then its refusal with the failing cases), else, or when the LLM gives no passing
+   controller and `fallback_to_reference` is set, the bundled reference; every candidate passes
+   motional verification on the case library before it is used. Plans on the `solver` and
+   `translate+solver` backends (and an `llm` plan once its fallback solver has taken over) never ask
+   an LLM for a controller: cache, then reference;
 2. drives the accepted controller along the timed waypoints in the sandbox, re-simulates its controls
    with our model and checks the plan's full timed spec (`context.spec`) on that trajectory.
 It emits a `controller` attempt per candidate and one `trajectory` attempt through `context.sink`.
@@ -36,7 +37,7 @@ from app.contracts import BudgetExhausted, CachedController, ControllerCache, Pl
 from app.contracts.requests import budget_spent, request_within_budget
 from app.controller.cache import FileControllerCache, robot_model_key
 from app.controller.cases import CaseLibrary, CaseLibraryError, load_case_library
-from app.controller.prompting import controller_messages, extract_code
+from app.controller.prompting import RefusedController, controller_messages, extract_code
 from app.controller.sandbox import SandboxSettings, SandboxUnavailable
 from app.controller.verification import MotionalReport, drive_plan, motional_verification
 from app.domain import Attempt, ControllerSource, TimedWaypoint
@@ -105,7 +106,7 @@ class ControllerStage:
         asks_llm = self.settings.use_llm and context.backend == "llm" and _llm_configured(context)
         if cached is not None and context.controller_failures and asks_llm:
             # The controller drove a timing the robot can follow and failed it: ask for a better one.
-            failed = (cached.code, _TRACKING_FAILURE + context.controller_failures[-1])
+            failed = RefusedController(_TRACKING_FAILURE + context.controller_failures[-1], code=cached.code)
             code, why_not = await self._llm_controller(context, library, key, failed)
             if code is not None:
                 return _Chosen(code, "llm"), None
@@ -124,8 +125,9 @@ class ControllerStage:
             return _Chosen(cached.code, "cache"), None
         why_not = None
         if asks_llm:
-            failed = (reference_code(), _TRACKING_FAILURE + context.controller_failures[-1]) if (
-                context.controller_failures) else None
+            failed = None
+            if context.controller_failures:
+                failed = RefusedController(_TRACKING_FAILURE + context.controller_failures[-1], code=reference_code())
             code, why_not = await self._llm_controller(context, library, key, failed)
             if code is not None:
                 return _Chosen(code, "llm"), None
@@ -159,11 +161,12 @@ class ControllerStage:
         return report
 
     async def _llm_controller(
-        self, context: PlanContext, library: CaseLibrary, key: str, refused: tuple[str, str] | None = None
+        self, context: PlanContext, library: CaseLibrary, key: str, failed: RefusedController | None = None
     ) -> tuple[str | None, str]:
-        """An LLM controller that passes the case library; `refused` is (code, why) of one to improve on."""
+        """An LLM controller that passes the case library; `failed` is one to improve on."""
         settings = context.llm_settings.for_stage("controller", context.model)
         tries = context.budgets.controller_tries
+        refused = [failed] if failed is not None else []
         last = "no try was made"
         for _ in range(tries):
             messages = controller_messages(library, refused)
@@ -193,7 +196,7 @@ class ControllerStage:
                 await context.sink.record(
                     Attempt(**attempt, verdict="error", parse_error=last, latency_s=time.perf_counter() - started)
                 )
-                refused = (reply.content[:2000], last)
+                refused.append(RefusedController(last, reply=reply.content))
                 continue
             report = await asyncio.to_thread(motional_verification, code, library, self._sandbox(context))
             await context.sink.record(
@@ -212,7 +215,7 @@ class ControllerStage:
                 )
                 return code, ""
             last = report.summary()
-            refused = (code, report.feedback())
+            refused.append(RefusedController(report.feedback(), reply=reply.content))
         return None, f"no LLM controller passed motional verification in {tries} tries (last: {last})"
 
     # --- the final trajectory --------------------------------------------------------------------

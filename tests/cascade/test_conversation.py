@@ -189,6 +189,8 @@ async def test_controller_source_is_reference_after_three_bad_controllers(househ
         outcome, attempts = await plan(server, household, llm_client, stage=controller_stage(tmp_path))
     assert outcome.status == "succeeded", outcome.reason
     assert len(script.bodies["controller"]) == 3
+    third = script.bodies["controller"][2]["messages"]  # the tries are one conversation, as in the other stages
+    assert [m["role"] for m in third] == ["system", "user", "assistant", "user", "assistant", "user"]
     assert [(a.stage, a.backend, a.verdict) for a in attempts][-5:] == [
         ("controller", "llm", "fail"), ("controller", "llm", "fail"), ("controller", "llm", "fail"),
         ("controller", "reference", "pass"), ("trajectory", "reference", "pass"),

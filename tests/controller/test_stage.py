@@ -77,7 +77,7 @@ async def test_a_wrong_controller_is_refused_with_its_failing_cases_then_a_right
         first, second = (request["messages"][-1]["content"] for request in server.requests)
         assert "Your previous controller was refused" not in first
         assert "Your previous controller was refused" in second
-        assert "w = max(-self.w_max, min(self.w_max, -error / self.dt))" in second  # the refused code
+        assert server.requests[1]["messages"][-2] == {"role": "assistant", "content": fenced(wrong).strip()}
         assert "Case facing_away_start (starts facing the opposite way" in second
         assert "fails at t = " in second or "fails everywhere" in second
     assert attempts(memory) == [("controller", "llm", "fail"), ("controller", "llm", "pass"), ("trajectory", "llm", "pass")]
@@ -93,6 +93,36 @@ async def test_a_wrong_controller_is_refused_with_its_failing_cases_then_a_right
         assert server.requests == []
     assert result.passed
     assert attempts(again_memory) == [("controller", "cache", "pass"), ("trajectory", "cache", "pass")]
+
+
+async def test_the_third_try_goes_on_with_every_earlier_reply_and_refusal(tmp_path):
+    """Try 3 reads try 1's reasoning and code and the refusals of tries 1 and 2; a very long reply comes back
+    by its head and its tail (the code block), saying how much of it was left out."""
+    codes = [(CONTROLLERS / f"{name}.py").read_text() for name in ("sign_error_w", "ignores_deadlines", "naive")]
+    long_reasoning = "REASONING-TRY-2: " + "I check every deadline of every case once more. " * 300
+    replies = [
+        f"REASONING-TRY-1: the turn rate follows the heading error.\n\n```python\n{codes[0]}```\n",
+        f"{long_reasoning}\n\n```python\n{codes[1]}```\n",
+        f"REASONING-TRY-3: drive straight at each waypoint.\n\n```python\n{codes[2]}```\n",
+    ]
+    with ScriptedLlmServer(replies) as server:
+        async with LlmClient() as client:
+            ctx, memory = context(client, server)
+            result = await stage(tmp_path, fallback_to_reference=False).run(ctx, WAYPOINTS)
+    assert not result.passed
+    assert attempts(memory) == [("controller", "llm", "fail")] * 3
+    third = server.requests[2]["messages"]
+    assert [m["role"] for m in third] == ["system", "user", "assistant", "user", "assistant", "user"]
+    assert third[2]["content"] == replies[0].strip()  # try 1's reasoning and code, whole
+    assert "Your previous controller was refused" in third[3]["content"]
+    assert memory.attempts[0].explanation.strip() in third[3]["content"]
+    assert memory.attempts[1].explanation.strip() in third[5]["content"]
+    assert memory.attempts[0].explanation != memory.attempts[1].explanation
+    shortened = third[4]["content"]
+    left_out = len(replies[1].strip()) - 1500 - 6000
+    assert shortened.startswith("REASONING-TRY-2: ") and f"\n[... {left_out} characters left out ...]\n" in shortened
+    assert shortened.endswith(f"```python\n{codes[1]}```")  # the code block came back whole
+    assert "REASONING-TRY-3" not in str(third)
 
 
 async def test_controller_tries_run_out_and_the_plan_fails_without_the_reference(tmp_path):
