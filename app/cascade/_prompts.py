@@ -13,7 +13,6 @@ import json
 from collections.abc import Sequence
 from functools import lru_cache
 from pathlib import Path
-from string import Template
 from typing import Any
 
 from app.cascade._timing import legs
@@ -21,19 +20,11 @@ from app.contracts import Feedback, PlanContext
 from app.contracts.conversation import HISTORY_TOKENS, Turn, first_line
 from app.contracts.conversation import conversation as bounded_conversation
 from app.core.paths import PROMPTS_DIR
+from app.core.prompts import prompt_template, prompt_text
 from app.domain import Waypoint
 from app.stl import horizon
 
-_SYSTEM = (
-    "You are one stage of T3, a planner that turns instructions into robot trajectories verified "
-    "against Signal Temporal Logic. Reason step by step and check your answer against every clause "
-    "before you give it; the answer itself is JSON."
-)
 
-
-@lru_cache(maxsize=None)
-def _template(name: str, folder: Path = PROMPTS_DIR) -> Template:
-    return Template((folder / f"{name}.txt").read_text())
 
 
 @lru_cache(maxsize=None)
@@ -100,11 +91,11 @@ def _feedback_turn(item: Feedback, receiver: str, with_answer: bool) -> str:
     else:
         headline = f"{_CHECKS[item.stage]} refused this answer."
     answer = f"Your answer: {refused_output(item)}\n" if with_answer else ""
-    return _template("feedback").substitute(headline=headline, answer=answer, explanation=_explanation(item))
+    return prompt_template("feedback").substitute(headline=headline, answer=answer, explanation=_explanation(item))
 
 
 def _summary_line(item: Feedback) -> str:
-    return _template("refusal").substitute(
+    return prompt_template("refusal").substitute(
         stage=item.stage, output=refused_output(item), explanation=first_line(_explanation(item))
     )
 
@@ -124,7 +115,7 @@ def conversation(
         )
         for item in feedback
     ]
-    return bounded_conversation(_SYSTEM, first_user, turns, history_tokens)
+    return bounded_conversation(prompt_text("system"), first_user, turns, history_tokens)
 
 
 def _example_answer(example: dict[str, Any], stage: str, answer: dict[str, Any]) -> str:
@@ -139,8 +130,8 @@ def translation_messages(context: PlanContext, feedback: Sequence[Feedback]) -> 
         f"Example answer: {_example_answer(example, 'translation', {'stl': example['stl']})}\n"
         for example in few_shot_examples(context.scenario.name)
     )
-    user = _template("translation").substitute(
-        environment=_environment(context.scenario), primer=_template("stl_primer").template.strip(),
+    user = prompt_template("translation").substitute(
+        environment=_environment(context.scenario), primer=prompt_text("stl_primer"),
         examples=examples, instruction=context.instruction or "",
     )
     return conversation(user, feedback, "translation")
@@ -152,9 +143,9 @@ def task_messages(context: PlanContext, feedback: Sequence[Feedback]) -> list[di
         f"Example answer: {_example_answer(example, 'task', {'waypoints': example['waypoints']})}\n"
         for example in few_shot_examples(context.scenario.name)
     )
-    user = _template("task").substitute(
+    user = prompt_template("task").substitute(
         environment=_environment(context.scenario),
-        primer=_template("stl_primer").template.strip(),
+        primer=prompt_text("stl_primer"),
         start_x=f"{context.start.x:g}",
         start_y=f"{context.start.y:g}",
         examples=examples,
@@ -183,7 +174,7 @@ def time_messages(
             f"{leg.number}. ({leg.x:g}, {leg.y:g}): turn {leg.turn:.2f} rad ({leg.turn_s:.2f} s at w_max) and "
             f"drive {leg.distance:.2f} m ({leg.drive_s:.2f} s at v_max): at least {leg.shortest_s:.2f} s"
         )
-    user = _template("time").substitute(
+    user = prompt_template("time").substitute(
         environment=_environment(context.scenario),
         v_max=f"{v_max:g}",
         w_max=f"{w_max:g}",

@@ -11,10 +11,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
-from string import Template
 
-from app.core.paths import PROMPTS_DIR
+from app.core.prompts import prompt_template
 
 # History beyond this estimate (characters / 4) is summarised: small local models have short contexts.
 HISTORY_TOKENS = 6000
@@ -53,11 +51,6 @@ def first_line(text: str) -> str:
     return line if len(line) <= _SUMMARY_LINE_CHARS else line[: _SUMMARY_LINE_CHARS - 3] + "..."
 
 
-@lru_cache(maxsize=None)
-def _summary_template() -> Template:
-    return Template((PROMPTS_DIR / "summary.txt").read_text())
-
-
 def conversation(
     system: str,
     first_user: str,
@@ -82,7 +75,7 @@ def conversation(
         kept, used = kept + 1, used + cost
     older = turns[: len(turns) - kept]
     if older:
-        first_user += "\n\n" + _summary_template().substitute(
+        first_user += "\n\n" + prompt_template("summary").substitute(
             count=len(older), refusals="\n".join(turn.summary.rstrip() for turn in older)
         )
     messages = [{"role": "system", "content": system}, {"role": "user", "content": first_user}]

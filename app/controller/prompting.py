@@ -12,19 +12,11 @@ from __future__ import annotations
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import lru_cache
-from pathlib import Path
-from string import Template
 
 from app.contracts.conversation import Turn, conversation, first_line, quoted_reply
 from app.controller.cases import CaseLibrary
-from app.core.paths import PROMPTS_DIR
+from app.core.prompts import prompt_template, prompt_text
 
-_SYSTEM = (
-    "You are one stage of T3, a planner that turns instructions into robot trajectories verified against "
-    "Signal Temporal Logic. You write Python controllers. Reason step by step about the cases first, then "
-    "answer with one Python code block."
-)
 _PYTHON = ("", "python", "py", "python3")
 # A reply's code block is its end: the tail kept of a long reply (or quoted code) holds a whole controller.
 _QUOTED_HEAD_CHARS = 1500
@@ -41,32 +33,31 @@ class RefusedController:
     code: str | None = None
 
 
-@lru_cache(maxsize=None)
-def _template(name: str, folder: Path = PROMPTS_DIR) -> Template:
-    return Template((folder / f"{name}.txt").read_text())
-
 
 def controller_messages(library: CaseLibrary, refused: Sequence[RefusedController] = ()) -> list[dict[str, str]]:
     """The messages for one try: the first prompt, then the conversation of the refusals so far (oldest first)."""
     robot = library.robot
     case_list = "\n".join(f"- {case.name}: {case.description}" for case in library.cases)
-    user = _template("controller").substitute(
+    user = prompt_template("controller").substitute(
         kind=robot.kind, dt=f"{robot.dt:g}", v_max=f"{robot.v_max:g}", w_max=f"{robot.w_max:g}",
         case_count=len(library.cases), case_list=case_list,
     )
     turns = [Turn(reply=item.reply, feedback=_feedback(item), summary=_summary(item)) for item in refused]
-    return conversation(_SYSTEM, user, turns, reply_head_chars=_QUOTED_HEAD_CHARS, reply_tail_chars=_QUOTED_TAIL_CHARS)
+    return conversation(
+        prompt_text("controller_system"), user, turns,
+        reply_head_chars=_QUOTED_HEAD_CHARS, reply_tail_chars=_QUOTED_TAIL_CHARS,
+    )
 
 
 def _summary(item: RefusedController) -> str:
-    return _template("controller_refusal").substitute(explanation=first_line(item.explanation))
+    return prompt_template("controller_refusal").substitute(explanation=first_line(item.explanation))
 
 
 def _feedback(item: RefusedController) -> str:
     code = ""
     if item.reply is None and item.code is not None:
         code = f"```python\n{quoted_reply(item.code.strip(), _QUOTED_HEAD_CHARS, _QUOTED_TAIL_CHARS)}\n```\n"
-    return _template("controller_feedback").substitute(code=code, explanation=item.explanation.strip())
+    return prompt_template("controller_feedback").substitute(code=code, explanation=item.explanation.strip())
 
 
 def extract_code(reply: str) -> str | None:
