@@ -7,11 +7,12 @@
 
 Every refusal becomes `Feedback` for the next try of the same stage, with the model's own reply (its
 conversation goes on). After the time planner's tries fail, the task planner is told whether its
-waypoints can be timed at all (the fastest schedule); a trajectory failure goes to the time planner of
-those waypoints (with turn and tracking facts) and to the task planner, and to the trajectory stage when
-the timing was one the robot can follow (the controller is at fault); a timing whose trajectory failed
-is never run again. A backend that cannot go on (its tries, the LLM call budget, or a provider that
-stays down) hands over to its fallback when it has one.
+waypoints can be timed at all (a bounded search of schedules along them, the fastest first, then later
+arrivals; when one passes, the time planner reads it too, and the task planner is not blamed); a
+trajectory failure goes to the time planner of those waypoints (with turn and tracking facts) and to the
+task planner, and to the trajectory stage when the timing was one the robot can follow (the controller is
+at fault); a timing whose trajectory failed is never run again. A backend that cannot go on (its tries, the LLM call budget, or a provider that stays down) hands
+over to its fallback when it has one.
 """
 
 from __future__ import annotations
@@ -22,10 +23,10 @@ import math
 import time
 from datetime import datetime, timedelta, timezone
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
-from app.cascade._timing import fastest_schedule, longest_dwell_s, timing_is_followable, tracking_facts
+from app.cascade._timing import search_schedules, timing_is_followable, timing_key, tracking_facts
 from app.contracts import AttemptRecorder, BudgetExhausted, Feedback, PlanContext, Planners, Proposal, TrajectoryStage
 from app.domain import Attempt, AttemptSink, PlanOutcome, PlanRequest, Stage, TimedWaypoint, TrajectorySample, Waypoint
 from app.llm import LlmClient, LlmSettings
@@ -167,7 +168,7 @@ class _Cascade:
         facts: these waypoints' conversation) and to the task planner (in its own [x, y] form)."""
         waypoints = self.progress.waypoints or []
         facts = tracking_facts(self.context, timed, result.trajectory)
-        self.failed_timings[_timing_key(timed)] = why
+        self.failed_timings[timing_key(timed)] = why
         if result.controller_source is not None and timing_is_followable(self.context, timed):
             self.context.controller_failures.append(
                 f"{why}\nThe timing gives every leg at least its shortest time (turn at w_max, drive at v_max), "
@@ -309,7 +310,8 @@ class _Cascade:
             timed, why = await self._time(planners, waypoints)
             if timed is not None:
                 return timed
-            feedback.append(Feedback("time", points, self._why_untimed(waypoints, why), reply=proposal.raw_reply))
+            untimed = await self._why_untimed(waypoints, why)
+            feedback.append(Feedback("time", points, untimed, reply=proposal.raw_reply))
         raise _StageFailed(
             f"task planner ({planners.name}): no waypoints passed logical and temporal verification in "
             f"{tries} tries; the last refusal ({feedback[-1].stage}): {feedback[-1].explanation}"
@@ -334,7 +336,7 @@ class _Cascade:
             verdict = temporal_verification(context.spec, context.scenario, context.start, timed)
             explanation = verdict.explanation
             passed = verdict.passed
-            if passed and (failed := self.failed_timings.get(_timing_key(timed))) is not None:
+            if passed and (failed := self.failed_timings.get(timing_key(timed))) is not None:
                 passed, explanation = False, (
                     "these are the times whose final trajectory already failed; the same pass would fail "
                     f"again. That failure: {failed}"
@@ -352,29 +354,44 @@ class _Cascade:
                 break
         return None, feedback[-1].explanation if feedback else "no timing was proposed."
 
-    def _why_untimed(self, waypoints: Sequence[Waypoint], why: str) -> str:
+    async def _why_untimed(self, waypoints: Sequence[Waypoint], why: str) -> str:
         """What the task planner is told after the time planner's tries failed: whether the waypoints can be
-        timed at all (the fastest schedule, turns at w_max included, against the timed spec)."""
+        timed at all (a search of schedules along them, the fastest first, against the timed spec). When
+        some schedule passes, the time planner's last refusal names it too (for its next try)."""
         context = self.context
-        robot = context.scenario.robot
-        schedule = fastest_schedule(
-            context.start, waypoints, float(robot.v_max), float(robot.w_max),
-            dwell_s=longest_dwell_s(context.spec) + float(robot.dt),
+        # Off the event loop: up to a few dozen verifications per waypoint.
+        search = await asyncio.to_thread(
+            search_schedules, context.spec, context.scenario, context.start, waypoints, dict(self.failed_timings)
         )
-        check = temporal_verification(context.spec, context.scenario, context.start, schedule)
-        if check.passed:
-            times = ", ".join(f"{p.t:g}" for p in schedule)
-            return (
-                f"These waypoints can be timed: the times [{times}] (each leg's turn at w_max and drive at "
-                "v_max, plus 10 %) pass temporal verification. The time planner did not find such times; its "
-                f"last refusal: {why}\nThe waypoints are not at fault: answer them again unless you see a better path."
-            )
+        if search.passing is not None:
+            times = _times_text(search.passing)
+            self._hint_time_planner(waypoints, times)
+            lines = [f"These waypoints can be timed: the times [{times}] pass temporal verification."]
+            if search.passing != search.fastest:
+                lines.append(
+                    f"The fastest schedule [{_times_text(search.fastest)}] arrives too early: "
+                    f"{search.fastest_verdict.explanation}"
+                )
+            lines.append(f"The time planner did not find such times; its last refusal: {why}")
+            lines.append("The waypoints are not at fault: answer them again unless you see a better path.")
+            return "\n".join(lines)
         return (
-            f"The time planner's last refusal: {why}\nEven the fastest schedule along these waypoints (turns at "
-            f"w_max, legs at v_max, dwells held) fails temporal verification: {check.explanation}\nIf a deadline "
-            "is missed even so, the path is too long for it: choose shorter legs, another order or other positions "
-            "inside the regions."
+            f"The time planner's last refusal: {why}\nNo schedule along these waypoints passes temporal "
+            f"verification: neither the fastest (turns at w_max, legs at v_max, dwells held) nor {search.tried - 1} "
+            f"with later arrivals (up to t = {search.latest_s:g} s). The fastest fails: "
+            f"{search.fastest_verdict.explanation}\nIf a deadline is missed even so, the path is too long for it: "
+            "choose shorter legs, another order or other positions inside the regions."
         )
+
+    def _hint_time_planner(self, waypoints: Sequence[Waypoint], times: str) -> None:
+        """Add passing times to the time planner's last refusal for `waypoints`: its next try (when the task
+        planner answers them again) reads them."""
+        feedback = self.time_feedback.get(_waypoints_key(waypoints))
+        if feedback:
+            last = feedback[-1]
+            feedback[-1] = replace(last, explanation=(
+                f"{last.explanation}\nThese waypoints can be timed: the times [{times}] pass temporal verification."
+            ))
 
     async def _refuse_empty(
         self, stage: str, proposal: Proposal[Any], started: float, feedback: list[Feedback], missing: str,
@@ -408,16 +425,16 @@ def _after_start(context: PlanContext, waypoints: Sequence[Waypoint]) -> list[Wa
     return [Waypoint(x=x, y=y) for x, y in kept]
 
 
+def _times_text(timed: Sequence[TimedWaypoint]) -> str:
+    return ", ".join(f"{p.t:g}" for p in timed)
+
+
 def _timed_json(timed: Sequence[TimedWaypoint]) -> list[list[float]]:
     return [[p.x, p.y, p.t] for p in timed]
 
 
 def _waypoints_key(waypoints: Sequence[Waypoint]) -> tuple[tuple[float, float], ...]:
     return tuple((p.x, p.y) for p in waypoints)
-
-
-def _timing_key(timed: Sequence[TimedWaypoint]) -> tuple[tuple[float, float, float], ...]:
-    return tuple((p.x, p.y, p.t) for p in timed)
 
 
 def _rho_text(rho: float | None) -> str:

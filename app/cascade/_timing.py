@@ -1,21 +1,30 @@
 """The fastest schedule a unicycle can follow along waypoints: turn in place at w_max, then drive at v_max.
 
-The time planner's prompt shows it per leg; after the time planner fails, the cascade checks the
-waypoints with it before blaming them (a dwell between two equal waypoints is held for the longest
-`always` window of the spec).
+The time planner's prompt shows it per leg. After the time planner fails, the cascade searches a
+bounded family of schedules along the waypoints before blaming them (`search_schedules`): the fastest
+(a dwell between two equal waypoints held for the longest `always` window of the spec), then later
+arrivals at each waypoint, since a spec may need the robot to wait (not enter a region before a
+window opens).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from app.domain import Pose, TimedWaypoint, Waypoint
-from app.stl import Always
+from app.scenarios import Scenario
+from app.stl import Always, Eventually, Formula, Until, horizon
+from app.verification import Verdict, temporal_verification
 
 _SAME_PLACE_M = 1e-6
+_SLACK = 1.1  # the fastest schedule gives each leg 10 % over its shortest time
+# The search's bounds: at most this many moments named by the formula, and per waypoint this many
+# later arrivals on a ladder of quarter horizons (up to twice the horizon past the earliest arrival).
+_MAX_MOMENTS = 16
+_LADDER_STEPS = 8
 
 
 @dataclass(frozen=True)
@@ -61,15 +70,97 @@ def longest_dwell_s(spec: Any) -> float:
     return longest
 
 
-def fastest_schedule(
-    start: Pose, waypoints: Sequence[Waypoint], v_max: float, w_max: float, dwell_s: float = 0.0, slack: float = 1.1
-) -> list[TimedWaypoint]:
-    """Each leg at `slack` times its shortest time (turn and drive); a repeated waypoint `dwell_s` later."""
-    timed, t = [], 0.0
-    for leg in legs(start, waypoints, v_max, w_max):
-        t += leg.shortest_s * slack if leg.distance > _SAME_PLACE_M else dwell_s
-        timed.append(TimedWaypoint(x=leg.x, y=leg.y, t=round(t, 2)))
-    return timed
+def named_moments(spec: Formula) -> list[float]:
+    """The times (from t = 0) at which `spec`'s windows open and close, nested windows added up (at most
+    `_MAX_MOMENTS`, the earliest), and its horizon: where a schedule's arrivals may have to be pushed."""
+    moments, stack = {horizon(spec)}, [(spec, (0.0,))]
+    while stack:
+        node, offsets = stack.pop()
+        if isinstance(node, (Always, Eventually, Until)) and node.interval is not None:
+            bounds = [node.interval.lo] + ([node.interval.hi] if node.interval.bounded else [])
+            offsets = tuple(sorted({offset + bound for offset in offsets for bound in bounds}))[:_MAX_MOMENTS]
+            moments.update(offsets)
+        stack.extend((child, offsets) for child in node.children)
+    return sorted(moments)[:_MAX_MOMENTS]
+
+
+@dataclass(frozen=True)
+class ScheduleSearch:
+    """What a search of schedules along waypoints found: the fastest one and its verdict, the first
+    schedule that passes temporal verification (None when none does), how many were tried and the
+    latest arrival time any of them had."""
+
+    fastest: list[TimedWaypoint]
+    fastest_verdict: Verdict
+    passing: list[TimedWaypoint] | None
+    tried: int
+    latest_s: float
+
+
+def search_schedules(
+    spec: Formula, scenario: Scenario, start: Pose, waypoints: Sequence[Waypoint],
+    refused: Collection[tuple[tuple[float, float, float], ...]] = (),
+) -> ScheduleSearch:
+    """Schedules along `waypoints`, judged by temporal verification, until one passes.
+
+    The fastest first; then waypoint by waypoint, its arrival pushed later (to the moments the spec
+    names, to those moments plus the leg's time, and up a ladder of quarter horizons) with the legs
+    after it at their fastest; the waypoint keeps the most robust arrival before the next one is
+    pushed. Deterministic, at most 1 + 2 * _MAX_MOMENTS + _LADDER_STEPS schedules per waypoint. A
+    timing in `refused` (as (x, y, t) triples) never counts as passing.
+    """
+    robot = scenario.robot
+    dwell_s = longest_dwell_s(spec) + float(robot.dt)
+    leg_times = [
+        leg.shortest_s * _SLACK if leg.distance > _SAME_PLACE_M else dwell_s
+        for leg in legs(start, waypoints, float(robot.v_max), float(robot.w_max))
+    ]
+    moments = named_moments(spec)
+    step = max(horizon(spec), sum(leg_times), 1.0) / 4
+
+    def schedule(arrivals: Sequence[float]) -> list[TimedWaypoint]:
+        times, t = [], 0.0
+        for index, leg_time in enumerate(leg_times):
+            t = arrivals[index] if index < len(arrivals) else t + leg_time
+            times.append(t)
+        return [TimedWaypoint(x=p.x, y=p.y, t=round(t, 2)) for p, t in zip(waypoints, times)]
+
+    fastest = schedule([])
+    fastest_verdict = temporal_verification(spec, scenario, start, fastest)
+    tried, latest = 1, fastest[-1].t if fastest else 0.0
+    seen = {timing_key(fastest)}
+    if fastest_verdict.passed and timing_key(fastest) not in refused:
+        return ScheduleSearch(fastest, fastest_verdict, fastest, tried, latest)
+    arrivals: list[float] = []
+    for index, leg_time in enumerate(leg_times):
+        previous = arrivals[-1] if arrivals else 0.0
+        earliest = previous + leg_time
+        candidates = sorted(
+            {earliest}
+            | {moment for moment in moments if moment > earliest}
+            | {moment + leg_time for moment in moments if moment > previous}
+            | {earliest + step * rung for rung in range(1, _LADDER_STEPS + 1)}
+        )
+        best, best_rho = earliest, -math.inf
+        for arrival in candidates:
+            timed = schedule(arrivals + [arrival])
+            key = timing_key(timed)
+            if key in seen:
+                continue
+            seen.add(key)
+            verdict = temporal_verification(spec, scenario, start, timed)
+            tried, latest = tried + 1, max(latest, timed[-1].t)
+            if verdict.passed and key not in refused:
+                return ScheduleSearch(fastest, fastest_verdict, timed, tried, latest)
+            if verdict.rho is not None and verdict.rho > best_rho:
+                best, best_rho = arrival, verdict.rho
+        arrivals.append(best)
+    return ScheduleSearch(fastest, fastest_verdict, None, tried, latest)
+
+
+def timing_key(timed: Sequence[TimedWaypoint]) -> tuple[tuple[float, float, float], ...]:
+    """A timing as (x, y, t) triples: what tells two timings apart."""
+    return tuple((p.x, p.y, p.t) for p in timed)
 
 
 def tracking_facts(context: Any, timed: Sequence[TimedWaypoint], trajectory: Sequence[Any]) -> str:
