@@ -11,7 +11,8 @@ waypoints can be timed at all (a bounded search of schedules along them, the fas
 arrivals; when one passes, the time planner reads it too, and the task planner is not blamed); a
 trajectory failure goes to the time planner of those waypoints (with turn and tracking facts) and to the
 task planner, and to the trajectory stage when the timing was one the robot can follow (the controller is
-at fault); a timing whose trajectory failed is never run again. A backend that cannot go on (its tries, the LLM call budget, or a provider that stays down) hands
+at fault: that timing may be answered again); any other timing whose trajectory failed is never run
+again. A backend that cannot go on (its tries, the LLM call budget, or a provider that stays down) hands
 over to its fallback when it has one.
 """
 
@@ -157,7 +158,8 @@ class _Cascade:
         # The time planner's conversation per set of waypoints: it goes on when the task planner answers
         # the same waypoints again (after a time failure or a failed trajectory).
         self.time_feedback: dict[tuple[tuple[float, float], ...], list[Feedback]] = {}
-        # Timings whose trajectory failed: a restart never runs the same pass again.
+        # Timings whose trajectory failed where the controller was not at fault: a restart never runs the
+        # same pass again.
         self.failed_timings: dict[tuple[tuple[float, float, float], ...], str] = {}
         self.replies: dict[str, str | None] = {}  # the latest passing reply of each stage
 
@@ -168,15 +170,21 @@ class _Cascade:
         facts: these waypoints' conversation) and to the task planner (in its own [x, y] form)."""
         waypoints = self.progress.waypoints or []
         facts = tracking_facts(self.context, timed, result.trajectory)
-        self.failed_timings[timing_key(timed)] = why
+        for_time = f"{why}\n{facts}" if facts else why
         if result.controller_source is not None and timing_is_followable(self.context, timed):
+            # The controller is at fault: the same timing may come back for a better controller to drive.
             self.context.controller_failures.append(
                 f"{why}\nThe timing gives every leg at least its shortest time (turn at w_max, drive at v_max), "
                 f"so the controller did not track a timing the robot can follow.\n{facts}"
             )
+            for_time += (
+                "\nThese times give every leg at least its shortest time: the controller stage is told that it did "
+                "not track them, so you may answer them again."
+            )
+        else:
+            self.failed_timings[timing_key(timed)] = why
         self.time_feedback.setdefault(_waypoints_key(waypoints), []).append(Feedback(
-            "trajectory", _timed_json(timed), f"{why}\n{facts}" if facts else why, result.rho,
-            reply=self.replies.get("time"),
+            "trajectory", _timed_json(timed), for_time, result.rho, reply=self.replies.get("time"),
         ))
         task_feedback.append(Feedback(
             "trajectory", [[p.x, p.y] for p in waypoints],

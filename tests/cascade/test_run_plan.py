@@ -275,7 +275,10 @@ async def test_run_plan_trajectory_failure_restarts_at_the_task_planner(househol
 
 
 async def test_run_plan_restart_refuses_a_timing_whose_trajectory_failed(household, llm_client):
-    script = StageScript(task=[RIGHT_WAYPOINTS], time=[RIGHT_TIMES, RIGHT_TIMES, times_reply(3.5, 8.0)])
+    # 1 s for the first leg is within v_max but short of its turn and drive (1.06 s): the robot cannot
+    # follow it, so the timing, not the controller, failed (a followable one may come back: test_timing_routing).
+    unfollowable = times_reply(1.0, 7.0)
+    script = StageScript(task=[RIGHT_WAYPOINTS], time=[unfollowable, unfollowable, times_reply(3.5, 8.0)])
     stage = LinearTrajectoryStage(fail_first=1)
     with ScriptedLlmServer(responder=script) as server:
         outcome, attempts = await plan(server, script, household, llm_client, stage=stage)

@@ -1,5 +1,6 @@
 """Time-stage feedback routed to the stage that can fix it (issue 13): waypoints that can be timed only
-with a wait are never blamed on the path, end to end against the scripted server."""
+with a wait are never blamed on the path, and a followable timing that the controller failed to track
+may come back, end to end against the scripted server."""
 
 from __future__ import annotations
 
@@ -28,6 +29,9 @@ pytestmark = pytest.mark.anyio
 # t = 12 but must be by t = 20: the fastest arrival (1.38 s) is too early.
 WAIT_SPEC = "always[0,12](not in(Kitchen)) and eventually[0,20](in(Kitchen))"
 KITCHEN = [Waypoint(x=0.5, y=1.0)]
+TWO_ROOMS = "eventually[0,10](in(LivingRoom)) and eventually[0,20](in(Kitchen)) and always(not in(Bedroom))"
+RIGHT_WAYPOINTS = waypoints_reply((3.5, 4.5), (0.5, 1.0))
+RIGHT_TIMES = times_reply(3.0, 7.0)
 
 
 async def plan(server, household, llm_client, *, stage=None, **request):
@@ -109,3 +113,21 @@ async def test_untimeable_waypoints_get_path_advice_only_after_every_schedule_fa
     assert "with later arrivals (up to t = " in replan and "choose shorter legs" in replan
     assert "These waypoints can be timed" not in replan
     assert "These waypoints can be timed" not in user_text(script.bodies["time"][1])
+
+
+async def test_a_followable_timing_the_controller_failed_may_be_answered_again(household, llm_client):
+    """3 s and 7 s give every leg its turn and drive: the controller is at fault, so the same timing is not
+    refused on the restart; it is driven again with the controller told."""
+    script = StageScript(task=[RIGHT_WAYPOINTS], time=[RIGHT_TIMES])
+    stage = LinearTrajectoryStage(fail_first=1)
+    with ScriptedLlmServer(responder=script) as server:
+        outcome, attempts = await plan(server, household, llm_client, stage=stage, stl=TWO_ROOMS)
+    assert outcome.status == "succeeded", outcome.reason
+    assert [(a.stage, a.verdict) for a in attempts] == [
+        ("task", "pass"), ("time", "pass"), ("trajectory", "fail"),
+        ("task", "pass"), ("time", "pass"), ("trajectory", "pass"),
+    ]
+    assert stage.runs[0] == stage.runs[1]
+    assert "so the controller did not track a timing the robot can follow" in stage.controller_failures[1][0]
+    retime = user_text(script.bodies["time"][1])
+    assert "stand-in failure" in retime and "so you may answer them again" in retime
