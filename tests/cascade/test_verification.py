@@ -8,6 +8,7 @@ from app.verification import logical_spec, logical_verification, temporal_verifi
 from app.cascade._prompts import few_shot_examples
 from app.domain import TimedWaypoint, Waypoint
 from app.scenarios import ScenarioError, load_instructions, load_scenario
+from app.stl import Always, Eventually, Formula, Implies, Not, Until
 
 SCENARIOS = ("household", "chip", "navigation")
 
@@ -133,15 +134,38 @@ def test_temporal_verification_refuses_decreasing_times(scenarios):
     assert "Impossible times: waypoint 2 has t=2 s, earlier than the previous one (t=3 s)" in verdict.explanation
 
 
+def _kinds(formula: Formula) -> set[str]:
+    """The kinds of clause a few-shot formula shows: sequence (an eventually inside an eventually), dwell
+    (a bounded always), until, implies and avoidance (an always of a negation)."""
+    kinds, stack = set(), [(formula, False)]
+    while stack:
+        node, under_eventually = stack.pop()
+        if isinstance(node, Eventually) and under_eventually:
+            kinds.add("sequence")
+        if isinstance(node, Always) and node.interval is not None and node.interval.bounded:
+            kinds.add("dwell")
+        if isinstance(node, Always) and isinstance(node.child, Not):
+            kinds.add("avoidance")
+        if isinstance(node, Until):
+            kinds.add("until")
+        if isinstance(node, Implies):
+            kinds.add("implies")
+        stack.extend((child, under_eventually or isinstance(node, Eventually)) for child in node.children)
+    return kinds
+
+
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_few_shot_examples_cover_the_operators_in_both_styles_with_their_reasoning(name):
+def test_few_shot_examples_cover_the_operators_in_both_styles_with_their_reasoning(scenarios, name):
     examples = few_shot_examples(name)
-    assert len(examples) >= 4
+    assert len(examples) >= 5
     formulas = [example["stl"] for example in examples]
-    assert any("until" in stl for stl in formulas) or name == "chip"  # chip's doors are until rules
-    assert any("implies" in stl for stl in formulas)
-    dwells = [example for example in examples if any(a == b for a, b in zip(example["waypoints"], example["waypoints"][1:]))]
-    assert dwells  # a dwell: two equal waypoints in a row (navigation's charge is a standing always[0,3] rule)
+    shown = set().union(*(_kinds(scenarios[name].parse(stl)) for stl in formulas))
+    assert shown >= {"sequence", "dwell", "until", "implies", "avoidance"}, shown
+    # a dwell formula held by two equal waypoints in a row
+    held = [
+        example for example in examples if any(a == b for a, b in zip(example["waypoints"], example["waypoints"][1:]))
+    ]
+    assert any("dwell" in _kinds(scenarios[name].parse(example["stl"])) for example in held)
     assert any("in(" in stl for stl in formulas) and any(" x > " in f" {stl}" or "(x > " in stl for stl in formulas)
     for example in examples:
         assert set(example["reasoning"]) == {"translation", "task", "time"}, example["instruction"]
