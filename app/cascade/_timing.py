@@ -1,6 +1,6 @@
-"""The fastest schedule a unicycle can follow along waypoints: turn in place at w_max, then drive at v_max.
+"""Schedules a unicycle can follow along waypoints: the fastest turns in place at w_max, then drives at v_max.
 
-The time planner's prompt shows it per leg. After the time planner fails, the cascade searches a
+The time planner's prompt shows the shortest time per leg. After the time planner fails, the cascade searches a
 bounded family of schedules along the waypoints before blaming them (`search_schedules`): the fastest
 (a dwell between two equal waypoints held for the longest `always` window of the spec), then later
 arrivals at each waypoint, since a spec may need the robot to wait (not enter a region before a
@@ -132,7 +132,7 @@ def search_schedules(
     if fastest_verdict.passed and timing_key(fastest) not in refused:
         return ScheduleSearch(fastest, fastest_verdict, fastest, tried, latest)
     arrivals: list[float] = []
-    for index, leg_time in enumerate(leg_times):
+    for leg_time in leg_times:
         previous = arrivals[-1] if arrivals else 0.0
         earliest = previous + leg_time
         candidates = sorted(
