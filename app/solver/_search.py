@@ -26,14 +26,14 @@ import itertools
 import math
 import random
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 from app.solver._analysis import SpecInfo, Step, Target
 from app.solver._geometry import PathPlanner
 from app.solver._ir import Box, Node, walk
 from app.solver._score import Objective
-from app.stl import Signal, hold_to_horizon
+from app.stl import Signal
 
 HARD_MARGINS = (0.35, 0.22, 0.12)
 SOFT_EXTRA = 0.1
@@ -140,18 +140,19 @@ class Planner:
 
     def __init__(
         self, info: SpecInfo, objective: Objective, v_max: float, period: float,
-        timing_only: bool = False, w_max: float = math.inf, heading: float = 0.0, max_step: float | None = None,
-        tail_s: float = 0.0,
+        judged_signal: Callable[[Sequence[tuple[float, float, float]]], Signal],
+        timing_only: bool = False, w_max: float = math.inf, heading: float = 0.0, tail_s: float = 0.0,
     ) -> None:
-        """`timing_only`: the visits are given waypoints joined by straight legs; only times are searched.
-        `tail_s`: how long the final trajectory goes on after the last waypoint."""
+        """`judged_signal(timed_path)`: the signal temporal verification judges for a timed path `(t, x, y)`
+        (from `app.verification`). `timing_only`: the visits are given waypoints joined by straight legs;
+        only times are searched. `tail_s`: how long the final trajectory goes on after the last waypoint."""
         self.temporal_work = temporal_work(info.root)
         self.tail_s = tail_s
         self.info = info
         self.objective = objective
         self.timing_only = timing_only
         self.w_max = w_max
-        self.max_step = max_step
+        self.judged_signal = judged_signal
         self.turn_allowance = TURN_ALLOWANCE
         self.heading = heading
         self.v_max = v_max
@@ -274,8 +275,7 @@ class Planner:
     def signal(self, waypoints: list[tuple[float, float, float]]) -> Signal:
         """The timed path as temporal verification samples and holds it (thin regions are not stepped over,
         the robot stays at its last waypoint as far as the spec looks)."""
-        path = Signal.from_timed_waypoints([(t, x, y) for x, y, t in waypoints], self.period, self.max_step)
-        return hold_to_horizon(self.objective.spec, path)
+        return self.judged_signal([(t, x, y) for x, y, t in waypoints])
 
     def evaluate(self, plan: Plan) -> Evaluation:
         key = plan.signature()

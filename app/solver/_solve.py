@@ -7,6 +7,7 @@ import random
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 from typing import TYPE_CHECKING, Literal
 
 from app.domain import SOLVER_MAX_EFFORT, SOLVER_MAX_WALL_S, Pose, TimedWaypoint, Waypoint
@@ -15,8 +16,8 @@ from app.solver._ir import Box, to_ir
 from app.solver._proofs import unsatisfiable_reason
 from app.solver._score import Objective
 from app.solver._search import Effort, Evaluation, Plan, Planner, Visit, local_search
-from app.stl import Formula, StlError, explain, hold_to_horizon
-from app.verification import TRAJECTORY_TAIL_S, judged_robustness, path_step, timed_path_signal
+from app.stl import Formula, StlError
+from app.verification import TRAJECTORY_TAIL_S, judged_robustness, judged_timed_path, timed_path_signal, violations
 
 if TYPE_CHECKING:
     from app.scenarios import Scenario
@@ -126,8 +127,8 @@ def solve(
 
     planner = Planner(
         info, Objective(spec), float(scenario.robot.v_max), float(scenario.robot.dt),
-        w_max=float(scenario.robot.w_max), heading=start.theta,
-        max_step=path_step(scenario), tail_s=TRAJECTORY_TAIL_S,
+        partial(judged_timed_path, spec, scenario), w_max=float(scenario.robot.w_max), heading=start.theta,
+        tail_s=TRAJECTORY_TAIL_S,
     )
     planner.margin = margin
     refused = {tuple((round(p.x, 6), round(p.y, 6), round(p.t, 6)) for p in answer) for answer in avoid}
@@ -163,7 +164,7 @@ def solve(
         path = timed_path(start, best_timed)
         best_rho = path_rho(spec, scenario, path)
         if best_rho < 0:
-            clauses = explain(spec, hold_to_horizon(spec, timed_path_signal(scenario, path)), limit=1).clauses
+            clauses = violations(spec, timed_path_signal(scenario, path), limit=1).clauses
             if clauses:
                 closest = f"; worst: {clauses[0].message}"
     stats["best_rho"] = best_rho
@@ -204,9 +205,9 @@ def solve_times(
     ]
     info.gates = []
     planner = Planner(
-        info, Objective(spec), float(scenario.robot.v_max), float(scenario.robot.dt), timing_only=True,
-        w_max=float(scenario.robot.w_max), heading=start.theta,
-        max_step=path_step(scenario), tail_s=TRAJECTORY_TAIL_S,
+        info, Objective(spec), float(scenario.robot.v_max), float(scenario.robot.dt),
+        partial(judged_timed_path, spec, scenario), timing_only=True, w_max=float(scenario.robot.w_max),
+        heading=start.theta, tail_s=TRAJECTORY_TAIL_S,
     )
     planner.margin = margin
     verdicts: dict[str, float | None] = {}

@@ -4,9 +4,11 @@
     verdict = temporal_verification(spec, scenario, start, timed_waypoints)
     verdict = trajectory_verification(spec, samples, trajectory_step(scenario))
     verdict.passed, verdict.rho, verdict.explanation, verdict.check
+    violations(checked_formula(check, spec), signal).clauses   # why a check failed, worst first
 
-The cascade's verifiers, the controller stage, the solver's acceptance check and the replay page all
-call these (signals in `signals`, verdicts in `verdicts`); `t3 verify` is in `cli`.
+The cascade's verifiers, the controller stage, the solver (its search, its acceptance check) and the
+replay page all call these, and nothing else holds a signal or explains a verdict (signals in
+`signals`, verdicts in `verdicts`); `t3 verify` is in `cli`.
 """
 
 from app.verification.signals import (
@@ -16,6 +18,7 @@ from app.verification.signals import (
     densified,
     held_timed_waypoints,
     held_trajectory,
+    path_point_samples,
     path_points,
     path_signal,
     path_step,
@@ -28,11 +31,14 @@ from app.verification.verdicts import (
     LogicalMode,
     Verdict,
     judged_robustness,
+    judged_signal,
+    judged_timed_path,
     logical_check,
     logical_spec,
     logical_verification,
     temporal_verification,
     trajectory_verification,
+    violations,
 )
 
 __all__ = [
@@ -45,9 +51,12 @@ __all__ = [
     "held_timed_waypoints",
     "held_trajectory",
     "judged_robustness",
+    "judged_signal",
+    "judged_timed_path",
     "logical_check",
     "logical_spec",
     "logical_verification",
+    "path_point_samples",
     "path_points",
     "path_signal",
     "path_step",
@@ -57,4 +66,5 @@ __all__ = [
     "trajectory_signal",
     "trajectory_step",
     "trajectory_verification",
+    "violations",
 ]

@@ -23,11 +23,12 @@ from app.stl import (
     StlError,
     StlSyntaxError,
     explain,
-    hold_to_horizon,
     horizon,
     parse,
     relax_untimed,
 )
+from app.verification.signals import path_point_samples
+from app.verification.verdicts import judged_signal
 
 __all__ = ["register"]
 
@@ -49,7 +50,8 @@ def _read_formula(value: str) -> str:
         raise BadInput(f"cannot read the formula file {path}: {exc.strerror}") from exc
 
 
-def _rows(path: Path) -> list:
+def _rows(path: Path) -> tuple[str | None, list]:
+    """The file's points and the key they were found under (None for a bare list)."""
     try:
         data = json.loads(path.read_text())
     except OSError as exc:
@@ -61,9 +63,13 @@ def _rows(path: Path) -> list:
             if key in data:
                 data = data[key]
                 break
+        else:
+            key = None
+    else:
+        key = None
     if not isinstance(data, list) or not data:
         raise BadInput(f"{path} must hold a non-empty list of points")
-    return data
+    return key, data
 
 
 def _point(row: Any, index: int) -> tuple[float, float, float | None]:
@@ -84,22 +90,31 @@ def _point(row: Any, index: int) -> tuple[float, float, float | None]:
     raise BadInput(f"point {index} ({json.dumps(row)[:60]}) is not [x, y, t], [[x, y], t], [x, y] or {{x, y, t}}")
 
 
-def _signal(path: Path, untimed: bool, period: float | None, max_step: float) -> Signal:
-    points = [_point(row, index) for index, row in enumerate(_rows(path))]
+def _signal(path: Path, untimed: bool, period: float | None, max_step: float) -> tuple[Signal, list[float] | None]:
+    """The trace, and the signal time of each of its points when they are a model's waypoints (a path, or
+    timed waypoints) rather than a dense trajectory: an explanation then names waypoints, the first
+    point being the start. Timed points are waypoints when the file says so (`timed_waypoints`,
+    `waypoints`, `path`) or their time steps are uneven (a simulated trajectory has one step)."""
+    key, data = _rows(path)
+    points = [_point(row, index) for index, row in enumerate(data)]
     timed = [p[2] is not None for p in points]
     if any(timed) and not all(timed):
         raise BadInput(f"{path}: some points have a time and some do not (first untimed: point {timed.index(False)})")
     if not any(timed):
         if not untimed:
             raise BadInput(f"{path} is a path without times: pass --untimed to check it in index time")
-        return Signal.from_path([(x, y) for x, y, _ in points], max_step=max_step)
+        xy = [(x, y) for x, y, _ in points]
+        signal = Signal.from_path(xy, max_step=max_step)
+        return signal, path_point_samples(signal, xy)
     rows = [(t, x, y) for x, y, t in points]
     times = np.array([t for t, _, _ in rows])
+    steps = np.diff(times)
+    uniform = bool(len(steps) > 0 and np.all(np.abs(steps - steps[0]) <= _UNIFORM * max(steps[0], 1e-12)))
     if period is None:
-        steps = np.diff(times)
-        uniform = len(steps) > 0 and np.all(np.abs(steps - steps[0]) <= _UNIFORM * max(steps[0], 1e-12))
         period = float(steps[0]) if uniform and steps[0] > 0 else _DEFAULT_RESAMPLE_PERIOD
-    return Signal.from_timed_waypoints(rows, period=period, max_step=max_step)
+    signal = Signal.from_timed_waypoints(rows, period=period, max_step=max_step)
+    waypoints = key in ("timed_waypoints", "waypoints", "path") or (key is None and not uniform)
+    return signal, [0.0] + [float(t) for t in times[1:]] if waypoints else None  # the trace starts at t = 0
 
 
 def _json_number(value: float) -> float | str:
@@ -149,9 +164,9 @@ def verify(
         else:
             formula = parse(text)
         checked = relax_untimed(formula) if untimed else formula
-        trace = _signal(trajectory, untimed, period, step)
-        signal = trace if finite_trace else hold_to_horizon(checked, trace)
-        report = explain(checked, signal)
+        trace, waypoint_times = _signal(trajectory, untimed, period, step)
+        signal = trace if finite_trace else judged_signal(checked, trace)
+        report = explain(checked, signal, waypoint_times=waypoint_times)
     except StlSyntaxError as exc:
         if scenario is None and "no region table was given" in exc.message:
             typer.echo("error: in(Name) names a scenario's region: pass --scenario NAME (see `t3 scenarios`)", err=True)

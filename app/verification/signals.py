@@ -74,15 +74,32 @@ def path_signal(scenario: Scenario, points: Sequence[tuple[float, float]]) -> Si
     return Signal.from_path(points, max_step=path_step(scenario))
 
 
+def path_point_samples(signal: Signal, points: Sequence[tuple[float, float]]) -> list[float]:
+    """The sample index of each path point (the start, then the waypoints) in its densified path
+    (`path_signal`), so an explanation speaks of the planner's waypoint numbers. Path points are samples
+    exactly, in order."""
+    xs, ys = signal.variable("x"), signal.variable("y")
+    found, index = [], 0
+    for x, y in points:
+        while index < len(xs) - 1 and not (xs[index] == x and ys[index] == y):
+            index += 1
+        found.append(float(index))
+    return found
+
+
 def timed_path_signal(scenario: Scenario, points: Sequence[tuple[float, float, float]]) -> Signal:
     """A timed path `(t, x, y)` (the start at t = 0 first) on the robot's time step, densified to `path_step`."""
     return Signal.from_timed_waypoints(points, period=float(scenario.robot.dt), max_step=path_step(scenario))
 
 
 def trajectory_signal(samples: Sequence[TrajectorySample], max_step: float) -> Signal:
-    """A simulated trajectory, densified so consecutive points are at most `max_step` apart."""
+    """A simulated trajectory, densified so consecutive points are at most `max_step` apart. Its base
+    period (what `next` steps by) stays the samples' own step, the robot's dt, not the densified one."""
     t, x, y = densified(samples, max_step)
-    return Signal.from_samples(t, x, y)
+    signal = Signal.from_samples(t, x, y)
+    if len(samples) < 2:
+        return signal
+    return Signal(signal.t, signal.values, signal.period, base_period=samples[1].t - samples[0].t)
 
 
 def held_timed_waypoints(

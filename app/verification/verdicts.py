@@ -27,10 +27,11 @@ from typing import Literal
 
 from app.domain import Pose, TimedWaypoint, TrajectorySample, Waypoint
 from app.scenarios import Scenario
-from app.stl import Formula, Signal, StlError, explain, hold_to_horizon, robustness
+from app.stl import Explanation, Formula, Signal, StlError, explain, hold_to_horizon, robustness
 from app.verification.signals import (
     Check,
     checked_formula,
+    path_point_samples,
     path_points,
     path_signal,
     timed_path,
@@ -68,19 +69,7 @@ def logical_verification(
     """rho of the untimed `formula` on the densified waypoint path (index time) and, if it fails, why."""
     points = path_points(start, waypoints)
     signal = path_signal(scenario, points)
-    return _judge(formula, signal, check, waypoint_times=_path_point_samples(signal, points))
-
-
-def _path_point_samples(signal: Signal, points: Sequence[tuple[float, float]]) -> list[float]:
-    """The sample index of each path point (the start, then the waypoints) in its densified path, so the
-    explanation speaks of the planner's waypoint numbers. Path points are samples exactly, in order."""
-    xs, ys = signal.variable("x"), signal.variable("y")
-    found, index = [], 0
-    for x, y in points:
-        while index < len(xs) - 1 and not (xs[index] == x and ys[index] == y):
-            index += 1
-        found.append(float(index))
-    return found
+    return _judge(formula, signal, check, waypoint_times=path_point_samples(signal, points))
 
 
 def temporal_verification(
@@ -134,9 +123,30 @@ def trajectory_verification(
         return Verdict(False, -math.inf, f"the trajectory could not be checked: {exc}", "trajectory")
 
 
+def judged_signal(formula: Formula, signal: Signal) -> Signal:
+    """`signal` held to `formula`'s horizon: the trace every verdict here judges (raises `StlError` for a
+    horizon too far to hold a trace to)."""
+    return hold_to_horizon(formula, signal)
+
+
+def judged_timed_path(formula: Formula, scenario: Scenario, points: Sequence[tuple[float, float, float]]) -> Signal:
+    """The timed path `(t, x, y)` (the start at t = 0 first) as temporal verification judges `formula` on
+    it: sampled on the robot's time step, densified, held to the formula's horizon."""
+    return judged_signal(formula, timed_path_signal(scenario, points))
+
+
 def judged_robustness(formula: Formula, signal: Signal) -> float:
     """rho of `formula` on `signal` held to the formula's horizon: the value every verdict here is given."""
-    return float(robustness(formula, hold_to_horizon(formula, signal)))
+    return float(robustness(formula, judged_signal(formula, signal)))
+
+
+def violations(
+    formula: Formula, signal: Signal, limit: int = _EXPLAINED_CLAUSES, waypoint_times: Sequence[float] | None = None
+) -> Explanation:
+    """Why `formula` fails on `signal` held to its horizon, worst clause first (as a failing verdict
+    says): `formula` is the one the check judges (`checked_formula`); moments are named by the planner's
+    waypoints at `waypoint_times` (the signal time of the start and each waypoint)."""
+    return explain(formula, judged_signal(formula, signal), limit=limit, waypoint_times=waypoint_times)
 
 
 def _judge(
@@ -146,13 +156,12 @@ def _judge(
     """The verdict of `formula` on `signal` held to its horizon; an explanation names the planner's
     waypoints at `waypoint_times`."""
     try:
-        held = hold_to_horizon(formula, signal)
+        rho = judged_robustness(formula, signal)
     except StlError as exc:  # a horizon too far to hold the trace to: no plan can be judged on it
         return Verdict(False, -math.inf, f"The specification cannot be judged: {exc}", check)
-    rho = float(robustness(formula, held))
     if rho >= 0:
         return Verdict(True, rho, "", check)
-    return Verdict(False, rho, explain(formula, held, limit=limit, waypoint_times=waypoint_times).text, check)
+    return Verdict(False, rho, violations(formula, signal, limit, waypoint_times).text, check)
 
 
 def _speed_text(speed: float) -> str:

@@ -3,23 +3,31 @@
 A task attempt's waypoints have no times: its track is paced at the robot's top speed so that it
 can be replayed like the others (the side panel says so). A time attempt moves in straight lines
 between its timed waypoints; a trajectory attempt is the simulator's own samples, headings included.
-The verifier's violation is recomputed here with `app.stl.explain` on the signal of the check that judged
-the attempt (`app.verification` builds it, as for the verifier), so the map can mark the place and the moment.
+The verifier's violation is recomputed by `app.verification` (`violations`) on the signal of the check
+that judged the attempt, built there as for the verifier, so the map can mark the place and the moment.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 
-from app.domain import Check, Pose, TrajectorySample
+from app.domain import Check, Pose, TimedWaypoint, TrajectorySample, Waypoint
 from app.scenarios import Scenario
-from app.stl import Signal, explain, hold_to_horizon
-from app.verification import checked_formula, path_signal, timed_path_signal, trajectory_signal, trajectory_step
+from app.stl import Signal
+from app.verification import (
+    checked_formula,
+    path_points,
+    path_signal,
+    timed_path,
+    timed_path_signal,
+    trajectory_signal,
+    trajectory_step,
+    violations,
+)
 from app.viewer.source import AttemptRecord, PlanRecord
 
 TrackKind = Literal["waypoints", "timed", "trajectory"]
@@ -120,10 +128,6 @@ def _number_rows(value: Any, width: int) -> np.ndarray | None:
     return rows[:, :width]
 
 
-def _same_place(a: Sequence[float], b: Sequence[float]) -> bool:
-    return math.hypot(a[0] - b[0], a[1] - b[1]) < 1e-6
-
-
 def track_of(attempt: AttemptRecord, start: Pose, v_max: float) -> Track | None:
     """The attempt's path as a track, or None for stages without one (translation, controller)."""
     parsed = attempt.parsed
@@ -131,10 +135,7 @@ def track_of(attempt: AttemptRecord, start: Pose, v_max: float) -> Track | None:
         rows = _number_rows(parsed, 2)
         if rows is None:
             return None
-        origin = (start.x, start.y)
-        # a repeated start as the first waypoint is not a subgoal (as in the cascade's verified path)
-        points = [origin] + [tuple(p) for i, p in enumerate(rows) if i or not _same_place(p, origin)]
-        xy = np.asarray(points, dtype=float)
+        xy = np.asarray(path_points(start, [Waypoint(x=float(x), y=float(y)) for x, y in rows]), dtype=float)
         steps = np.hypot(*np.diff(xy, axis=0).T) if len(xy) > 1 else np.zeros(0)
         t = np.concatenate([[0.0], np.cumsum(steps) / v_max])
         return Track("waypoints", t, xy, _headings(xy, start.theta), xy.copy())
@@ -142,11 +143,7 @@ def track_of(attempt: AttemptRecord, start: Pose, v_max: float) -> Track | None:
         rows = _number_rows(parsed, 3)
         if rows is None:
             return None
-        timed = [(0.0, start.x, start.y)]
-        for i, (x, y, t) in enumerate(rows):
-            if i == 0 and t == 0.0 and _same_place((x, y), (start.x, start.y)):
-                continue
-            timed.append((float(t), float(x), float(y)))
+        timed = timed_path(start, [TimedWaypoint(x=float(x), y=float(y), t=float(t)) for x, y, t in rows])
         if any(b[0] < a[0] for a, b in zip(timed, timed[1:])):
             timed.sort(key=lambda row: row[0])  # impossible times: still show the places, in time order
         t = np.array([row[0] for row in timed])
@@ -181,10 +178,10 @@ def violations_of(
     check = attempt.check or _CHECK_OF_TRACK[track.kind]
     try:
         formula = checked_formula(check, scenario.spec(plan.spec_stl))
-        result = explain(formula, hold_to_horizon(formula, _judged_signal(track, scenario)), limit=limit)
+        result = violations(formula, _judged_signal(track, scenario), limit=limit)
     except Exception:  # a spec or path the verifier refused: the stored explanation still says why
         return []
-    violations = []
+    marked = []
     for clause in result.clauses[:limit]:
         if clause.x is None or clause.y is None:
             continue
@@ -195,8 +192,8 @@ def violations_of(
         else:
             moment = float(clause.time)
             label = f"{clause.text}: t = {moment:.2f} s"
-        violations.append(Violation(float(clause.x), float(clause.y), moment, label, clause.message))
-    return violations
+        marked.append(Violation(float(clause.x), float(clause.y), moment, label, clause.message))
+    return marked
 
 
 # Attempts stored before each attempt named its check were judged by these.

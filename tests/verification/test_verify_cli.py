@@ -178,3 +178,34 @@ def test_a_region_without_a_scenario_says_pass_scenario(tmp_path):
     result = t3("verify", "--stl", "eventually(in(Kitchen))", "--trajectory", str(trajectory))
     assert result.returncode == 2
     assert "pass --scenario NAME" in result.stderr
+
+
+def test_a_waypoint_path_is_explained_by_its_waypoint_numbers(tmp_path):
+    """An untimed path is densified to hundreds of samples: the violation names the model's waypoint 2,
+    not "path point 161 of 181"."""
+    path = tmp_path / "path.json"
+    path.write_text(json.dumps({"waypoints": [[0.5, 1.0], [4.5, 1.0], [4.5, 6.0]]}))
+    result = t3("verify", "--stl", "always (y < 5)", "--trajectory", str(path), "--untimed")
+    assert result.returncode == 1
+    assert "always (y < 5) fails at waypoint 2: robot at (4.50, 6.00)" in result.stdout
+    assert "path point" not in result.stdout
+
+
+@pytest.mark.parametrize(
+    "content",
+    [
+        [[0.5, 1.0, 0.0], [4.5, 1.0, 4.0], [4.5, 6.0, 9.5]],  # uneven steps: waypoints, not a trajectory
+        {"timed_waypoints": [[0.5, 1.0, 0.0], [4.5, 1.0, 4.0], [4.5, 6.0, 9.0]]},
+    ],
+)
+def test_timed_waypoints_are_explained_by_their_waypoint_numbers(tmp_path, content):
+    path = tmp_path / "timed.json"
+    path.write_text(json.dumps(content))
+    result = t3("verify", "--stl", "always (y < 5)", "--trajectory", str(path), "--json")
+    assert result.returncode == 1
+    assert json.loads(result.stdout)["clauses"][0]["reason"].startswith("at waypoint 2 (t = 9")
+
+
+def test_a_dense_trajectory_is_explained_by_time(leg):
+    result = t3("verify", "--stl", "always (x < 4)", "--trajectory", str(leg), "--json")
+    assert json.loads(result.stdout)["clauses"][0]["reason"].startswith("at t = 4 s")

@@ -4,10 +4,16 @@ from datetime import datetime, timezone
 
 import pytest
 
-from app.domain import Pose, TrajectorySample
+from app.domain import Pose, TrajectorySample, Waypoint
 from app.scenarios import load_scenario
 from app.stl import Signal, explain
-from app.verification import trajectory_signal, trajectory_step, trajectory_verification
+from app.verification import (
+    logical_spec,
+    logical_verification,
+    trajectory_signal,
+    trajectory_step,
+    trajectory_verification,
+)
 from app.viewer.replay import track_of, violations_of
 from app.viewer.source import AttemptRecord, PlanRecord
 
@@ -64,3 +70,28 @@ def test_replay_marks_a_window_after_the_trajectory_on_the_robot_held_there():
                       created_at=datetime.now(timezone.utc))
     violations = violations_of(attempt, track_of(attempt, Pose(x=1.0, y=3.0, theta=0.0), 3.0), plan, household)
     assert violations and "Kitchen" in violations[0].label and violations[0].time >= 10
+
+
+def test_replay_rejudges_an_untimed_attempt_with_the_untimed_formula():
+    """The attempt's `check` decides the formula: this path passes the relaxed untimed spec (the Kitchen
+    is left before the always window) but fails the authors' bound dropping, which judged it."""
+    household = load_scenario("household")
+    stl = "eventually[0, 5] in(Kitchen) and always[10, 20] (not in(Kitchen))"
+    spec = household.spec(stl)
+    waypoints = [Waypoint(x=0.5, y=1.0), Waypoint(x=2.5, y=4.5)]
+    start = household.robot.start
+    relaxed = logical_verification(logical_spec(spec, "relaxed"), household, start, waypoints, "logical_relaxed")
+    untimed = logical_verification(logical_spec(spec, "untimed"), household, start, waypoints, "logical_untimed")
+    assert relaxed.passed and not untimed.passed and "Kitchen" in untimed.explanation
+    plan = PlanRecord(id="p", status="failed", scenario="household", instruction=None, stl=stl,
+                      created_at=datetime.now(timezone.utc))
+
+    def replayed(check):
+        attempt = AttemptRecord(seq=0, stage="task", verdict="fail", rho=untimed.rho,
+                                data={"parsed": [[p.x, p.y] for p in waypoints], "check": check})
+        return violations_of(attempt, track_of(attempt, start, household.robot.v_max), plan, household)
+
+    marked = replayed(untimed.check)
+    assert marked and "always (not in(Kitchen))" in marked[0].label and "path point" in marked[0].label
+    assert (marked[0].x, marked[0].y) == (0.5, 1.0)
+    assert replayed(None) == []  # without the check the replay takes the relaxed check, which passes
