@@ -7,25 +7,32 @@ Necessary conditions, each derived syntactically from the formula and checked ge
    body, an `until`'s goal, and the goal of `always (A implies eventually B)` once A is required). Each
    must hold somewhere in the part of the plane connected to the start once the `always (not ...)`
    obstacles are removed (the checked trajectory is continuous: it is densified before the check).
-3. Endless responses: with top-level rules `always (A implies eventually B)`, look at the last sample
-   at which any rule's region (reachable from a required one) holds: every rule triggered there must
-   be met at that same sample. If no region can hold together with all it leads to, no finite plan
-   ends (two rooms that each demand a later visit to the other).
-4. Traps: `always (A implies (always[0,d] A and ...))` with A required keeps the robot in A at the last
-   sample, where the rule's other demands must hold (a later `eventually` window is empty there).
+3. Endless responses: with top-level rules `always (A implies eventually B)`, look at the last moment
+   at which any rule's region (reachable from a required one) holds, or at the final position if the
+   robot ends in one (it is held there forever, so the rules keep firing there): every rule triggered
+   there must be met at that same place. If no region can hold together with all it leads to, no
+   plan satisfies the spec (two rooms that each demand a later visit to the other).
+4. Traps: `always (A implies (always[0,d] A and ...))` with A required keeps the robot in A to the end,
+   and the held final state stays there forever, so each `eventually` the rule demands must be met at
+   that final position, inside A.
 5. Contradictions of the untimed relaxation: a required region that lies wholly inside a region the
    spec must always avoid (`eventually in(A) and always not in(A)`): rho <= 0 on every trace.
 6. Deadlines: `deadline_requirements` lists state formulas that must hold at some sample in an
-   absolute window [lo, hi] (eventually / until windows added up through nesting, `always[0, b]`,
-   conjunctions). One needed by `hi` whose every point lies farther from the start than
+   absolute window [lo, hi] (eventually / until windows added up through nesting, an `always`'s first
+   moment, conjunctions). One needed by `hi` whose every point lies farther from the start than
    v_max * hi, measured around the always-avoided boxes (doors count as open, which only shortens
    the way), cannot be met by a robot that never exceeds v_max.
-7. Horizon: one needed no earlier than `lo` > `MAX_PLAN_S` lies past the end of the longest plan the
-   solver makes (an hour of robot time).
+Every verdict judges the robot held at its final state (docs/stl.md, "Holding the final state"), so
+none of these reads a window that opens after the plan ends as met vacuously or as empty.
 The geometry is checked on a 5 cm grid, so "cut off" means: no trajectory with a robustness margin
 above a few centimetres exists (a path along the zero-width seam between two touching obstacles has
 rho = 0 exactly and no controller can follow it). A spec that passes every check may still be
 unsatisfiable; the search then gives up at its budget.
+
+Not a proof: a spec whose requirements lie past `MAX_PLAN_S` (no earlier than an hour) may well be
+satisfiable (drive to the Kitchen and stay there, for `eventually[3700, 3705] in(Kitchen)`), but its
+windows lie past the longest plan the solver makes: `beyond_plans_reason` says so, and the solver
+gives up at once instead of searching.
 """
 
 from __future__ import annotations
@@ -38,7 +45,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from app.solver._analysis import SpecInfo
 from app.solver._geometry import segments_hit
-from app.solver._ir import Box, Node, conjuncts, is_state
+from app.solver._ir import Box, Node, conjuncts, is_state, walk
 
 INF = math.inf
 CELL = 0.05
@@ -164,8 +171,6 @@ def signature(node: Node) -> tuple:
 
 
 def _reads_time(node: Node) -> bool:
-    from app.solver._ir import walk
-
     return any(n.op == "lin" and any(name not in ("x", "y") for name, _ in n.terms) for n in walk(node))
 
 
@@ -202,8 +207,8 @@ def _box(box: Box) -> str:
 
 def deadline_requirements(node: Node, lo: float = 0.0, hi: float = 0.0) -> list[tuple[Node, float, float]]:
     """(state formula, lo, hi): for `node` to hold at some time in [lo, hi], each state formula must hold
-    at some sample in its absolute window [lo, hi]. Only what is certain on a finite trace: an `always`
-    with a later window holds vacuously on a trace that ends first, so only `always[0, b]` counts."""
+    at some sample in its absolute window [lo, hi]. On the held trace every window has its samples, so
+    `always[a, b] f` at t needs f at t + a (its first moment), whatever the plan's length."""
     if is_state(node):
         state = now(node)
         return [(state, lo, hi)] if state is not None else []
@@ -212,8 +217,8 @@ def deadline_requirements(node: Node, lo: float = 0.0, hi: float = 0.0) -> list[
         return [r for a in node.args for r in deadline_requirements(a, lo, hi)]
     if op == "ev":
         return deadline_requirements(node.args[0], lo + node.lo, hi + node.hi)
-    if op == "alw" and node.lo == 0:
-        return deadline_requirements(node.args[0], lo, hi)
+    if op == "alw":
+        return deadline_requirements(node.args[0], lo + node.lo, hi + node.lo)
     if op == "until":
         return deadline_requirements(node.args[1], lo + node.lo, hi + node.hi)
     return []
@@ -232,12 +237,6 @@ def unsatisfiable_reason(info: SpecInfo, v_max: float = INF) -> str | None:
             what = describe(failing[0] if failing else initial, info.names)
             return f"at t = 0 the spec needs the robot to be {what}, but it starts at ({sx:g}, {sy:g})"
     windows = deadline_requirements(root)
-    for requirement, lo, _ in windows:
-        if lo > MAX_PLAN_S:
-            return (
-                f"the spec needs the robot to be {describe(requirement, info.names)} no earlier than t = {lo:g} s, "
-                f"past the end of the longest plan the solver makes ({MAX_PLAN_S:g} s)"
-            )
     requirements = sometime(root)
     for requirement in requirements:
         covering = _covered_by_obstacle(requirement, info)
@@ -267,6 +266,18 @@ def unsatisfiable_reason(info: SpecInfo, v_max: float = INF) -> str | None:
     return None
 
 
+def beyond_plans_reason(info: SpecInfo) -> str | None:
+    """Why the solver does not search for this spec, though it may be satisfiable: a requirement no
+    earlier than `MAX_PLAN_S` lies past the longest plan the solver makes. None when none does."""
+    for requirement, lo, _ in deadline_requirements(info.root):
+        if lo > MAX_PLAN_S:
+            return (
+                f"the spec's windows lie past the longest plan the solver makes ({MAX_PLAN_S:g} s): it needs the "
+                f"robot to be {describe(requirement, info.names)} no earlier than t = {lo:g} s"
+            )
+    return None
+
+
 def _led_to(starts: list[tuple], successors: dict[tuple, list[Node]]) -> dict[tuple, Node]:
     """Every consequence the rules lead to from the `starts` (signatures), by signature, starts excluded."""
     found: dict[tuple, Node] = {}
@@ -283,10 +294,11 @@ def _led_to(starts: list[tuple], successors: dict[tuple, list[Node]]) -> dict[tu
 
 
 def _endless(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str]) -> str | None:
-    """Responses that can never stop: with rules "after A, eventually B", take the last sample at which
-    any region reachable from a required one through the rules holds; every rule from it must be met at
-    that same sample, so the region and everything it leads to must hold at one point. If that is
-    impossible for every such region, no finite plan can satisfy the spec."""
+    """Responses that can never stop: with rules "after A, eventually B", take the last moment at which
+    any region reachable from a required one through the rules holds (the held final state, if the
+    robot ends in one); every rule from it must be met at that same place, so the region and everything
+    it leads to must hold at one point. If that is impossible for every such region, no plan can
+    satisfy the spec."""
     rules = [(trigger, now(consequence.args[0])) for trigger, consequence in response_rules(root)]
     rules = [(signature(a), a, b) for a, b in rules if b is not None and not _reads_time(a)]
     if not rules:
@@ -309,14 +321,14 @@ def _endless(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str
     chain = ", ".join(f"{describe(a, names)} -> eventually {describe(b, names)}" for _, a, b in rules if signature(a) in seen)
     return (
         f"the spec's responses never end ({chain}): after the last such visit another is still owed, and no "
-        "point satisfies them all at once, so no finite plan can satisfy it"
+        "point satisfies them all at once, so no plan can satisfy it"
     )
 
 
 def _trapped(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str]) -> str | None:
     """A region that keeps the robot: `always (A implies (always[0,d] A and ...))` with d > 0 means
-    every sample in A needs A for d more seconds, so once in A the robot is in A at the last sample.
-    What the rule also demands must then hold at that last sample, where a later window is empty."""
+    every sample in A needs A for d more seconds, so once in A the robot ends in A and, held there,
+    stays in A forever. Every `eventually` the rule also demands is then due at that final position."""
     wanted = {signature(r) for r in required}
     for conjunct in conjuncts(root):
         if not (conjunct.op == "alw" and conjunct.lo == 0 and conjunct.hi == INF and conjunct.args[0].op == "or"):
@@ -334,18 +346,13 @@ def _trapped(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str
         if not keeps or signature(region) not in wanted:
             continue
         for part in parts:
-            if part.op == "ev" and part.lo > 0:
-                return (
-                    f"once {describe(region, names)} the robot can never leave (each moment there needs "
-                    f"{_window_text(next(p for p in parts if p.op == 'alw'))} more), so it is there at the end of "
-                    f"any plan, where the required eventually[{part.lo:g}, ...] has no time left"
-                )
             if part.op == "ev":
                 goal = now(part.args[0])
                 if goal is not None and not grid.anywhere(Node("and", [region, goal])):
                     return (
-                        f"once {describe(region, names)} the robot can never leave, so it is there at the end of "
-                        f"any plan, where it would also have to be {describe(goal, names)}"
+                        f"once {describe(region, names)} the robot can never leave (each moment there needs "
+                        f"{_window_text(next(p for p in parts if p.op == 'alw'))} more), so it ends there and stays, "
+                        f"where it would also have to be {describe(goal, names)}"
                     )
     return None
 
@@ -404,8 +411,6 @@ def _too_far(windows: list[tuple[Node, float, float]], grid: _Grid, info: SpecIn
 
 
 def _box_built(node: Node) -> bool:
-    from app.solver._ir import walk
-
     return all(n.op in ("box", "and", "or", "not", "const") for n in walk(node))
 
 

@@ -260,9 +260,10 @@ class Planner:
             departures.append(t)
             pos = target.point
             open_gates = open_gates | self.gates_opened_by(target, visit.dwell)
-        # The final trajectory runs on `tail_s` past the last waypoint: a window that opens in that
-        # tail holds vacuously on the path but not on the trajectory, so hold past it. (A window that
-        # opens after both end holds vacuously on both, which rho >= 0 accepts.)
+        # The final trajectory runs on `tail_s` past the last waypoint, the controller still closing in
+        # on it: a window that opens in that tail is judged on the path's robot standing at the last
+        # waypoint but on a trajectory that may not be there yet, so hold past it. (A window that opens
+        # after both end is judged on both held at their final state, never met vacuously.)
         if self.timing_only:  # the answer is one time per given waypoint: no hold after the last
             return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True)
         end = t + max(plan.hold, self.period)

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Literal
 from app.domain import SOLVER_MAX_EFFORT, SOLVER_MAX_WALL_S, Pose, TimedWaypoint, Waypoint
 from app.solver._analysis import SpecInfo, Target, analyse
 from app.solver._ir import Box, to_ir
-from app.solver._proofs import unsatisfiable_reason
+from app.solver._proofs import beyond_plans_reason, unsatisfiable_reason
 from app.solver._score import Objective
 from app.solver._search import Effort, Evaluation, Plan, Planner, Visit, local_search
 from app.stl import Formula, StlError
@@ -120,6 +120,9 @@ def solve(
     reason = unsatisfiable_reason(info, float(scenario.robot.v_max))
     if reason is not None:
         return finish("unsatisfiable", reason=reason)
+    reason = beyond_plans_reason(info)
+    if reason is not None:
+        return finish("gave_up", reason=reason)
     try:  # a spec over signals a path does not have (only x, y and time exist here) cannot be searched
         path_rho(spec, scenario, [(0.0, start.x, start.y), (1.0, start.x, start.y)])
     except StlError as exc:

@@ -1,9 +1,10 @@
 """The acceptance check the solver's stage adapters use: would the reference controller's trajectory pass?
 
-The final trajectory check (app.controller's `trajectory_verification`) runs the chosen controller in
-the sandbox. While searching, the solver asks the same question cheaply: it runs our own reference
-controller (trusted code, so in-process) on the same unicycle and checks the spec on the densified
-trajectory, exactly as the final check does. A plan is only proposed when this passes.
+The final trajectory check (app.controller's `drive_plan`) runs the chosen controller in the sandbox
+and judges its trajectory with app.verification's `trajectory_verification`. While searching, the
+solver asks the same question cheaply: it runs our own reference controller (trusted code, so
+in-process) on the same unicycle and judges the spec on the same signal (`trajectory_signal`, held to
+the spec's horizon), exactly as the final check does. A plan is only proposed when this passes.
 """
 
 from __future__ import annotations

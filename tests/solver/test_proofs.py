@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from app.domain import TimedWaypoint
 from app.scenarios import load_instructions, load_scenario
 from app.solver import solve
 from app.solver._analysis import analyse
@@ -14,6 +15,7 @@ from app.solver._ir import to_ir
 from app.solver._proofs import unsatisfiable_reason
 from app.solver._solve import region_names, scenario_bounds
 from app.stl import Signal, robustness
+from app.verification import temporal_verification
 
 DATA = Path(__file__).resolve().parents[2] / "bench" / "data"
 IMPOSSIBLE = [json.loads(line) for line in (DATA / "impossible_specs.jsonl").read_text().splitlines()]
@@ -43,8 +45,46 @@ def test_every_impossible_spec_of_the_table_is_proved_unsatisfiable(scenarios, r
 def test_the_table_covers_every_proof_class():
     assert len(IMPOSSIBLE) >= 15
     stls = " ".join(r["stl"] for r in IMPOSSIBLE)
-    for shape in ("1e300", "99990", "eventually[0, 1]", "always (not in(Kitchen))", "until", "implies"):
+    for shape in ("always[1.5, 5]", "eventually[0, 1]", "always (not in(Kitchen))", "until", "implies"):
         assert shape in stls, shape
+
+
+@pytest.mark.parametrize(
+    "stl",
+    [
+        "eventually[3700, 3705] in(Kitchen)",
+        "eventually[99990, 100000] in(Kitchen)",
+        "eventually[1e300, 1e301] in(Kitchen)",
+        "always[5000, 5001] in(Kitchen)",
+    ],
+)
+def test_windows_past_the_longest_plan_make_the_solver_give_up_without_claiming_a_proof(scenarios, stl):
+    household = scenarios["household"]
+    assert proof(household, stl) is None
+    result = solve(household.spec(stl), household, effort=200)
+    assert result.status == "gave_up" and result.timed_waypoints == []
+    assert "the spec's windows lie past the longest plan the solver makes (3600 s)" in result.reason
+    assert "in Kitchen no earlier than t = " in result.reason
+
+
+def test_a_window_past_the_longest_plan_is_met_by_the_robot_held_in_the_room(scenarios):
+    """Why it is no proof: drive into the Kitchen and stay; the verdict judges the robot held there."""
+    household = scenarios["household"]
+    spec = household.spec("eventually[3700, 3705] in(Kitchen)")
+    assert temporal_verification(spec, household, household.robot.start, [TimedWaypoint(x=0.5, y=1.0, t=2.0)]).passed
+
+
+def test_a_trap_whose_later_window_can_be_met_inside_it_is_not_claimed_impossible(scenarios):
+    """Once in the LivingRoom the robot never leaves, and each moment there needs x > 3 2-7 s later: a
+    robot that ends at (4, 4.5) and is held there meets it, so the trap is no proof."""
+    household = scenarios["household"]
+    stl = (
+        "eventually in(LivingRoom) and always (in(LivingRoom) implies (always[0, 2] in(LivingRoom) "
+        "and eventually[2, 7] (x > 3)))"
+    )
+    assert proof(household, stl) is None
+    witness = [TimedWaypoint(x=4.0, y=4.5, t=3.0)]
+    assert temporal_verification(household.spec(stl), household, household.robot.start, witness).passed
 
 
 def _witness_rows():
