@@ -12,7 +12,8 @@ One asyncio process runs up to `concurrency` plans at once. Per plan:
   stopped. Either way the plan ends `cancelled` (`finish_plan` lets a requested cancel win).
 - LeaseLost (from the heartbeat, the sink or finish) means another worker owns the plan now: the
   runner is stopped and nothing more is written.
-- A runner crash fails the plan with the error as its reason; the worker goes on.
+- A runner crash fails the plan with the error as its reason; the worker goes on. An outcome whose
+  trajectory is over the operator's sample cap fails naming it (`app.contracts.admission`).
 - `stop()` (SIGTERM): claim nothing more; in-flight plans get until the grace period ends to finish,
   then they are released (re-queued, attempts kept) for another worker.
 - Every worker also reaps: plans whose lease expired (their worker died) go back to the queue. At its
@@ -28,6 +29,7 @@ import secrets
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
+from app.contracts.admission import within_trajectory_cap
 from app.controller.sandbox import isolation_level
 from app.core.config import Settings
 from app.domain import PlanOutcome
@@ -208,7 +210,7 @@ class Worker:
         try:
             outcome = await self._outcome(run)
             if outcome is not None:
-                outcome = self._within_caps(outcome)
+                outcome = within_trajectory_cap(outcome, self.settings)
                 stored = await self._db_call(finish_plan, self.db, lease, outcome)
                 log.info("plan %s %s (run %d): %s", lease.plan_id, stored, lease.token, outcome.reason or "")
         except LeaseLost as lost:
@@ -219,25 +221,6 @@ class Worker:
             heartbeat.cancel()
             await asyncio.gather(heartbeat, return_exceptions=True)
             self._runs.pop(lease.plan_id, None)
-
-    def _within_caps(self, outcome: PlanOutcome) -> PlanOutcome:
-        """The outcome, or a failure naming the cap when its trajectory is larger than the operator allows.
-
-        The trajectory's length follows from the formula's horizon; once the STL package can tell the
-        horizon of a formula, the API refuses such requests at submission and this stays the backstop."""
-        samples = len(outcome.trajectory or ())
-        cap = self.settings.max_trajectory_samples
-        if samples <= cap:
-            return outcome
-        return outcome.model_copy(
-            update=dict(
-                status="failed",
-                reason=f"the trajectory has {samples} samples, more than this service stores "
-                f"({cap}, T3_MAX_TRAJECTORY_SAMPLES); shorten the formula's time bounds",
-                trajectory=None,
-                rho=None,
-            )
-        )
 
     async def _outcome(self, run: _Run) -> PlanOutcome | None:
         """The runner's outcome, or what to store instead; None when nothing may be stored."""

@@ -1,25 +1,27 @@
 """Checks a plan request passes before it is queued, and the choice of backend that will run it.
 
 Everything that can be known at submission is checked here, so a queued plan never fails for a reason
-the client could have been told at once: the scenario exists, the STL parses over its regions, there
-is something to plan from, and a backend that can run it is configured.
+the client could have been told at once: the scenario exists, there is something to plan from, the
+request passes `app.contracts.admission` (budgets, start, the STL parses over its regions, its horizon,
+it depends on the robot), and a backend that can run it is configured.
 """
 
-import math
 from collections.abc import Callable
 
 from app.api.catalog import ScenarioCatalog
 from app.api.problems import Problem
 from app.contracts import PlanRefused
+from app.contracts.admission import Inadmissible, admit
 from app.core.config import Settings
 from app.domain import Backend, PlanRequest
 from app.scenarios import UnknownScenario
-from app.stl import Formula, StlSyntaxError, horizon
+from app.stl import StlSyntaxError
 
 
 def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog, settings: Settings) -> None:
-    """Raise a 422 `Problem` naming what is wrong with the request (scenario, STL, start, budgets,
-    nothing to plan)."""
+    """Raise a 422 `Problem` naming what is wrong with the request (scenario, STL, start, budgets, a formula
+    that does not depend on the robot, nothing to plan): `app.contracts.admission`'s checks, which `t3 plan`
+    runs too."""
 
     if not (request.instruction or "").strip() and not (request.stl or "").strip():
         raise Problem(
@@ -32,75 +34,25 @@ def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog, setting
         scenario = scenarios.get(request.scenario)
     except UnknownScenario as exc:
         raise Problem(422, "unknown-scenario", exc.message, title="Unknown scenario", field="scenario") from None
-    _check_budgets(request, settings)
-    bounds = scenario.bounds
-    start = request.start
-    if start is not None and not (bounds.x_min <= start.x <= bounds.x_max and bounds.y_min <= start.y <= bounds.y_max):
+    try:
+        admit(request, scenario, settings)
+    except StlSyntaxError as exc:
         raise Problem(
             422,
-            "start-outside-bounds",
-            f"The start ({start.x:g}, {start.y:g}) lies outside the map bounds of scenario {scenario.name!r}: "
-            f"x in [{bounds.x_min:g}, {bounds.x_max:g}], y in [{bounds.y_min:g}, {bounds.y_max:g}].",
-            title="Start outside the map",
-            field="start",
-            bounds=bounds.as_dict(),
-        )
-    if request.stl is not None and request.stl.strip():
-        try:
-            spec = scenario.spec(request.stl)
-        except StlSyntaxError as exc:
-            raise Problem(
-                422,
-                "stl-syntax-error",
-                f"The STL formula does not parse: {exc.message} (column {exc.column}).",
-                title="STL syntax error",
-                field="stl",
-                column=exc.column,
-                caret=caret_text(exc.text, exc.column),
-            ) from None
-        _check_horizon(spec, settings)
-
-
-def _check_horizon(spec: Formula, settings: Settings) -> None:
-    """A plan is judged on the robot held to the spec's horizon: one longer than the operator's cap would
-    make trajectories (and plan documents) too long to verify or store."""
-    looks = horizon(spec)
-    if looks > settings.max_horizon_s:
-        raise Problem(
-            422,
-            "horizon-too-long",
-            f"The STL formula looks {looks:g} s ahead, more than this service plans for ({settings.max_horizon_s:g} s, "
-            "set by the operator as T3_MAX_HORIZON_S): shorten its time windows.",
-            title="Specification horizon too long",
+            "stl-syntax-error",
+            f"The STL formula does not parse: {exc.message} (column {exc.column}).",
+            title="STL syntax error",
             field="stl",
-            horizon_s=looks if math.isfinite(looks) else None,
-        )
-
-
-def _check_budgets(request: PlanRequest, settings: Settings) -> None:
-    budgets = request.budgets
-    maxima = {
-        "translation_tries": ("max_stage_tries", settings.max_stage_tries),
-        "task_tries": ("max_stage_tries", settings.max_stage_tries),
-        "time_tries": ("max_stage_tries", settings.max_stage_tries),
-        "controller_tries": ("max_stage_tries", settings.max_stage_tries),
-        "restarts": ("max_restarts", settings.max_restarts),
-        "max_llm_calls": ("max_llm_calls", settings.max_llm_calls),
-        "deadline_s": ("max_deadline_s", settings.max_deadline_s),
-    }
-    for budget, (setting, maximum) in maxima.items():
-        asked = getattr(budgets, budget)
-        if asked > maximum:
-            raise Problem(
-                422,
-                "budget-over-maximum",
-                f"budgets.{budget} = {asked:g} is more than this service allows ({maximum:g}, set by the "
-                f"operator as T3_{setting.upper()}).",
-                title="Budget over the operator's maximum",
-                field=f"budgets.{budget}",
-                maximum=maximum,
-                setting=f"T3_{setting.upper()}",
-            )
+            column=exc.column,
+            caret=caret_text(exc.text, exc.column),
+        ) from None
+    except Inadmissible as refused:
+        column = refused.extensions.get("column")
+        caret = {"caret": caret_text(request.stl, column)} if column is not None and request.stl else {}
+        raise Problem(
+            refused.status, refused.code, refused.message, title=refused.title, field=refused.field,
+            **refused.extensions, **caret,
+        ) from None
 
 
 def caret_text(text: str, column: int) -> str:

@@ -1,4 +1,7 @@
-"""`t3 plan`: run one plan in-process (no server), built like a worker's, and print the outcome and every attempt."""
+"""`t3 plan`: run one plan in-process (no server), built like a worker's, and print the outcome and every attempt.
+
+It admits the request as the API does (`app.contracts.admission`: budgets, horizon, a formula that depends
+on the robot) and keeps a result as the worker does (the trajectory sample cap), under the same settings."""
 
 from __future__ import annotations
 
@@ -19,6 +22,7 @@ from app.composition.backend import BACKENDS, FALLBACKS, planners_for
 from app.composition.configuration import load_configuration
 from app.composition.runner import trajectory_stage
 from app.contracts import MemorySink, PlanRefused
+from app.contracts.admission import admit, within_trajectory_cap
 from app.domain import Attempt, Budgets, PlanOutcome, PlanRequest, Stage
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
@@ -64,13 +68,11 @@ def plan(
         loaded = load_scenario(scenario, configuration.service.scenarios_dir)
     except ScenarioError as exc:
         _fail(str(exc))
-    if stl is not None and stl.strip():
-        try:
-            loaded.parse(stl)
-        except StlSyntaxError as exc:
-            _fail(f"--stl does not parse:\n{exc}")
     try:
+        admit(request, loaded, configuration.service)
         planners = planners_for(request, configuration.llm)
+    except StlSyntaxError as exc:
+        _fail(f"--stl does not parse:\n{exc}")
     except PlanRefused as refused:
         _fail(str(refused))
     ran = request.model_copy(update={"backend": planners.name})
@@ -81,7 +83,7 @@ def plan(
                 ran, scenario=loaded, planners=planners, trajectory_stage=trajectory_stage(configuration), sink=sink,
                 llm_client=client, llm_settings=configuration.llm, logical_mode=logical_mode,
             )
-        return outcome, sink.attempts
+        return within_trajectory_cap(outcome, configuration.service), sink.attempts
 
     started_at = datetime.now(timezone.utc)
     if not sys.stderr.isatty():  # the spinner is stderr's only: with --json on a terminal, stdout stays JSON

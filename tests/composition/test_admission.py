@@ -1,0 +1,69 @@
+"""`t3 plan` admits a request with the API's checks (`app.contracts.admission`) and keeps a result under
+the worker's trajectory sample cap: under one environment it and the API refuse the same request in the
+same words."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+
+from app.composition import load_configuration
+from app.core.paths import REPO_ROOT
+from tests.api.conftest import live_server
+from tests.utils.problems import assert_problem
+from tests.utils.workers import KITCHEN
+
+HORIZON_30_S = "eventually[0,30](in(Kitchen))"
+
+
+def _environment(monkeypatch, tmp_path, **settings: str) -> dict[str, str]:
+    """This process's environment with only `settings` (and a fresh data folder) as T3 settings."""
+    for name in os.environ:
+        if name.startswith(("T3_", "DATABASE_URL")):
+            monkeypatch.delenv(name)
+    for name, value in {"T3_DATA_DIR": str(tmp_path / "data"), **settings}.items():
+        monkeypatch.setenv(name, value)
+    return dict(os.environ)
+
+
+def _t3_plan(env: dict[str, str], stl: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "app", "plan", "--scenario", "household", "--stl", stl, "--backend", "solver", "--json"],
+        cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=120,
+    )
+
+
+@pytest.mark.parametrize(
+    "settings, stl, kind",
+    [
+        ({"T3_MAX_HORIZON_S": "10"}, HORIZON_30_S, "horizon-too-long"),
+        ({"T3_MAX_STAGE_TRIES": "1"}, KITCHEN, "budget-over-maximum"),  # the default budgets ask for 3 tries
+        ({}, "true", "stl-independent-of-robot"),
+        ({}, "always[0.02,0.08](in(Kitchen))", "stl-independent-of-robot"),
+    ],
+)
+def test_t3_plan_and_the_api_refuse_a_request_with_the_same_reason_under_one_environment(monkeypatch, tmp_path, settings, stl, kind):
+    env = _environment(monkeypatch, tmp_path, **settings)
+    configuration = load_configuration()  # what `t3 serve` would read here
+    with live_server(configuration.service, llm_settings=configuration.llm) as live, live.client() as http:
+        refused = assert_problem(http.post("/plans", json={"scenario": "household", "stl": stl, "backend": "solver"}), 422, kind)
+    done = _t3_plan(env, stl)
+    assert done.returncode == 2, done.stdout
+    assert done.stderr == f"error: {refused['detail']}\n"
+    assert done.stdout == ""  # refused before planning: no plan document
+
+
+def test_t3_plan_fails_a_plan_whose_trajectory_is_over_the_sample_cap_as_the_worker_does(monkeypatch, tmp_path):
+    done = _t3_plan(_environment(monkeypatch, tmp_path, T3_MAX_TRAJECTORY_SAMPLES="10"), HORIZON_30_S)
+    assert done.returncode == 1, done.stderr
+    plan = json.loads(done.stdout)
+    assert (plan["status"], plan["trajectory"], plan["rho"]) == ("failed", None, None)
+    cap = re.fullmatch(
+        r"the trajectory has (\d+) samples, more than this service stores \(10, T3_MAX_TRAJECTORY_SAMPLES\); "
+        r"shorten the formula's time bounds", plan["reason"],
+    )
+    assert cap is not None and int(cap[1]) > 10, plan["reason"]
+
