@@ -30,7 +30,6 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 from app.contracts.admission import within_trajectory_cap
-from app.controller.sandbox import isolation_level
 from app.core.config import Settings
 from app.domain import PlanOutcome
 from app.storage import (
@@ -116,10 +115,7 @@ class Worker:
 
     async def run(self) -> None:
         """Claim and run plans until `stop()`; returns when every in-flight plan is finished or released."""
-        isolation, warning = await asyncio.to_thread(isolation_level, self.settings.sandbox_bubblewrap)
-        log.info("worker %s started: concurrency %d, generated code isolation %s", self.worker_id, self.concurrency, isolation)
-        if warning:
-            log.warning("worker %s: %s", self.worker_id, warning)
+        log.info("worker %s started: concurrency %d", self.worker_id, self.concurrency)
         _RUNNING_HERE.add(self.worker_id)
         try:
             await self._release_dead_local_leases()

@@ -20,6 +20,7 @@ from app.composition.llm_show import llm_show
 from app.composition.planning import plan
 from app.composition.runner import DEFAULT_RUNNER, RunnerNotFound, cascade_runner, load_runner_factory
 from app.composition.serving import serve
+from app.controller.sandbox import isolation_level
 from app.core.config import Settings
 from app.domain import Backend, PlanRequest
 from app.evaluation.cli import eval_command_for
@@ -65,9 +66,18 @@ def worker(
     try:
         plan_runner = factory(configuration, db)
         worker = Worker(db, configuration.service, plan_runner, concurrency=concurrency)
+        _log_isolation(worker, configuration)
         asyncio.run(_work(worker, stop_when_stdin_closes=stop_when_stdin_closes))
     finally:
         db.dispose()
+
+
+def _log_isolation(worker: Worker, configuration: Configuration) -> None:
+    """How the generated controller code this worker's plans run is isolated, warned about when less than bubblewrap."""
+    isolation, warning = isolation_level(configuration.sandbox.bubblewrap)
+    log.info("worker %s: generated code isolation %s", worker.worker_id, isolation)
+    if warning:
+        log.warning("worker %s: %s", worker.worker_id, warning)
 
 
 def _is_stream(file: IO) -> bool:

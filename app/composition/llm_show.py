@@ -7,7 +7,7 @@ import typer
 
 from app.composition.configuration import load_configuration
 from app.controller.sandbox import isolation_level
-from app.llm.cli import describe, resolved_stages
+from app.llm.cli import describe, read_or_exit, resolved_stages
 
 
 def llm_show(
@@ -16,9 +16,11 @@ def llm_show(
 ) -> None:
     """Print the settings each configured stage would call with (no network; the API key is never shown)
     and, for the controller stage, the sandbox isolation its generated code runs under on this host."""
-    shown = {name: describe(settings) for name, settings in resolved_stages(model, stage, configured_only=True).items()}
+    configuration = read_or_exit(load_configuration)
+    stages = resolved_stages(configuration.llm, model, stage, configured_only=True)
+    shown = {name: describe(settings) for name, settings in stages.items()}
     if "controller" in shown:
-        bubblewrap = load_configuration().sandbox.bubblewrap
+        bubblewrap = configuration.sandbox.bubblewrap
         isolation, warning = isolation_level(bubblewrap)
         shown["controller"]["sandbox"] = {"isolation": isolation, "bubblewrap": bubblewrap, "warning": warning}
     typer.echo(json.dumps(shown, indent=2))

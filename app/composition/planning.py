@@ -20,7 +20,7 @@ from rich.table import Table
 from app.cascade import run_plan
 from app.composition.backend import BACKENDS, FALLBACKS, planners_for
 from app.composition.configuration import load_configuration
-from app.composition.runner import trajectory_stage
+from app.composition.runner import file_controller_cache, trajectory_stage
 from app.contracts import MemorySink, PlanRefused
 from app.contracts.admission import admit, within_trajectory_cap
 from app.domain import Attempt, Budgets, PlanOutcome, PlanRequest, Stage
@@ -75,12 +75,13 @@ def plan(
         _fail(f"--stl does not parse:\n{exc}")
     except PlanRefused as refused:
         _fail(str(refused))
+    stage = trajectory_stage(configuration, file_controller_cache(configuration))
     ran = request.model_copy(update={"backend": planners.name})
 
     async def go(sink: MemorySink) -> tuple[PlanOutcome, list[Attempt]]:
         async with LlmClient.from_settings(configuration.llm) as client:
             outcome = await run_plan(
-                ran, scenario=loaded, planners=planners, trajectory_stage=trajectory_stage(configuration), sink=sink,
+                ran, scenario=loaded, planners=planners, trajectory_stage=stage, sink=sink,
                 llm_client=client, llm_settings=configuration.llm, logical_mode=logical_mode,
             )
         return within_trajectory_cap(outcome, configuration.service), sink.attempts

@@ -2,7 +2,8 @@
 
 Scenarios come from `T3_SCENARIOS_DIR`, LLM endpoints from `T3_LLM_*`, the controller sandbox's
 bubblewrap mode from `T3_SANDBOX_BUBBLEWRAP`: all through one `Configuration`. Verified controllers are
-cached in the database when there is one (so every worker process reuses them), else in files.
+cached in the database when there is one (so every worker process reuses them), else in files under
+`T3_DATA_DIR` (`file_controller_cache`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from app.cascade import run_plan
 from app.composition.backend import planners_for
 from app.composition.configuration import Configuration
 from app.contracts import ControllerCache, PlanRefused
-from app.controller import ControllerStage, ControllerStageSettings
+from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache
 from app.domain import AttemptSink, PlanOutcome
 from app.llm import LlmClient
 from app.scenarios import ScenarioError, load_scenario
@@ -23,9 +24,14 @@ from app.storage import ClaimedPlan, Database, DatabaseControllerCache
 from workers import PlanRunner
 
 
-def trajectory_stage(configuration: Configuration, cache: ControllerCache | None = None) -> ControllerStage:
-    """The trajectory stage with the configured sandbox (`cache` None: the file cache in the data folder)."""
+def trajectory_stage(configuration: Configuration, cache: ControllerCache) -> ControllerStage:
+    """The trajectory stage with the configured sandbox, reusing the controllers in `cache`."""
     return ControllerStage(cache=cache, settings=ControllerStageSettings(sandbox=configuration.sandbox))
+
+
+def file_controller_cache(configuration: Configuration) -> FileControllerCache:
+    """The controllers a process without a database (`t3 plan`) keeps: files in the configured data folder."""
+    return FileControllerCache(configuration.service.data_dir / "controllers")
 
 
 class CascadeRunner:

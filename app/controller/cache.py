@@ -1,7 +1,8 @@
 """Reuse of verified controllers: one per robot model, surviving restarts.
 
 `ControllerCache` (in app.contracts) is the seam: `FileControllerCache` keeps one JSON file per model key
-under the data directory; `app.storage.DatabaseControllerCache` keeps them in the database.
+in a folder (the composition root's is `<T3_DATA_DIR>/controllers`); `app.storage.DatabaseControllerCache`
+keeps them in the database.
 The key hashes the robot's kinematics and limits together with the case library's content, so a
 controller verified against an older library is not reused once the library changes.
 """
@@ -20,7 +21,6 @@ from app.contracts.controllers import CachedController
 from app.controller.cases import CaseLibrary
 from app.robot import RobotKinematics
 
-DATA_DIR_SETTING = "T3_DATA_DIR"
 _SIMULATOR_VERSION = "unicycle-euler-1"  # bump when the simulator's semantics change
 
 
@@ -36,9 +36,9 @@ def robot_model_key(robot: RobotKinematics, library: CaseLibrary) -> str:
 
 
 def default_cache_dir() -> Path:
-    """`$T3_DATA_DIR/controllers`, else `./data/controllers` (the service's data folder, as in app.core.config)."""
-    configured = os.environ.get(DATA_DIR_SETTING, "").strip()
-    return Path(configured or "data") / "controllers"
+    """`./data/controllers`: the folder of a cache given none. It reads no setting: a T3 process's cache
+    comes from the composition root, which passes the configured data folder's."""
+    return Path("data") / "controllers"
 
 
 class FileControllerCache:

@@ -5,7 +5,8 @@ root, because it also reports the sandbox the controller stage's generated code 
 
 import asyncio
 import json
-from typing import Optional
+from collections.abc import Callable
+from typing import Optional, TypeVar
 
 import typer
 from pydantic import BaseModel, ValidationError
@@ -13,6 +14,8 @@ from pydantic import BaseModel, ValidationError
 from app.llm._client import LlmClient
 from app.llm._errors import LlmConfigError, LlmError
 from app.llm._settings import STAGES, LlmSettings, ModelSettings
+
+T = TypeVar("T")
 
 llm_cli = typer.Typer(help="The LLM endpoints the planners use (T3_LLM_* settings).", no_args_is_help=True)
 
@@ -30,17 +33,27 @@ def register(cli: typer.Typer) -> None:
     cli.add_typer(llm_cli, name="llm")
 
 
-def resolved_stages(model: str | None, stages: list[str], configured_only: bool = False) -> dict[str, ModelSettings]:
-    """The settings of `stages` (all, or only the configured ones) for `model`; bad settings exit 2."""
+def read_or_exit(read: Callable[[], T]) -> T:
+    """`read()` (settings from the environment); settings it refuses are one error line and exit 2."""
     try:
-        settings = LlmSettings()
+        return read()
+    except (LlmConfigError, ValidationError) as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(2) from None
+
+
+def resolved_stages(
+    settings: LlmSettings, model: str | None, stages: list[str], configured_only: bool = False
+) -> dict[str, ModelSettings]:
+    """The settings of `stages` (all, or only the configured ones) for `model`; bad settings exit 2."""
+
+    def resolve() -> dict[str, ModelSettings]:
         chosen = stages or [name for name in STAGES if settings.stage_configured(name) or not configured_only]
         if not chosen:
             raise LlmConfigError("no stage has an LLM endpoint: set T3_LLM_BASE_URL and T3_LLM_MODEL")
         return {name: settings.for_stage(name, model) for name in chosen}  # type: ignore[arg-type]
-    except (LlmConfigError, ValidationError) as exc:
-        typer.echo(f"error: {exc}", err=True)
-        raise typer.Exit(2) from None
+
+    return read_or_exit(resolve)
 
 
 def _without_endpoint(error: str, settings: ModelSettings) -> str:
@@ -65,7 +78,7 @@ def check(
     as_json: bool = typer.Option(False, "--json", help="print the results as JSON"),
 ) -> None:
     """Send one tiny structured request to each distinct endpoint and model; exit 1 if any fails."""
-    resolved = resolved_stages(model, stage, configured_only=True)
+    resolved = resolved_stages(read_or_exit(LlmSettings), model, stage, configured_only=True)
     endpoints: dict[tuple[str, str], list[str]] = {}
     for name, settings in resolved.items():
         endpoints.setdefault((settings.base_url, settings.model), []).append(name)

@@ -1,6 +1,6 @@
-"""`t3 plan` admits a request with the API's checks (`app.contracts.admission`) and keeps a result under
-the worker's trajectory sample cap: under one environment it and the API refuse the same request in the
-same words."""
+"""`t3 plan` admits a request with the API's checks (`app.contracts.admission`), keeps a result under the
+worker's trajectory sample cap and caches controllers in the configured data folder: under one environment
+it and the API refuse the same request in the same words."""
 
 import json
 import os
@@ -11,7 +11,11 @@ import sys
 import pytest
 
 from app.composition import load_configuration
+from app.contracts import CachedController
+from app.controller import FileControllerCache, load_case_library, robot_model_key
 from app.core.paths import REPO_ROOT
+from app.robot import reference_code
+from app.scenarios import load_scenario
 from tests.api.conftest import live_server
 from tests.utils.problems import assert_problem
 from tests.utils.workers import KITCHEN
@@ -67,3 +71,15 @@ def test_t3_plan_fails_a_plan_whose_trajectory_is_over_the_sample_cap_as_the_wor
     )
     assert cap is not None and int(cap[1]) > 10, plan["reason"]
 
+
+def test_t3_plan_reuses_the_controllers_cached_in_the_configured_data_folder(monkeypatch, tmp_path):
+    env = _environment(monkeypatch, tmp_path)
+    robot = load_scenario("household").robot.kinematics()
+    key = robot_model_key(robot, load_case_library(robot))
+    FileControllerCache(tmp_path / "data" / "controllers").put(
+        CachedController(key=key, code=reference_code(), robot=robot, source="reference", cases_passed=1, min_rho=0.1)
+    )
+    done = _t3_plan(env, KITCHEN)
+    assert done.returncode == 0, done.stderr
+    controllers = [attempt for attempt in json.loads(done.stdout)["data"] if attempt["stage"] == "controller"]
+    assert [attempt["backend"] for attempt in controllers] == ["cache"], controllers

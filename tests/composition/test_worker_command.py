@@ -1,4 +1,4 @@
-"""`t3 worker` as `t3 serve` starts it: stopping when its standard input closes."""
+"""`t3 worker` as `t3 serve` starts it: stopping when its standard input closes, and saying how generated code is isolated."""
 
 import os
 import re
@@ -20,3 +20,25 @@ def test_worker_stop_when_stdin_closes_refuses_a_file_as_stdin(tmp_path):
     assert done.returncode == 2, done.stderr
     assert "Invalid value for --stop-when-stdin-closes: standard input is not a pipe, socket or terminal, so its " \
         "writer's end cannot be seen: give a pipe (as `t3 serve` does) or drop the option" in message
+
+
+def test_t3_worker_warns_at_start_when_generated_code_runs_without_bubblewrap(tmp_path):
+    clean = {key: value for key, value in os.environ.items() if not key.startswith(("T3_", "DATABASE_URL"))}
+    env = {**clean, "T3_SANDBOX_BUBBLEWRAP": "off"}
+    data_dir = str(tmp_path / "data")
+    subprocess.run([sys.executable, "-m", "app", "migrate", "--data-dir", data_dir], cwd=REPO_ROOT, env=env, check=True,
+                   capture_output=True, timeout=60)
+    logged = []
+    with subprocess.Popen(
+        [sys.executable, "-m", "app", "worker", "--stop-when-stdin-closes", "--data-dir", data_dir],
+        cwd=REPO_ROOT, env=env, stdin=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    ) as worker:
+        for line in worker.stderr:  # up to the worker's start: the isolation is logged before it
+            logged.append(line)
+            if re.search(r"worker \S+ started", line):
+                break
+        worker.stdin.close()
+        logged += worker.stderr.readlines()
+    assert worker.returncode == 0, "".join(logged)
+    warnings = [line for line in logged if " WARNING " in line]
+    assert any("runs without bubblewrap" in line and "seccomp and rlimits" in line for line in warnings), logged

@@ -52,12 +52,10 @@ def test_cache_keys_cannot_name_paths_outside_the_folder(tmp_path):
         FileControllerCache(tmp_path).get("../../etc/passwd")
 
 
-def test_the_default_folder_follows_the_data_dir_setting(monkeypatch, tmp_path):
+def test_the_default_folder_reads_no_setting(monkeypatch, tmp_path):
     from pathlib import Path
 
     from app.controller import default_cache_dir
 
-    monkeypatch.setenv("T3_DATA_DIR", str(tmp_path))
-    assert default_cache_dir() == tmp_path / "controllers"
-    monkeypatch.delenv("T3_DATA_DIR")
+    monkeypatch.setenv("T3_DATA_DIR", str(tmp_path))  # the composition root passes the configured folder
     assert default_cache_dir() == Path("data") / "controllers"

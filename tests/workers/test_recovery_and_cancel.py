@@ -1,9 +1,9 @@
-"""Issue 15, items 2, 3 and 15: recovery from this host's dead workers at start, prompt cancellation
-that always ends `cancelled`, and the start-up warning about unisolated generated code."""
+"""Issue 15, items 2 and 3: recovery from this host's dead workers at start, prompt cancellation that
+always ends `cancelled`, and the trajectory sample cap on a plan's outcome (the start-up warning about
+unisolated generated code is `t3 worker`'s, in tests/composition/test_worker_command.py)."""
 
 import asyncio
 import json
-import logging
 import subprocess
 import sys
 import time
@@ -133,21 +133,6 @@ def test_at_start_a_worker_re_queues_plans_of_this_hosts_dead_worker_processes_a
     for name in ("alive elsewhere", "other host"):
         plan = _plan(db, plans[name])
         assert (plan.status, plan.lease_owner) == ("running", owners[name])
-
-
-def test_a_worker_warns_at_start_when_generated_code_runs_without_bubblewrap(db, database_url, caplog):
-    worker = Worker(db, _settings(database_url, sandbox_bubblewrap="off"), run_scripted)
-
-    async def main() -> None:
-        task = asyncio.create_task(worker.run())
-        await asyncio.sleep(0.3)
-        worker.stop()
-        await asyncio.wait_for(task, 5)
-
-    with caplog.at_level(logging.INFO, logger="workers.worker"):
-        asyncio.run(main())
-    warnings = [record.getMessage() for record in caplog.records if record.levelno == logging.WARNING]
-    assert any("runs without bubblewrap" in message and "seccomp and rlimits" in message for message in warnings), warnings
 
 
 def _runner_returning(samples_per_plan: dict[str, int]):
