@@ -29,6 +29,7 @@ from typing import Any
 
 from app.cascade._timing import search_schedules, timing_is_followable, timing_key, tracking_facts
 from app.contracts import AttemptRecorder, BudgetExhausted, Feedback, PlanContext, Planners, Proposal, TrajectoryStage
+from app.contracts.admission import Inadmissible, check_depends_on_robot
 from app.domain import Attempt, AttemptSink, PlanOutcome, PlanRequest, Stage, TimedWaypoint, TrajectorySample, Waypoint
 from app.llm import LlmClient, LlmSettings
 from app.scenarios import Scenario
@@ -247,7 +248,8 @@ class _Cascade:
         await self.context.sink.stage_started(stage)
 
     async def _specification(self) -> None:
-        """The timed spec: parse the request's STL, or translate the instruction until it parses."""
+        """The timed spec: parse the request's STL, or translate the instruction until it gives a formula that
+        parses and asks something of the robot (the API refuses a given one that does not)."""
         context = self.context
         if context.stl is not None:
             try:
@@ -274,7 +276,8 @@ class _Cascade:
                 continue
             try:
                 spec = context.scenario.spec(proposal.output)
-            except StlError as exc:
+                check_depends_on_robot(proposal.output, context.scenario, context.start)
+            except (StlError, Inadmissible) as exc:
                 await self._record("translation", proposal, started, proposal.output, "fail", explanation=str(exc))
                 feedback.append(Feedback("translation", proposal.output, str(exc), reply=proposal.raw_reply))
                 continue
@@ -282,7 +285,7 @@ class _Cascade:
             context.stl, context.spec = proposal.output, spec
             return
         raise _StageFailed(
-            f"translation: no formula that parses in {tries} tries; the last error: {feedback[-1].explanation}"
+            f"translation: no usable formula in {tries} tries; the last error: {feedback[-1].explanation}"
         )
 
     async def _task_and_time(

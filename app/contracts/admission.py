@@ -59,9 +59,8 @@ def admit(request: PlanRequest, scenario: Scenario, settings: Settings) -> None:
     _check_start(start, scenario)
     if request.stl is None or not request.stl.strip():
         return
-    spec = scenario.spec(request.stl)
-    _check_horizon(spec, settings)
-    _check_depends_on_robot(spec, scenario.parse(request.stl), request.stl, scenario, start)
+    _check_horizon(scenario.spec(request.stl), settings)
+    check_depends_on_robot(request.stl, scenario, start)
 
 
 def within_trajectory_cap(outcome: PlanOutcome, settings: Settings) -> PlanOutcome:
@@ -129,10 +128,12 @@ def _check_horizon(spec: Formula, settings: Settings) -> None:
         )
 
 
-def _check_depends_on_robot(spec: Formula, instruction: Formula, text: str, scenario: Scenario, start: Pose) -> None:
-    """Refuse a spec whose robustness is infinite on the robot standing at its start, on the scenario's time
-    step: predicates are finite wherever the robot is, so an infinite value comes from the formula's shape
-    (a constant, a window between two time steps) and is the same for every trajectory."""
+def check_depends_on_robot(text: str, scenario: Scenario, start: Pose) -> None:
+    """Refuse the formula `text` (with the scenario's standing rules) when its robustness is infinite on
+    the robot standing at `start`, on the scenario's time step: predicates are finite wherever the robot
+    is, so an infinite value comes from the formula's shape (a constant, a window between two time steps)
+    and is the same for every trajectory. The cascade runs this on a translated formula too."""
+    spec, instruction = scenario.spec(text), scenario.parse(text)
     dt = float(scenario.robot.dt)
     standing = Signal.from_samples([0.0, dt], [start.x, start.x], [start.y, start.y])
     try:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import math
 import time
 
 import pytest
@@ -244,8 +245,22 @@ async def test_run_plan_translation_budget_exhausted(household, llm_client):
             budgets=Budgets(translation_tries=2),
         )
     assert outcome.status == "failed"
-    assert "no formula that parses in 2 tries" in outcome.reason and "Garage" in outcome.reason
+    assert "no usable formula in 2 tries" in outcome.reason and "Garage" in outcome.reason
     assert [a.verdict for a in attempts] == ["fail", "fail"]
+
+
+async def test_run_plan_a_translation_that_asks_nothing_of_the_robot_is_sent_back(household, llm_client):
+    script = StageScript(
+        translation=['{"stl": "true"}', '{"stl": "eventually[0,10](in(Kitchen))"}'],
+        task=[waypoints_reply((0.5, 1.0))], time=[times_reply(3.0)],
+    )
+    with ScriptedLlmServer(responder=script) as server:
+        outcome, attempts = await plan(server, script, household, llm_client, stl=None, instruction="Go to the Kitchen.")
+    assert outcome.status == "succeeded", outcome.reason
+    assert outcome.stl == "eventually[0,10](in(Kitchen))" and math.isfinite(outcome.rho)
+    assert [(a.stage, a.verdict) for a in attempts][:2] == [("translation", "fail"), ("translation", "pass")]
+    assert "The formula is constant `true`: it asks nothing of the robot." in attempts[0].explanation
+    assert "it asks nothing of the robot" in user_text(script.bodies["translation"][1])
 
 
 async def test_run_plan_trajectory_failure_restarts_at_the_task_planner(household, llm_client):

@@ -108,7 +108,7 @@ def test_the_solver_status_decides_over_the_reason_text():
 def test_unparseable_is_only_a_formula_that_failed_to_parse_before_any_attempt():
     assert is_unparseable(UNPARSEABLE)
     assert not any(map(is_unparseable, (SUCCEEDED, PROVED, MISSED)))
-    translated = record("t", "simple", "failed", [], reason="translation: no formula that parses in 3 tries")
+    translated = record("t", "simple", "failed", [], reason="translation: no usable formula in 3 tries")
     worker = record("u", "simple", "failed", [], reason="worker error: RuntimeError: boom")
     cancelled = record("v", "simple", "cancelled", [])
     assert not any(map(is_unparseable, (translated, worker, cancelled)))
