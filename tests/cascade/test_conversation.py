@@ -226,10 +226,6 @@ async def test_a_controller_at_fault_is_replaced_not_reused_from_the_cache(house
         assert first.controller_source == "llm" and len(script.bodies["controller"]) == 1
         again, _ = await plan(server, household, llm_client, stage=stage)
         assert again.controller_source == "cache" and len(script.bodies["controller"]) == 1
-
-        from app.contracts import AttemptRecorder, PlanContext
-        from app.domain import Pose, TimedWaypoint
-
         context = PlanContext(
             scenario=household, instruction=None, stl=SPEC, spec=household.spec(SPEC), start=Pose(x=1, y=3, theta=1.0),
             budgets=Budgets(), sink=AttemptRecorder(MemorySink()), llm_client=llm_client,
