@@ -9,7 +9,7 @@ import pytest
 from app.core.config import SQLITE_FILE_NAME
 from app.core.paths import REPO_ROOT
 from app.storage.plans import create_api_key, find_api_key
-from tests.api.conftest import fresh_settings, live_server
+from tests.utils.api_server import fresh_settings, live_server
 from tests.utils.problems import assert_problem
 from tests.utils.submissions import STL
 

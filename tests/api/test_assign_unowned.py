@@ -6,7 +6,7 @@ import sys
 from app.core.paths import REPO_ROOT
 from app.storage import Plan
 from app.storage.plans import create_api_key, revoke_api_key
-from tests.api.conftest import fresh_settings, live_server
+from tests.utils.api_server import fresh_settings, live_server
 from tests.utils.submissions import STL
 
 PAYLOAD = {"scenario": "household", "stl": STL}

@@ -8,7 +8,7 @@ from urllib.parse import urlsplit
 import pytest
 
 from app.storage import plans as store
-from tests.api.conftest import CONFIGURED_LLM, live_server, make_settings
+from tests.utils.api_server import CONFIGURED_LLM, live_server, make_settings
 from tests.utils.problems import assert_problem
 from tests.utils.submissions import STL, submit
 

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from tests.api.conftest import live_server, make_settings
+from tests.utils.api_server import live_server, make_settings
 from tests.utils.problems import assert_problem
 from tests.utils.submissions import STL
 

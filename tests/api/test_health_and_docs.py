@@ -2,7 +2,7 @@
 
 from sqlalchemy import text
 
-from tests.api.conftest import copy_scenario, fresh_settings, live_server, make_settings
+from tests.utils.api_server import copy_scenario, fresh_settings, live_server, make_settings
 from tests.utils.problems import PROBLEM, assert_problem
 
 

@@ -9,7 +9,7 @@ import pytest
 from sqlalchemy import event
 
 from app.storage.plans import create_api_key
-from tests.api.conftest import CONFIGURED_LLM, fresh_settings, live_server
+from tests.utils.api_server import CONFIGURED_LLM, fresh_settings, live_server
 from tests.utils.problems import assert_problem
 from tests.utils.submissions import STL
 

@@ -10,7 +10,7 @@ from app.domain import PlanRequest
 from app.storage import Database
 from app.storage import plans as store
 from tests.api import worker_steps as worker
-from tests.api.conftest import CONFIGURED_LLM, live_server
+from tests.utils.api_server import CONFIGURED_LLM, live_server
 from tests.utils.events import read_events
 from tests.utils.submissions import STL
 

@@ -11,8 +11,8 @@ from app.llm import LlmSettings
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from app.robot import reference_code
 from app.storage import FINAL_STATUSES
-from tests.api.conftest import NO_LLM, fresh_settings, live_server
-from tests.cascade.conftest import StageScript, times_reply, waypoints_reply
+from tests.utils.api_server import NO_LLM, fresh_settings, live_server
+from tests.utils.stage_scripts import StageScript, times_reply, waypoints_reply
 from tests.utils.events import read_events
 from tests.utils.planning import SEAM
 from tests.utils.workers import FAST, finished_plans, run_worker

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from app.cli import cli
 from app.core.paths import REPO_ROOT
 from app.llm.testing import ScriptedLlmServer
-from tests.cascade.conftest import StageScript, times_reply, waypoints_reply
+from tests.utils.stage_scripts import StageScript, times_reply, waypoints_reply
 
 SPEC = "eventually[0,10](in(LivingRoom)) and eventually[0,20](in(Kitchen))"
 

@@ -19,7 +19,7 @@ from app.domain import Budgets, Pose, PlanRequest, TimedWaypoint
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from app.resources import in_process_state, plan_resource
 from app.robot import reference_code
-from tests.cascade.conftest import (
+from tests.utils.stage_scripts import (
     FastStageSettings,
     LinearTrajectoryStage,
     StageScript,

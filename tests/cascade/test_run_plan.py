@@ -14,7 +14,7 @@ from app.contracts import MemorySink, PlanRefused, Planners, Proposal, Trajector
 from app.domain import Budgets, KinematicFlags, PlanRequest, TimedWaypoint, Waypoint
 from app.llm import LlmSettings
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
-from tests.cascade.conftest import (
+from tests.utils.stage_scripts import (
     FastStageSettings,
     LinearTrajectoryStage,
     StageScript,

@@ -13,7 +13,7 @@ from app.contracts import MemorySink
 from app.domain import Budgets, PlanRequest, TimedWaypoint, Waypoint
 from app.llm.testing import ScriptedLlmServer
 from app.verification import temporal_verification
-from tests.cascade.conftest import (
+from tests.utils.stage_scripts import (
     FastStageSettings,
     LinearTrajectoryStage,
     StageScript,

@@ -16,7 +16,7 @@ from app.controller import FileControllerCache, load_case_library, robot_model_k
 from app.core.paths import REPO_ROOT
 from app.robot import reference_code
 from app.scenarios import load_scenario
-from tests.api.conftest import live_server
+from tests.utils.api_server import live_server
 from tests.utils.problems import assert_problem
 from tests.utils.workers import KITCHEN
 

@@ -30,7 +30,7 @@ from app.core.paths import REPO_ROOT
 from app.storage.db import SQLITE_FIXED_WAL_RESET
 from tests.utils.events import read_events
 from tests.utils.waiting import wait_for
-from tests.viewer.conftest import ProtocolTab
+from tests.utils.viewer_tab import ProtocolTab
 
 LISTENING = re.compile(r"T3 API listening on (http://127\.0\.0\.1:\d+)")
 REPLAY_PAGE = re.compile(r"replay page: (http://\S+/);")
@@ -165,7 +165,7 @@ def test_serve_no_migrate_on_an_empty_database_says_what_to_run(tmp_path):
 def test_serve_runs_a_plan_end_to_end_with_the_scripted_llm(tmp_path):
     from app.robot import reference_code
     from app.llm.testing import ScriptedLlmServer
-    from tests.cascade.conftest import StageScript, times_reply, waypoints_reply
+    from tests.utils.stage_scripts import StageScript, times_reply, waypoints_reply
 
     spec = "eventually[0,10](in(LivingRoom)) and eventually[0,20](in(Kitchen)) and always(not in(Bedroom))"
     script = StageScript(

@@ -6,7 +6,7 @@ import sys
 import pytest
 
 from app.core.paths import REPO_ROOT
-from tests.scenarios.conftest import VALID
+from tests.utils.scenario_files import VALID
 
 
 def _t3(*args, env=None):

@@ -1,7 +1,7 @@
 import copy
 
 from app.scenarios import load_scenario, load_scenario_file
-from tests.scenarios.conftest import VALID
+from tests.utils.scenario_files import VALID
 
 
 def test_describe_lists_every_region_colour_box_rule_and_robot_limit():

@@ -5,7 +5,7 @@ import pytest
 
 from app.core.paths import REPO_ROOT
 from app.scenarios import ScenarioError, UnknownScenario, list_scenarios, load_scenario, scenario_names
-from tests.scenarios.conftest import VALID
+from tests.utils.scenario_files import VALID
 
 
 def test_load_scenario_reads_the_three_reference_scenarios():

@@ -4,7 +4,7 @@ import pytest
 from app.domain import TimedWaypoint
 from app.scenarios import load_scenario, load_scenario_file
 from app.stl import DistancePredicate, InRegion, Signal, parse, robustness, robustness_signal
-from tests.scenarios.conftest import VALID
+from tests.utils.scenario_files import VALID
 
 
 def _random_signal(seed: int, bounds=(0, 10, 0, 10), n=400) -> Signal:

@@ -5,7 +5,7 @@ import pytest
 from app.solver import solve, stage_acceptance
 from app.stl import StlError
 
-from .conftest import independent_check
+from tests.utils.solver_checks import independent_check
 
 pytestmark = pytest.mark.shared_data
 

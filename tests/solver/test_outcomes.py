@@ -7,7 +7,7 @@ import pytest
 from app.solver import solve
 from tests.utils.planning import SEAM
 
-from .conftest import independent_check
+from tests.utils.solver_checks import independent_check
 
 
 @pytest.mark.parametrize(

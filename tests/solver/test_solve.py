@@ -5,7 +5,7 @@ import pytest
 from app.domain import Pose, Waypoint
 from app.solver import solve, solve_times
 
-from .conftest import independent_check
+from tests.utils.solver_checks import independent_check
 
 HOUSEHOLD = [
     "eventually[0, 10] in(LivingRoom)",

@@ -16,7 +16,7 @@ from app.viewer import DatabasePlanSource, ViewerServer
 from app.viewer.access import KeyAccess, Refused
 from app.viewer.session import NO_ACCESS
 from tests.utils.waiting import wait_for
-from tests.viewer.conftest import ProtocolTab
+from tests.utils.viewer_tab import ProtocolTab
 from tests.viewer.plans import give_to, older, store_chip_plan, store_household_plan
 
 SECRET = "viewer-secret-for-tests"

@@ -21,7 +21,7 @@ from app.storage import DatabaseSink, claim_next
 from app.viewer import DatabasePlanSource, ViewerServer
 from app.viewer.scene import SOLID_KINDS
 from tests.utils.waiting import wait_for
-from tests.viewer.conftest import ProtocolTab
+from tests.utils.viewer_tab import ProtocolTab
 from tests.viewer.plans import HOUSEHOLD_STL, REFUSED_TASK, household_attempts, queue_plan
 
 

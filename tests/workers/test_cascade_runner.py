@@ -14,7 +14,7 @@ from app.controller import bubblewrap_available
 from app.core.config import Settings
 from app.domain import PlanRequest
 from app.storage import FINAL_STATUSES, Plan, PlanAttempt
-from tests.api.conftest import copy_scenario
+from tests.utils.api_server import copy_scenario
 from tests.storage.databases import add_plans
 from workers import Worker
 from app.composition import Configuration, cascade_runner
