@@ -4,8 +4,11 @@
   every spatial, temporal and kinematic constraint (status `succeeded`, final rho >= 0).
 - Average LLM calls per instruction: every HTTP request to an LLM (retries included) over all rows.
 - Average time per LLM call: the mean latency of those requests.
-- Success rate without reference fallbacks: a success whose final trajectory ran on the bundled
-  reference controller (no LLM controller passed) counts as a failure: what the LLM achieved alone.
+- Success rate without reference fallbacks: a success whose plan asked an LLM for a controller, got none
+  that passed motional verification and so ran its final trajectory on the bundled reference controller
+  counts as a failure: what the LLM achieved alone. Only plans that asked an LLM for a controller can fall
+  back: on the solver backends the reference controller (or a cached one) is the design, not a fallback,
+  and the rate is None for a group in which no plan asked.
 - Success rate on the satisfiable rows: successes over the rows left once the rows the solver proved
   unsatisfiable and the rows whose STL does not parse are set aside (both are counted apart, not as misses).
 Beside them: calls and first-try success per stage, tokens, wall time per plan and why plans failed,
@@ -20,7 +23,7 @@ import statistics
 from collections import Counter
 from collections.abc import Iterable, Sequence
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.domain import Attempt
 
@@ -72,10 +75,16 @@ class GroupMetrics(BaseModel):
     success_rate: float | None
     clean_successes: int = Field(description="succeeded with no refused attempt at any stage")
     reference_successes: int = Field(
-        0, description="succeeded on the bundled reference controller (the fallback), not on an LLM-written one"
+        0, description="succeeded on the bundled reference controller, as a fallback or because no LLM was asked"
     )
-    success_rate_without_reference: float | None = Field(
-        None, description="success rate counting a success on the reference controller as a failure"
+    llm_controller_plans: int = Field(0, description="plans whose final run asked an LLM for a controller")
+    reference_fallbacks: int = Field(
+        0, description="succeeded on the bundled reference controller after the LLM was asked for a controller "
+        "and none passed motional verification"
+    )
+    success_rate_without_fallbacks: float | None = Field(
+        None, description="success rate counting a reference fallback as a failure; None when no plan asked an "
+        "LLM for a controller"
     )
     proved_unsatisfiable: int = Field(
         0, description="rows that did not succeed because the solver proved their spec unsatisfiable"
@@ -94,6 +103,16 @@ class GroupMetrics(BaseModel):
     avg_wall_s: float | None
     median_wall_s: float | None
     p90_wall_s: float | None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired_rate_dropped(cls, data):
+        """A report written before the fallbacks were told apart carries `success_rate_without_reference`,
+        which counted every success on the reference controller as a fallback, even where no LLM was asked
+        for a controller: it loads without that rate."""
+        if isinstance(data, dict) and "success_rate_without_reference" in data:
+            return {key: value for key, value in data.items() if key != "success_rate_without_reference"}
+        return data
 
 
 class PlanRow(_PlanOutcome):
@@ -200,6 +219,20 @@ def controller_source(record: PlanRecord) -> str | None:
     return trajectories[-1].backend if trajectories else None
 
 
+def asked_llm_for_controller(record: PlanRecord) -> bool:
+    """The plan's final run asked an LLM for a controller: it holds a `controller` attempt the LLM answered
+    (the solver backends, and a plan whose controller came from the cache, hold none)."""
+    return any(attempt.stage == "controller" and attempt.backend == "llm" for attempt in record.attempts)
+
+
+def is_reference_fallback(record: PlanRecord) -> bool:
+    """A success on the bundled reference controller because no LLM controller passed motional verification."""
+    return (
+        record.status == "succeeded" and controller_source(record) == "reference"
+        and asked_llm_for_controller(record)
+    )
+
+
 def calls_of(record: PlanRecord) -> int:
     return sum(attempt.llm_calls for attempt in record.attempts)
 
@@ -212,6 +245,8 @@ def group_metrics(records: Sequence[PlanRecord]) -> GroupMetrics:
     completion = sum(attempt.completion_tokens for record in records for attempt in record.attempts)
     walls = [record.wall_s for record in records if record.wall_s is not None]
     reference = sum(controller_source(record) == "reference" for record in succeeded)
+    asked = sum(map(asked_llm_for_controller, records))
+    fallbacks = sum(map(is_reference_fallback, records))
     unsatisfiable = sum(map(is_proved_unsatisfiable, records))
     unparseable = sum(map(is_unparseable, records))
     satisfiable = rows - unsatisfiable - unparseable
@@ -221,7 +256,9 @@ def group_metrics(records: Sequence[PlanRecord]) -> GroupMetrics:
         success_rate=len(succeeded) / rows if rows else None,
         clean_successes=sum(all(a.verdict == "pass" for a in record.attempts) for record in succeeded),
         reference_successes=reference,
-        success_rate_without_reference=(len(succeeded) - reference) / rows if rows else None,
+        llm_controller_plans=asked,
+        reference_fallbacks=fallbacks,
+        success_rate_without_fallbacks=(len(succeeded) - fallbacks) / rows if asked else None,
         proved_unsatisfiable=unsatisfiable,
         unparseable=unparseable,
         success_rate_satisfiable=len(succeeded) / satisfiable if satisfiable else None,

@@ -231,12 +231,12 @@ def render_markdown(report: EvalReport, paper: PaperRows | None, plots: Sequence
     ours += [_pct(report.overall.success_rate), _num(report.overall.avg_llm_calls),
              _num(report.overall.avg_time_per_call_s, 3)]
     add("| " + " | ".join(ours) + " |")
-    if report.overall.reference_successes:
+    if report.overall.reference_fallbacks:
         alone = [f"T3 (ours, {report.backend or 'default'}), reference fallbacks counted as failures",
                  _cell(report.model) or "–", report.scenario]
-        alone += [_pct(report.by_difficulty[d].success_rate_without_reference) + mark if d in report.by_difficulty
+        alone += [_pct(report.by_difficulty[d].success_rate_without_fallbacks) + mark if d in report.by_difficulty
                   else "–" for d in DIFFICULTIES]
-        alone += [_pct(report.overall.success_rate_without_reference), "–", "–"]
+        alone += [_pct(report.overall.success_rate_without_fallbacks), "–", "–"]
         add("| " + " | ".join(alone) + " |")
     if report.overall.proved_unsatisfiable or report.overall.unparseable:
         fair = [f"T3 (ours, {report.backend or 'default'}), on the satisfiable rows (proved unsatisfiable and "
@@ -263,9 +263,7 @@ def render_markdown(report: EvalReport, paper: PaperRows | None, plots: Sequence
             add(f"Paper rows: {paper.source}, as published (not re-measured here).")
     add("")
 
-    add(f"Successes on the bundled reference controller (no LLM controller passed motional verification): "
-        f"{report.overall.reference_successes} of {report.overall.succeeded}; success rate without them "
-        f"{_pct(report.overall.success_rate_without_reference)}.")
+    add(_controller_sources(report.overall))
     add("")
     add(f"Rows the solver proved unsatisfiable: {report.overall.proved_unsatisfiable}; rows whose STL does not "
         f"parse: {report.overall.unparseable} (both counted apart from the misses); success rate on the "
@@ -338,6 +336,19 @@ def render_markdown(report: EvalReport, paper: PaperRows | None, plots: Sequence
         add("")
     add("Every plan, with its id in the evaluation database, is in the JSON report beside this file.")
     return "\n".join(lines) + "\n"
+
+
+def _controller_sources(overall: GroupMetrics) -> str:
+    """Which controllers drove the successes, and how many of them were reference fallbacks."""
+    others = overall.succeeded - overall.reference_successes
+    if not overall.llm_controller_plans:
+        return (f"No LLM controller was asked, so no plan fell back: the bundled reference controller drove "
+                f"{overall.reference_successes} of {overall.succeeded} successes"
+                f"{f' and a cached controller the other {others}' if others else ''}.")
+    return (f"Plans that asked an LLM for a controller: {overall.llm_controller_plans}. Reference fallbacks (no LLM "
+            f"controller passed motional verification, the bundled reference controller drove the plan): "
+            f"{overall.reference_fallbacks} of {overall.succeeded} successes; success rate without them "
+            f"{_pct(overall.success_rate_without_fallbacks)}.")
 
 
 def _satisfiable_rows(metrics: GroupMetrics) -> int:

@@ -22,6 +22,7 @@ from app.evaluation import (
     failure_cause,
     load_dataset,
     load_paper_rows,
+    load_report,
     render_markdown,
     write_report,
 )
@@ -172,19 +173,55 @@ def test_markdown_shows_our_row_beside_the_paper_table_ii_rows(tmp_path):
     assert json.loads((tmp_path / "out" / "report.json").read_text())["overall"]["succeeded"] == 2
 
 
-def test_success_on_the_reference_controller_is_reported_apart():
-    on_reference = record("r", "simple", "succeeded", [
-        attempt("task", "pass", 1, 0.2), attempt("time", "pass", 1, 0.2),
-        *[attempt("controller", "fail", 1, 0.3)] * 3, attempt("trajectory", "pass", rho=0.2),
+def on_the_reference(row_id, controller_attempts):
+    """A success whose final trajectory the bundled reference controller drove."""
+    done = record(row_id, "simple", "succeeded", [
+        attempt("task", "pass", 1, 0.2), attempt("time", "pass", 1, 0.2), *controller_attempts,
+        attempt("trajectory", "pass", rho=0.2),
     ])
-    on_reference.attempts[-1] = on_reference.attempts[-1].model_copy(update={"backend": "reference"})
-    report = make_report([*RECORDS, on_reference])
-    assert (report.overall.succeeded, report.overall.reference_successes) == (3, 1)
-    assert report.overall.success_rate == 3 / 8 and report.overall.success_rate_without_reference == 2 / 8
+    done.attempts[-1] = done.attempts[-1].model_copy(update={"backend": "reference"})
+    return done
+
+
+def test_a_success_on_the_reference_after_the_llm_controllers_failed_is_a_fallback():
+    fallback = on_the_reference("r", [*[attempt("controller", "fail", 1, 0.3)] * 3, attempt("controller", "pass")])
+    fallback.attempts[-2] = fallback.attempts[-2].model_copy(update={"backend": "reference"})
+    report = make_report([*RECORDS, fallback])
+    overall = report.overall
+    assert (overall.succeeded, overall.reference_successes, overall.reference_fallbacks) == (3, 1, 1)
+    assert overall.llm_controller_plans == 1
+    assert overall.success_rate == 3 / 8 and overall.success_rate_without_fallbacks == 2 / 8
+    assert report.by_difficulty["advanced"].success_rate_without_fallbacks is None  # no plan there asked
     markdown = render_markdown(report, load_paper_rows())
     assert "| T3 (ours, llm), reference fallbacks counted as failures | m | household | 66.7 % |" in markdown
     assert "| 25.0 % | – | – |" in markdown
-    assert "Successes on the bundled reference controller (no LLM controller passed motional verification): 1 of 3" in markdown
+    assert ("Plans that asked an LLM for a controller: 1. Reference fallbacks (no LLM controller passed motional "
+            "verification, the bundled reference controller drove the plan): 1 of 3 successes; success rate "
+            "without them 25.0 %.") in markdown
+
+
+def test_a_success_on_the_reference_where_no_llm_was_asked_for_a_controller_is_no_fallback():
+    by_design = on_the_reference("r", [attempt("controller", "pass").model_copy(update={"backend": "reference"})])
+    report = make_report([*RECORDS, by_design], backend="solver")
+    overall = report.overall
+    assert (overall.succeeded, overall.reference_successes, overall.reference_fallbacks) == (3, 1, 0)
+    assert overall.llm_controller_plans == 0 and overall.success_rate_without_fallbacks is None
+    markdown = render_markdown(report, load_paper_rows())
+    assert "fallbacks counted as failures" not in markdown and "success rate without them" not in markdown
+    assert ("No LLM controller was asked, so no plan fell back: the bundled reference controller drove 1 of 3 "
+            "successes and a cached controller the other 2.") in markdown
+
+
+def test_a_report_that_counted_every_reference_success_as_a_fallback_loads_without_that_rate(tmp_path):
+    data = json.loads(make_report().model_dump_json())
+    for group in [data["overall"], *data["by_difficulty"].values(), *data["by_scenario"].values()]:
+        for key in ("llm_controller_plans", "reference_fallbacks", "success_rate_without_fallbacks"):
+            del group[key]
+        group["success_rate_without_reference"] = 0.0
+    (tmp_path / "old.json").write_text(json.dumps(data))
+    old = load_report(tmp_path / "old.json")
+    assert (old.overall.reference_fallbacks, old.overall.success_rate_without_fallbacks) == (0, None)
+    assert "success_rate_without_reference" not in old.overall.model_dump()
 
 
 def test_a_search_that_gave_up_is_not_counted_as_a_proof():
