@@ -175,6 +175,12 @@ class ControllerStage:
                 asked = await request_within_budget(context, "controller", messages)
             except BudgetExhausted as spent:
                 if self.settings.fallback_to_reference:
+                    # Recorded, so the plan shows why the reference controller drives it: no LLM call was
+                    # left to write one (t3 eval counts the success as a reference fallback).
+                    await context.sink.record(Attempt(
+                        stage="controller", index=0, backend="llm", model=settings.model, messages=messages,
+                        verdict="error", parse_error=str(spent),
+                    ))
                     return None, str(spent)
                 raise budget_spent(context, "writing a controller") from None
             attempt = dict(stage="controller", index=0, **asked.attempt_fields())

@@ -17,7 +17,7 @@ from app.evaluation._dataset import (
     derived_difficulty_note,
     load_dataset,
 )
-from app.evaluation._metrics import GroupMetrics, PlanRecord, PlanRow, StageMetrics, failure_cause
+from app.evaluation._metrics import GroupMetrics, PlanRecord, PlanRow, StageMetrics, failure_cause, is_reference_fallback
 from app.evaluation._output import write_report
 from app.evaluation._report import (
     EvalReport,
@@ -80,6 +80,7 @@ __all__ = [
     "export_sft",
     "failure_cause",
     "idempotency_key",
+    "is_reference_fallback",
     "load_dataset",
     "load_paper_rows",
     "load_report",

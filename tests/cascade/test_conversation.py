@@ -16,6 +16,7 @@ from app.contracts import AttemptRecorder, Feedback, MemorySink, PlanContext
 from app.contracts.conversation import estimate_tokens
 from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
 from app.domain import Budgets, Pose, PlanRequest, TimedWaypoint
+from app.evaluation import PlanRecord, is_reference_fallback
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from app.resources import in_process_state, plan_resource
 from app.robot import reference_code
@@ -214,6 +215,23 @@ async def test_max_llm_calls_holds_when_the_provider_forces_retries(household, l
     assert len(server.requests) == 4  # task, time, and two controller calls: the retries stop at the budget
     assert outcome.llm_calls == 4 == sum(a.llm_calls for a in attempts)
     assert outcome.status == "succeeded" and outcome.controller_source == "reference"
+
+
+async def test_a_budget_spent_before_the_controller_is_recorded_and_counted_as_a_reference_fallback(
+    household, llm_client, tmp_path
+):
+    script = StageScript(task=[RIGHT_WAYPOINTS], time=[RIGHT_TIMES], controller=[f"```python\n{reference_code()}```"])
+    with ScriptedLlmServer(responder=script) as server:
+        outcome, attempts = await plan(
+            server, household, llm_client, stage=controller_stage(tmp_path), budgets=Budgets(max_llm_calls=2)
+        )
+    assert outcome.status == "succeeded" and outcome.controller_source == "reference"
+    assert script.bodies["controller"] == []  # no call was left to ask for one
+    refused = [a for a in attempts if a.stage == "controller" and a.backend == "llm"]
+    assert [a.parse_error for a in refused] == ["the plan's LLM call budget (2 calls) is spent"]
+    record = PlanRecord(row_id="r", scenario="household", difficulty="simple", plan_id="p", status=outcome.status,
+                        rho=outcome.rho, attempts=attempts)
+    assert is_reference_fallback(record)
 
 
 async def test_a_controller_at_fault_is_replaced_not_reused_from_the_cache(household, llm_client, tmp_path):

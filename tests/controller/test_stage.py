@@ -154,8 +154,11 @@ async def test_the_llm_call_budget_is_respected(tmp_path):
         assert len(server.requests) == 2
     assert result.passed
     assert attempts(fallback_memory) == [
-        ("controller", "llm", "fail"), ("controller", "reference", "pass"), ("trajectory", "reference", "pass")
+        ("controller", "llm", "fail"), ("controller", "llm", "error"),
+        ("controller", "reference", "pass"), ("trajectory", "reference", "pass"),
     ]
+    # the try that could not be asked says why the reference controller drives the plan
+    assert fallback_memory.attempts[1].parse_error == "the plan's LLM call budget (1 calls) is spent"
 
 
 async def test_a_final_trajectory_that_violates_the_spec_goes_back_with_the_reason(tmp_path):
