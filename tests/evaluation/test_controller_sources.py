@@ -12,7 +12,7 @@ from app.evaluation import load_report
 from app.llm.testing import ScriptedLlmServer
 from app.robot import reference_code
 from app.storage import Database, Plan
-from tests.evaluation.conftest import EvalResponder, Row, llm_environment, t3
+from tests.utils.eval_runs import EvalResponder, Row, llm_environment, t3
 
 pytestmark = pytest.mark.slow  # each test runs a whole `t3 eval` in a subprocess
 

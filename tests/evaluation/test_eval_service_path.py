@@ -11,7 +11,7 @@ from sqlalchemy import func, select, text
 
 from app.evaluation import EvalReport, load_report
 from app.storage import Database, LlmCall, Plan
-from tests.evaluation.conftest import (
+from tests.utils.eval_runs import (
     API_KEY,
     COMPLETION_TOKENS,
     EXPECTED,

@@ -11,7 +11,7 @@ from app.domain import Attempt
 from app.evaluation import SftFilter, export_sft
 from app.evaluation._sft import example_from_attempt
 from app.storage import Database, Plan, PlanAttempt
-from tests.evaluation.conftest import API_KEY, REASONING, t3
+from tests.utils.eval_runs import API_KEY, REASONING, t3
 
 # task + time answers of the 5 succeeded plans, less the twin's 2 duplicates, plus the 1 LLM controller
 EXAMPLES = 9

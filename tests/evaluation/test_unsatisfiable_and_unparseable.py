@@ -20,7 +20,7 @@ from app.evaluation import (
     write_report,
 )
 from app.evaluation._metrics import is_proved_unsatisfiable, is_unparseable
-from tests.evaluation.conftest import t3
+from tests.utils.eval_runs import t3
 
 PROOF = "solver: unsatisfiable: the spec requires in(Kitchen) at some time and forbids it always"
 GAVE_UP = ("solver: gave up: no plan met the spec within the 10 s budget (...); the spec may be unsatisfiable, "
