@@ -248,14 +248,17 @@ class _Cascade:
         await self.context.sink.stage_started(stage)
 
     async def _specification(self) -> None:
-        """The timed spec: parse the request's STL, or translate the instruction until it gives a formula that
-        parses and asks something of the robot (the API refuses a given one that does not)."""
+        """The timed spec: the request's STL, or the instruction translated until it gives one, that parses
+        and whose value depends on the robot."""
         context = self.context
         if context.stl is not None:
             try:
                 context.spec = context.scenario.spec(context.stl)
+                check_depends_on_robot(context.stl, context.scenario, context.start)
             except StlError as exc:
                 raise _StageFailed(f"the STL formula does not parse:\n{exc}") from None
+            except Inadmissible as refused:  # the API refuses these at once; t3 eval's rows come here
+                raise _StageFailed(f"the STL formula cannot be planned for: {refused}") from None
             return
         if self.planners.translator is None:
             raise _StageFailed(

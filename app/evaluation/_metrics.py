@@ -177,6 +177,8 @@ def failure_cause(record: PlanRecord) -> str | None:
     if not record.attempts:
         if "does not parse" in reason:
             return "STL does not parse"
+        if "cannot be planned for" in reason:
+            return "STL independent of the robot"
         return "refused before any attempt"
     refused = [attempt for attempt in record.attempts if attempt.verdict != "pass"]
     last = refused[-1] if refused else record.attempts[-1]

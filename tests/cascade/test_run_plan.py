@@ -12,6 +12,7 @@ from app.cascade import LlmTaskPlanner, LlmTimePlanner, run_plan
 from app.composition import make_planners, planners_for
 from app.contracts import MemorySink, PlanRefused, Planners, Proposal, TrajectoryResult
 from app.domain import Budgets, KinematicFlags, PlanRequest, TimedWaypoint, Waypoint
+from app.evaluation import PlanRecord, failure_cause
 from app.llm import LlmSettings
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from tests.utils.stage_scripts import (
@@ -247,6 +248,21 @@ async def test_run_plan_translation_budget_exhausted(household, llm_client):
     assert outcome.status == "failed"
     assert "no usable formula in 2 tries" in outcome.reason and "Garage" in outcome.reason
     assert [a.verdict for a in attempts] == ["fail", "fail"]
+
+
+@pytest.mark.parametrize("stl", ["true", "always[0.02,0.08](in(Kitchen))"])
+async def test_run_plan_a_given_formula_independent_of_the_robot_fails_before_any_attempt(household, llm_client, stl):
+    """The API refuses these at submission; a plan that reaches the cascade another way (t3 eval's rows)
+    fails naming why, not on the infinite-robustness assertion."""
+    script = StageScript()
+    with ScriptedLlmServer(responder=script) as server:
+        outcome, attempts = await plan(server, script, household, llm_client, stl=stl)
+    assert outcome.status == "failed" and attempts == [] and server.requests == []
+    assert outcome.reason.startswith("the STL formula cannot be planned for: ")
+    assert "it asks nothing of the robot" in outcome.reason or "contains no time step" in outcome.reason
+    record = PlanRecord(row_id="r", scenario="household", difficulty="simple", plan_id="p", status="failed",
+                        reason=outcome.reason)
+    assert failure_cause(record) == "STL independent of the robot"
 
 
 async def test_run_plan_a_translation_that_asks_nothing_of_the_robot_is_sent_back(household, llm_client):
