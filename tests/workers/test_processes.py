@@ -15,7 +15,8 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from sqlalchemy import func, select
+from sqlalchemy import func, select, text
+from sqlalchemy.exc import OperationalError
 
 from app.core.paths import REPO_ROOT
 from app.domain import Attempt, PlanOutcome
@@ -183,12 +184,44 @@ def test_sigkilled_worker_plan_is_requeued_and_finished_and_its_late_writes_reje
     assert rescuer.wait(10) == 0
 
 
+def _stop_between_transactions(worker, db, plan_id: str) -> None:
+    """SIGSTOP `worker` at a moment it holds no lock: stopped inside a write (a heartbeat, say) it would
+    hold SQLite's write lock, or the plan's row lock, for ever, and no rescuer could write at all. The
+    stall under test is a worker frozen between its writes."""
+    for _ in range(200):
+        worker.signal(signal.SIGSTOP)
+        if not _write_locked(db, plan_id):
+            return
+        worker.signal(signal.SIGCONT)
+        time.sleep(0.005)
+    raise AssertionError("the worker was inside a write transaction every time it was stopped")
+
+
+def _write_locked(db, plan_id: str) -> bool:
+    if db.engine.dialect.name == "sqlite":
+        probe = sqlite3.connect(db.engine.url.database, timeout=0, isolation_level=None)
+        try:
+            probe.execute("BEGIN IMMEDIATE")
+            probe.execute("ROLLBACK")
+            return False
+        except sqlite3.OperationalError:
+            return True
+        finally:
+            probe.close()
+    try:
+        with db.engine.begin() as connection:
+            connection.execute(text("SELECT id FROM plans WHERE id = :id FOR UPDATE NOWAIT"), {"id": plan_id})
+        return False
+    except OperationalError:
+        return True
+
+
 def test_stalled_worker_resuming_after_its_plan_moved_on_gets_its_writes_rejected(db, spawn):
     (plan_id,) = add_plans(db, [_script(attempts=2, sleep=0.05, hang_on_first_claim=True)])
     stalled = spawn("stalled", lease_seconds=1.5, heartbeat_seconds=0.3)
     _wait_until(lambda: _plan(db, plan_id).attempts_count == 2, 30, "the first run's 2 attempts", [stalled])
 
-    stalled.signal(signal.SIGSTOP)
+    _stop_between_transactions(stalled, db, plan_id)
     rescuer = spawn("rescuer", lease_seconds=1.5, heartbeat_seconds=0.3)
     _wait_until(lambda: _plan(db, plan_id).status == "succeeded", 30, "the re-run to finish", [rescuer])
     stalled.signal(signal.SIGCONT)
