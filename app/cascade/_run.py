@@ -254,7 +254,7 @@ class _Cascade:
         if context.stl is not None:
             try:
                 context.spec = context.scenario.spec(context.stl)
-                check_depends_on_robot(context.stl, context.scenario, context.start)
+                check_depends_on_robot(context.spec, context.stl, context.scenario, context.start)
             except StlError as exc:
                 raise _StageFailed(f"the STL formula does not parse:\n{exc}") from None
             except Inadmissible as refused:  # the API refuses these at once; t3 eval's rows come here
@@ -279,7 +279,7 @@ class _Cascade:
                 continue
             try:
                 spec = context.scenario.spec(proposal.output)
-                check_depends_on_robot(proposal.output, context.scenario, context.start)
+                check_depends_on_robot(spec, proposal.output, context.scenario, context.start)
             except (StlError, Inadmissible) as exc:
                 await self._record("translation", proposal, started, proposal.output, "fail", explanation=str(exc))
                 feedback.append(Feedback("translation", proposal.output, str(exc), reply=proposal.raw_reply))

@@ -59,8 +59,9 @@ def admit(request: PlanRequest, scenario: Scenario, settings: Settings) -> None:
     _check_start(start, scenario)
     if request.stl is None or not request.stl.strip():
         return
-    _check_horizon(scenario.spec(request.stl), settings)
-    check_depends_on_robot(request.stl, scenario, start)
+    spec = scenario.spec(request.stl)
+    _check_horizon(spec, settings)
+    check_depends_on_robot(spec, request.stl, scenario, start)
 
 
 def within_trajectory_cap(outcome: PlanOutcome, settings: Settings) -> PlanOutcome:
@@ -128,12 +129,11 @@ def _check_horizon(spec: Formula, settings: Settings) -> None:
         )
 
 
-def check_depends_on_robot(text: str, scenario: Scenario, start: Pose) -> None:
-    """Refuse the formula `text` (with the scenario's standing rules) when its robustness is infinite on
-    the robot standing at `start`, on the scenario's time step: predicates are finite wherever the robot
+def check_depends_on_robot(spec: Formula, text: str, scenario: Scenario, start: Pose) -> None:
+    """Refuse `spec` (the formula `text` with the scenario's standing rules) when its robustness is infinite
+    on the robot standing at `start`, on the scenario's time step: predicates are finite wherever the robot
     is, so an infinite value comes from the formula's shape (a constant, a window between two time steps)
     and is the same for every trajectory. The cascade runs this on a translated formula too."""
-    spec, instruction = scenario.spec(text), scenario.parse(text)
     dt = float(scenario.robot.dt)
     standing = Signal.from_samples([0.0, dt], [start.x, start.x], [start.y, start.y])
     try:
@@ -143,6 +143,7 @@ def check_depends_on_robot(text: str, scenario: Scenario, start: Pose) -> None:
         return
     if math.isfinite(rho):
         return
+    instruction = scenario.parse(text)
     culprit = _source_of_infinity(spec, held)
     written = _written(instruction, text, culprit)
     holds = rho > 0
