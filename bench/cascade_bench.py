@@ -49,12 +49,13 @@ from typing import Any
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DIR = REPO_ROOT.parent / "shared"
 
 from app.cascade import run_plan  # noqa: E402
 from app.cascade._llm_planners import WaypointsAnswer  # noqa: E402
 from app.composition import make_planners  # noqa: E402
 from app.contracts import AttemptRecorder, MemorySink, PlanContext, TrajectoryResult  # noqa: E402
-from app.core.paths import REPO_ROOT, SHARED_DIR  # noqa: E402
 from app.domain import Attempt, Budgets, PlanRequest, TrajectorySample, Waypoint  # noqa: E402
 from app.llm import LlmClient, ModelSettings  # noqa: E402
 from app.llm.testing import ScriptedLlmServer, ScriptedReply  # noqa: E402

@@ -36,9 +36,10 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DIR = REPO_ROOT.parent / "shared"
 
 from app.controller import drive_plan  # noqa: E402
-from app.core.paths import REPO_ROOT, SHARED_DIR  # noqa: E402
 from app.scenarios import load_instructions, load_scenario  # noqa: E402
 from app.robot import reference_code  # noqa: E402
 from app.solver import DEFAULT_EFFORT, solve, stage_acceptance  # noqa: E402

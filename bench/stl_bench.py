@@ -23,8 +23,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+SHARED_DIR = ROOT.parent / "shared"
 
-from app.core.paths import SHARED_DIR  # noqa: E402
 from app.stl import Signal, StlSyntaxError, parse, robustness  # noqa: E402
 from app.stl._robustness import program_of  # noqa: E402
 

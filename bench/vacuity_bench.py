@@ -20,10 +20,10 @@ from collections import defaultdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 from sqlalchemy import select  # noqa: E402
 
-from app.core.paths import REPO_ROOT  # noqa: E402
 from app.domain import PlanOutcome, TrajectorySample  # noqa: E402
 from app.evaluation._run import EVAL_KEY_PREFIX  # noqa: E402
 from app.scenarios import load_scenario  # noqa: E402

@@ -8,7 +8,7 @@ from pathlib import Path
 import typer.main
 
 from app.cli import cli
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 
 README = (REPO_ROOT / "README.md").read_text()
 

@@ -7,7 +7,7 @@ Accepted fields per row:
 - `difficulty`: simple | intermediate | advanced. When a row has none (the authors' dev set), it is
   derived from its STL by `derived_difficulty` and the report says so.
 
-A dataset outside the repository (the authors' dev set in ../shared) must not be copied into it, so its
+A dataset outside the project being worked in (the authors' dev set, say) must not be copied into it, so its
 reports leave the rows' text out by default (`Dataset.in_repository`, `EvalReport.redacted`).
 """
 
@@ -18,7 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from app.core.paths import REPO_ROOT
+from app.core.paths import SCENARIOS_DIR
+
 
 DIFFICULTIES = ("simple", "intermediate", "advanced")
 DifficultySource = Literal["given", "derived"]
@@ -52,8 +53,10 @@ class Dataset:
 
     @property
     def in_repository(self) -> bool:
-        """Whether the file lies inside this repository (where its text may be quoted in a committed report)."""
-        return self.path.resolve().is_relative_to(REPO_ROOT)
+        """Whether its text may be quoted in a committed report: one of our built-in instruction sets, or a file
+        inside the working folder (the project whose reports get committed)."""
+        resolved = self.path.resolve()
+        return resolved.is_relative_to(SCENARIOS_DIR.resolve()) or resolved.is_relative_to(Path.cwd().resolve())
 
     @property
     def difficulty_source(self) -> str:

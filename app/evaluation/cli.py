@@ -85,7 +85,7 @@ def eval_command_for(wiring: EvalWiring) -> Callable[..., None]:
         progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
         redact: Optional[bool] = typer.Option(
             None, "--redact/--no-redact", help="leave the rows' text (instructions, STL, failure reasons) out of the "
-            "report, naming rows by id; default: redact a dataset outside the repository (such as ../shared)"
+            "report, naming rows by id; default: redact a dataset outside the working folder"
         ),
     ) -> None:
         """Evaluate a dataset: every row a plan in the database, run by an in-process worker; write the report."""
@@ -153,13 +153,15 @@ def eval_command_for(wiring: EvalWiring) -> Callable[..., None]:
         derived = loaded.difficulty_source != "given"
         folder = out or settings.data_dir / "reports" / run
         report = build_report(
-            records, run=run, dataset=shown_path(path), dataset_sha256=loaded.sha256, scenario=scenario,
+            records, run=run, dataset=shown_dataset(dataset, path), dataset_sha256=loaded.sha256, scenario=scenario,
             backend=backend, model=model or _configured_model(backend, wiring.llm), concurrency=concurrency,
             created_at=outcome.started_at, eval_wall_s=outcome.wall_s, difficulty_source=loaded.difficulty_source,
             difficulty_note=derived_difficulty_note(scenario) if derived else None,
             rows_in_dataset=len(loaded.rows), unfinished_rows=unfinished,
             redacted=not loaded.in_repository if redact is None else redact,
-            command=reproduce_command(path, scenario, backend, model, concurrency, limit, run, out, redact),
+            command=reproduce_command(
+                shown_dataset(dataset, path), scenario, backend, model, concurrency, limit, run, out, redact
+            ),
         )
         files = write_report(report, records, folder)
         overall = report.overall
@@ -179,26 +181,31 @@ def eval_command_for(wiring: EvalWiring) -> Callable[..., None]:
 
 
 def reproduce_command(
-    dataset: Path, scenario: str, backend: str, model: str | None, concurrency: int, limit: int | None, run: str,
+    dataset: str, scenario: str, backend: str, model: str | None, concurrency: int, limit: int | None, run: str,
     out: Path | None = None, redact: bool | None = None,
 ) -> str:
-    """The `t3 eval` command that reproduces a run, to be typed in the repository root (wherever it ran)."""
-    parts = ["t3 eval", shlex.quote(shown_path(dataset)), "--scenario", scenario, "--backend", backend]
+    """The `t3 eval` command that reproduces a run, to be typed in the project's root (wherever it ran);
+    `dataset` as `shown_dataset` gives it."""
+    parts = ["t3 eval", shlex.quote(dataset), "--scenario", scenario, "--backend", backend]
     parts += ["--model", shlex.quote(model)] if model else []
     parts += ["--concurrency", str(concurrency)] + (["--limit", str(limit)] if limit else [])
     parts += ["--run", run] + (["--out", shlex.quote(shown_path(out))] if out is not None else [])
     return " ".join(parts + ([] if redact is None else ["--redact" if redact else "--no-redact"]))
 
 
-def shown_path(path: Path) -> str:
-    """`path` relative to the repository root when it is inside it or in ../shared (reports get committed and
-    their commands run from the root); absolute otherwise."""
-    from app.core.paths import REPO_ROOT, SHARED_DIR
+def shown_dataset(argument: Path, path: Path) -> str:
+    """How a report names its dataset: a built-in instruction set by its scenario's name (it runs from any
+    folder, the set being package data), a file as `shown_path` gives it."""
+    return str(argument) if path != argument else shown_path(path)
 
-    resolved = path.resolve()
-    if resolved.is_relative_to(REPO_ROOT) or resolved.is_relative_to(SHARED_DIR.resolve()):
-        return os.path.relpath(resolved, REPO_ROOT)
-    return str(resolved)
+
+def shown_path(path: Path) -> str:
+    """`path` relative to the working folder when it lies in it or was given relative to it (reports get committed
+    and their commands run from the project's root); absolute otherwise."""
+    if not path.is_absolute():
+        return os.path.normpath(path)
+    absolute = Path(os.path.abspath(path))  # not resolve(): a path through the checkout's links keeps its spelling
+    return os.path.relpath(absolute) if absolute.is_relative_to(Path.cwd()) else str(absolute)
 
 
 def _configured_model(backend: str, llm: LlmSettings) -> str | None:

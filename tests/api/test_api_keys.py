@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from app.core.config import SQLITE_FILE_NAME
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.storage.plans import create_api_key, find_api_key
 from tests.utils.api_server import fresh_settings, live_server
 from tests.utils.problems import assert_problem

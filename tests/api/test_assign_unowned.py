@@ -3,7 +3,7 @@
 import subprocess
 import sys
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.storage import Plan
 from app.storage.plans import create_api_key, revoke_api_key
 from tests.utils.api_server import fresh_settings, live_server

@@ -6,7 +6,7 @@ import textwrap
 import threading
 import time
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from tests.api import worker_steps as worker
 from tests.utils.events import read_events
 from tests.utils.problems import assert_problem

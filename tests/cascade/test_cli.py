@@ -10,7 +10,7 @@ import sys
 from typer.testing import CliRunner
 
 from app.cli import cli
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.llm.testing import ScriptedLlmServer
 from tests.utils.stage_scripts import StageScript, times_reply, waypoints_reply
 

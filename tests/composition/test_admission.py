@@ -13,7 +13,7 @@ import pytest
 from app.composition import load_configuration
 from app.contracts import CachedController
 from app.controller import FileControllerCache, load_case_library, robot_model_key
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.robot import reference_code
 from app.scenarios import load_scenario
 from tests.utils.api_server import live_server

@@ -10,7 +10,7 @@ import threading
 
 import pytest
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from tests.utils.planning import SEAM
 from tests.utils.workers import KITCHEN, run_worker_without_bubblewrap, without_bubblewrap
 

@@ -3,7 +3,7 @@
 import subprocess
 import sys
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 
 
 def t3_plan(*args: str) -> subprocess.CompletedProcess:

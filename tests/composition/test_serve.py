@@ -26,7 +26,7 @@ import httpx2
 import pytest
 import yaml
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.storage.db import SQLITE_FIXED_WAL_RESET
 from tests.utils.events import read_events
 from tests.utils.waiting import wait_for

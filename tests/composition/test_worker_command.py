@@ -5,7 +5,7 @@ import re
 import subprocess
 import sys
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 
 
 def test_worker_stop_when_stdin_closes_refuses_a_file_as_stdin(tmp_path):

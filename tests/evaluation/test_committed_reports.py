@@ -9,7 +9,7 @@ import shlex
 
 import pytest
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.evaluation import load_report
 
 RESULTS = REPO_ROOT / "bench" / "results"

@@ -9,7 +9,7 @@ from datetime import datetime, timezone
 import pytest
 
 import app.evaluation as evaluation
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.domain import Attempt, LlmCallRecord
 from app.evaluation import (
     DatasetError,
@@ -60,7 +60,7 @@ def test_our_instruction_sets_and_the_authors_format_load(tmp_path):
 
 @pytest.mark.shared_data
 def test_the_authors_dev_set_loads_and_is_graded(household_dev_rows):
-    from app.core.paths import SHARED_DIR
+    from tests.utils.paths import SHARED_DIR
 
     loaded = load_dataset(SHARED_DIR / "data" / "household_dev.jsonl")
     assert len(loaded.rows) == len(household_dev_rows) == 150

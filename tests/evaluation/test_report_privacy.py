@@ -12,10 +12,11 @@ import os
 import shlex
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.evaluation import load_dataset
 
 MARKER = "Quokka-7731"
@@ -85,16 +86,16 @@ def test_a_dataset_outside_the_repository_is_reported_by_id_only(outside_reports
 
 @pytest.mark.slow
 def test_the_reproduce_line_runs_from_the_repository_root(tmp_path):
-    """Run from another folder, the report's command names our set as scenarios/instructions/...; typed in
-    the repository root it runs (resuming the finished run) and gives the same report."""
+    """Run from another folder, the report names our built-in set by its scenario (package data, found from any
+    folder); typed in the repository root its command runs (resuming the finished run) and gives the same report."""
     data, out = tmp_path / "data", tmp_path / "report"
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     _t3(["eval", "household", "--backend", "solver", "--limit", "2", "--concurrency", "1", "--data-dir", str(data),
          "--out", str(out), "--no-progress"], cwd=elsewhere)
     first = json.loads((out / "report.json").read_text())
-    assert first["dataset"] == "scenarios/instructions/household.jsonl" and first["redacted"] is False
-    assert first["command"] == (f"t3 eval scenarios/instructions/household.jsonl --scenario household --backend solver "
+    assert first["dataset"] == "household" and first["redacted"] is False
+    assert first["command"] == (f"t3 eval household --scenario household --backend solver "
                                 f"--concurrency 1 --limit 2 --run household-solver --out {out}")
     assert first["overall"]["rows"] == 2
 
@@ -107,11 +108,12 @@ def test_the_reproduce_line_runs_from_the_repository_root(tmp_path):
 
 
 def test_the_authors_dev_set_is_outside_the_repository():
-    from app.core.paths import SHARED_DIR
+    from tests.utils.paths import SHARED_DIR
 
     from app.evaluation.cli import shown_path
 
     dev = SHARED_DIR / "data" / "household_dev.jsonl"
     assert not dev.resolve().is_relative_to(REPO_ROOT)
-    assert shown_path(dev) == "../shared/data/household_dev.jsonl"
+    assert shown_path(Path("../shared/data/household_dev.jsonl")) == "../shared/data/household_dev.jsonl"
+    assert shown_path(dev.resolve()) == str(dev.resolve())
     assert shown_path(REPO_ROOT / "scenarios" / "instructions" / "chip.jsonl") == "scenarios/instructions/chip.jsonl"

@@ -8,7 +8,7 @@ import sys
 from typer.testing import CliRunner
 
 from app.controller.sandbox import isolation_level
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from app.cli import cli
 

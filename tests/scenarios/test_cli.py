@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from tests.utils.scenario_files import VALID
 
 

@@ -3,7 +3,8 @@ import re
 
 import pytest
 
-from app.core.paths import REPO_ROOT
+from app.core.paths import SCENARIOS_DIR
+from tests.utils.paths import REPO_ROOT
 from app.scenarios import ScenarioError, UnknownScenario, list_scenarios, load_scenario, scenario_names
 from tests.utils.scenario_files import VALID
 
@@ -29,7 +30,7 @@ def test_load_scenario_reads_a_dropped_in_file_from_argument_and_setting(scenari
 def test_load_scenario_unknown_name_suggests_close_names():
     with pytest.raises(UnknownScenario) as caught:
         load_scenario("hosehold")
-    assert str(caught.value) == f"{REPO_ROOT / 'scenarios'}: unknown scenario 'hosehold'. Did you mean 'household'?"
+    assert str(caught.value) == f"{SCENARIOS_DIR}: unknown scenario 'hosehold'. Did you mean 'household'?"
     assert isinstance(caught.value, LookupError)
 
 

@@ -4,7 +4,7 @@ import re
 
 import pytest
 
-from app.core.paths import SHARED_DIR
+from tests.utils.paths import SHARED_DIR
 from app.scenarios import load_scenario
 
 REFERENCE = SHARED_DIR / "scenarios.md"

@@ -24,7 +24,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from app.scenarios import load_instructions
 

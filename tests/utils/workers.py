@@ -10,7 +10,7 @@ import time
 
 from sqlalchemy import select
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.domain import PlanRequest
 from app.storage import FINAL_STATUSES, Database, Plan, upgrade
 from tests.storage.databases import add_plans

@@ -18,7 +18,7 @@ import pytest
 from sqlalchemy import func, select, text
 from sqlalchemy.exc import OperationalError
 
-from app.core.paths import REPO_ROOT
+from tests.utils.paths import REPO_ROOT
 from app.domain import Attempt, PlanOutcome
 from app.storage import (
     FINAL_STATUSES, Lease, LeaseLost, Plan, PlanAttempt, PlanEvent, finish_plan, record_attempt, utcnow,
