@@ -1,110 +1,83 @@
-"""The `t3` command. Each concern contributes its commands through a `register(cli)` function.
+"""The `t3` command. Each concern contributes its commands through a `register(cli)` function in its `cli.py`.
 
-Help is shown as written: typer renders it through rich, whose markup would eat `[[x, y, t], ...]`,
-and shows `<bool>` after every flag, `{key_id}` for a required argument and `<Path,Path>...` for a
-two-path option. The root group presents each command it hands out (and their subcommands) once,
-before click formats it.
+A command's module is imported only when that command runs (as pip maps command names to modules): `t3
+--help` reads the table below and touches nothing else, so it starts at once. Help is plain click text
+(`rich_markup_mode=None` on every Typer): brackets in help texts stay as written, and arguments and
+two-value options name their metavars explicitly.
 """
 
+import functools
 import importlib
-import typing
-from typing import Any
-
 import typer
-from rich.markup import escape
-from typer.core import TyperArgument, TyperGroup, TyperOption
+from typer._click import Command, Context, HelpFormatter  # the click typer vendors and builds on
+from typer.core import TyperGroup
+
+# name -> (the modules whose `register` adds it, the one-line help `t3 --help` shows). Kept in the order
+# `t3 --help` lists them; tests/test_help.py checks each line against the command's own help.
+COMMANDS: dict[str, tuple[tuple[str, ...], str]] = {
+    "serve": (("app.composition.cli",), "Run the service on one machine: migrations, the API, worker processes and "
+              "the replay page, on SQLite."),
+    "worker": (("app.composition.cli",), "Run queued plans: claim, lease, heartbeat, store attempts. SIGTERM stops "
+               "it gracefully."),
+    "plan": (("app.composition.cli",), "Plan one instruction or STL formula in-process and print the outcome and "
+             "every attempt."),
+    "eval": (("app.composition.cli",), "Evaluate a dataset: every row a plan in the database, run by an in-process "
+             "worker; write the report."),
+    "export-sft": (("app.evaluation.cli",), "Export verified LLM answers (prompt, reasoning, answer) as a "
+                   "LLaMA-Factory SFT dataset."),
+    "scenarios": (("app.scenarios.cli",), "List the scenarios, or show one: regions, robot and standing rules."),
+    "migrate": (("app.storage.cli",), "Apply the database migrations (Alembic upgrade head)."),
+    "verify": (("app.verification.cli",), "Verify a trajectory against an STL formula: prints rho and why it fails "
+               "(exit 0 ok, 1 violated, 2 bad input)."),
+    "view": (("app.viewer.cli",), "Serve the replay page: scenarios, every attempt of a plan, the trajectory "
+             "replayed."),
+    "api-key": (("app.api.cli",), "API keys: while one exists, every request needs one."),
+    "controller": (("app.controller.cli",), "Robot controllers: motional verification against the case library."),
+    "llm": (("app.llm.cli", "app.composition.cli"), "The LLM endpoints the planners use (T3_LLM_* settings)."),
+}
 
 
-class PlainUsageArgument(TyperArgument):
-    """A positional argument shown as `KEY_ID` (required) or `[NAME]` (optional) in the usage line."""
-
-    def _usage_display_name(self) -> str:
-        name = self.display_name_raw if self.required else f"[{self.display_name_raw}]"
-        return name + ("..." if self.nargs != 1 else "")
-
-
-def _tuple_metavar(param: TyperOption) -> str | None:
-    annotation = getattr(getattr(param, "type_descriptor", None), "annotation", None)
-    members = typing.get_args(annotation) if typing.get_origin(annotation) is tuple else ()
-    return " ".join(getattr(member, "__name__", str(member)).upper() for member in members) or None
-
-
-def present(command: Any) -> Any:
-    """Escape rich markup in `command`'s help texts and give its parameters plain metavars (recursively)."""
-    if getattr(command, "_t3_presented", False):
-        return command
-    command._t3_presented = True  # type: ignore[attr-defined]
-    for text in ("help", "short_help", "epilog"):
-        if getattr(command, text, None):
-            setattr(command, text, escape(getattr(command, text)))
-    for param in command.params:
-        if getattr(param, "help", None):
-            param.help = escape(param.help)
-        if isinstance(param, TyperOption) and param.metavar is None:
-            if param.is_flag:
-                param.metavar = ""  # a flag takes no value: no type to show
-            elif param.nargs > 1:
-                param.metavar = _tuple_metavar(param)
-        elif isinstance(param, TyperArgument):
-            if param.metavar is None:
-                param.metavar = param.name.upper()
-            param.__class__ = PlainUsageArgument
-    make_help_option = command.get_help_option
-
-    def help_option(ctx: Any) -> Any:  # click makes --help per context, outside `params`
-        option = make_help_option(ctx)
-        if option is not None:
-            option.metavar = ""
-        return option
-
-    command.get_help_option = help_option
-    if isinstance(getattr(command, "commands", None), dict):  # a group (typer carries its own click)
-        for sub in command.commands.values():
-            present(sub)
+@functools.cache
+def load_command(name: str) -> Command:
+    """The click command `name`, its modules imported and registered now (once per process)."""
+    modules, _ = COMMANDS[name]
+    holder = typer.Typer(rich_markup_mode=None)
+    for module in modules:
+        importlib.import_module(module).register(holder)
+    group = typer.main.get_group(holder)
+    command = group.get_command(Context(group), name)
+    if command is None:
+        raise LookupError(f"{', '.join(modules)} registered no command {name!r}")
     return command
 
 
-class PresentedGroup(TyperGroup):
-    """The `t3` root group: every command it returns is `present`ed."""
+class LazyGroup(TyperGroup):
+    """The `t3` root group: lists the table's commands and loads one only when it is asked for."""
 
-    def get_command(self, ctx: Any, cmd_name: str) -> Any:
-        command = super().get_command(ctx, cmd_name)
-        return present(command) if command is not None else None
+    def list_commands(self, ctx: Context) -> list[str]:
+        return list(COMMANDS)
 
-    def format_help(self, ctx: Any, formatter: Any) -> None:
-        present(self)
-        super().format_help(ctx, formatter)
+    def get_command(self, ctx: Context, cmd_name: str) -> Command | None:
+        return load_command(cmd_name) if cmd_name in COMMANDS else None
 
+    def format_commands(self, ctx: Context, formatter: HelpFormatter) -> None:
+        with formatter.section("Commands"):
+            formatter.write_dl([(name, short_help) for name, (_, short_help) in COMMANDS.items()])
 
-COMMAND_MODULES = [
-    # one line per package that adds commands; keep this list sorted
-    "app.api.cli",
-    "app.composition.cli",
-    "app.controller.cli",
-    "app.evaluation.cli",
-    "app.llm.cli",
-    "app.scenarios.cli",
-    "app.storage.cli",
-    "app.verification.cli",
-    "app.viewer.cli",
-]
 
 cli = typer.Typer(
     name="t3",
-    cls=PresentedGroup,  # help text as written (no rich markup), plain metavars
+    cls=LazyGroup,
     help="T3 planning service: natural-language instructions to STL-verified robot trajectories.",
     no_args_is_help=True,
     add_completion=False,
+    rich_markup_mode=None,
 )
 
 
 @cli.callback()
 def _root() -> None:
     """T3 planning service."""
-
-
-for _module in COMMAND_MODULES:
-    importlib.import_module(_module).register(cli)
 
 
 def main() -> None:

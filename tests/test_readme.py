@@ -5,6 +5,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import typer
 import typer.main
 
 from app.cli import cli
@@ -20,7 +21,8 @@ def test_the_readme_says_how_to_reach_t3_after_its_setup():
 
 
 def test_every_t3_command_the_readme_shows_exists():
-    commands = typer.main.get_command(cli).commands
+    root = typer.main.get_command(cli)
+    commands = root.list_commands(typer.Context(root))
     used = set(re.findall(r"(?:^|[`;(]\s*|\$ )t3 ([a-z][a-z-]+)", README, flags=re.MULTILINE))
     assert {"serve", "plan", "llm", "verify", "scenarios", "view", "eval", "export-sft"} <= used
     assert used <= set(commands), sorted(used - set(commands))

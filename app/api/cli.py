@@ -11,7 +11,9 @@ from app.storage.cli import DataDirOption, command_settings, require_current_sch
 from app.storage.db import Database
 
 
-api_keys = typer.Typer(help="API keys: while one exists, every request needs one.", no_args_is_help=True)
+api_keys = typer.Typer(
+    help="API keys: while one exists, every request needs one.", no_args_is_help=True, rich_markup_mode=None
+)
 
 
 @contextmanager
@@ -53,7 +55,7 @@ def list_keys(data_dir: DataDirOption = None) -> None:
 
 
 @api_keys.command("revoke")
-def revoke_key(key_id: Annotated[str, typer.Argument(help="the key's id (from `t3 api-key list`)")], data_dir: DataDirOption = None) -> None:
+def revoke_key(key_id: Annotated[str, typer.Argument(metavar="KEY_ID", help="the key's id (from `t3 api-key list`)")], data_dir: DataDirOption = None) -> None:
     """Revoke an API key; requests with it get 401 from now on."""
     from app.storage.plans import revoke_api_key
 

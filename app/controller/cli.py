@@ -9,7 +9,10 @@ from typing import Optional
 
 import typer
 
-controller_cli = typer.Typer(help="Robot controllers: motional verification against the case library.", no_args_is_help=True)
+controller_cli = typer.Typer(
+    help="Robot controllers: motional verification against the case library.", no_args_is_help=True,
+    rich_markup_mode=None,
+)
 
 
 @controller_cli.callback()
@@ -19,7 +22,7 @@ def _group() -> None:
 
 @controller_cli.command("verify")
 def verify(
-    file: Optional[Path] = typer.Argument(None, help="Python file defining `class Controller` (see prompts/controller.txt)."),
+    file: Optional[Path] = typer.Argument(None, metavar="[FILE]", help="Python file defining `class Controller` (see prompts/controller.txt)."),
     robot: str = typer.Option("household", "--robot", help="Scenario whose robot model (dt, v_max, w_max) to verify for."),
     reference: bool = typer.Option(False, "--reference", help="Verify the bundled reference controller instead of FILE."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),

@@ -53,10 +53,10 @@ def compare_reports(a: EvalReport, b: EvalReport) -> Comparison:
         MetricChange("avg wall / plan", a.overall.avg_wall_s, b.overall.avg_wall_s, "seconds"),
     ]
     for stage in dict.fromkeys([*a.stages, *b.stages]):
-        before, after = a.stages.get(stage), b.stages.get(stage)
+        stage_before, stage_after = a.stages.get(stage), b.stages.get(stage)
         metrics.append(MetricChange(
-            f"first-try pass ({stage})", before.first_try_rate if before else None,
-            after.first_try_rate if after else None, "rate",
+            f"first-try pass ({stage})", stage_before.first_try_rate if stage_before else None,
+            stage_after.first_try_rate if stage_after else None, "rate",
         ))
     for cause in dict.fromkeys([*a.failure_causes, *b.failure_causes]):
         metrics.append(MetricChange(
@@ -114,8 +114,8 @@ def print_comparison(comparison: Comparison, console) -> None:
         rows = Table(title=f"{len(comparison.rows)} rows changed status")
         for column in ("row", "A", "B"):
             rows.add_column(column)
-        for change in comparison.rows:
-            rows.add_row(change.row_id, change.before, change.after)
+        for row in comparison.rows:
+            rows.add_row(row.row_id, row.before, row.after)
         console.print(rows)
     else:
         console.print("no row changed status")

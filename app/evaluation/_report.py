@@ -21,7 +21,7 @@ from app.evaluation._metrics import (
     stage_metrics,
 )
 
-SCHEMA_VERSION = "t3-eval/1"
+SCHEMA_VERSION: Literal["t3-eval/1"] = "t3-eval/1"
 PAPER_ROWS_FILE = Path(__file__).with_name("paper_rows.yaml")
 DIFFICULTY_ORDER = (*DIFFICULTIES, "unknown")
 
@@ -327,10 +327,10 @@ def render_markdown(report: EvalReport, paper: PaperRows | None, plots: Sequence
         header = ["Row", "Difficulty", "Status", "Cause"] + ([] if report.redacted else ["Reason"])
         add("| " + " | ".join(header) + " |")
         add("|" + "---|" * len(header))
-        for row in failed:
-            cells = [_cell(row.row_id), row.difficulty, row.status, _cell(row.failure_cause)]
+        for plan in failed:
+            cells = [_cell(plan.row_id), plan.difficulty, plan.status, _cell(plan.failure_cause)]
             if not report.redacted:
-                text = " ".join((row.reason or "").split())
+                text = " ".join((plan.reason or "").split())
                 cells.append(_cell(text[:160] + ("..." if len(text) > 160 else "")))
             add("| " + " | ".join(cells) + " |")
         add("")

@@ -195,7 +195,7 @@ def eval_plan_ids(db: Database, run: str) -> dict[str, str]:
         rows = session.execute(
             select(Plan.idempotency_key, Plan.id).where(Plan.idempotency_key.startswith(prefix, autoescape=True))
         ).all()
-    return {key[len(prefix):]: plan_id for key, plan_id in rows}
+    return {key[len(prefix):]: plan_id for key, plan_id in rows if key is not None}
 
 
 def collect_records(

@@ -129,11 +129,11 @@ def example_from_attempt(
     clean = lambda text: redact(text or "", secrets)  # noqa: E731
     for i in range(0, len(earlier), 2):
         history.append((clean(earlier[i].get("content")), clean(earlier[i + 1].get("content"))))
-    answer = attempt.raw_reply.strip()
+    answer = (attempt.raw_reply or "").strip()
     thinking = _thinking(attempt.reasoning, answer) if with_reasoning else ""
     if thinking:
         answer = f"<think>\n{thinking}\n</think>\n\n{answer}"
-    meta = {"plan_id": plan_id, "attempt_seq": seq, "stage": attempt.stage, "model": attempt.model or "",
+    meta: dict[str, str | int] = {"plan_id": plan_id, "attempt_seq": seq, "stage": attempt.stage, "model": attempt.model or "",
             "scenario": scenario}
     return SftExample(clean(system) if system is not None else None, history, clean(messages[-1].get("content")),
                       clean(answer), meta), None

@@ -8,7 +8,7 @@ import shlex
 import signal
 from pathlib import Path
 from collections.abc import Callable
-from typing import Optional, Protocol
+from typing import NoReturn, Optional, Protocol
 
 import typer
 
@@ -28,7 +28,7 @@ def register(cli: typer.Typer) -> None:
     cli.command("export-sft")(export_sft_command)
 
 
-def _fail(message: str) -> None:
+def _fail(message: str) -> NoReturn:
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(2)
 
@@ -56,7 +56,7 @@ def eval_command_for(wiring: EvalWiring) -> Callable[..., None]:
 
     def eval_command(
         dataset: Optional[Path] = typer.Argument(
-            None, help="JSON-lines dataset (ours: id/instruction/stl/difficulty; the authors': id/instruction/STL), "
+            None, metavar="[DATASET]", help="JSON-lines dataset (ours: id/instruction/stl/difficulty; the authors': id/instruction/STL), "
             "or a scenario name for its instruction set in scenarios/instructions/"
         ),
         scenario: Optional[str] = typer.Option(
@@ -80,7 +80,7 @@ def eval_command_for(wiring: EvalWiring) -> Callable[..., None]:
             "<dataset>-<scenario>-<backend>[-<model>]"
         ),
         compare: Optional[tuple[Path, Path]] = typer.Option(
-            None, "--compare", help="print what changed from report A.json to report B.json (no run)"
+            None, "--compare", metavar="PATH PATH", help="print what changed from report A.json to report B.json (no run)"
         ),
         progress: bool = typer.Option(True, "--progress/--no-progress", help="show the progress bar"),
         redact: Optional[bool] = typer.Option(

@@ -17,7 +17,7 @@ from app.llm._settings import STAGES, LlmSettings, ModelSettings
 
 T = TypeVar("T")
 
-llm_cli = typer.Typer(help="The LLM endpoints the planners use (T3_LLM_* settings).", no_args_is_help=True)
+llm_cli = typer.Typer(help="The LLM endpoints the planners use (T3_LLM_* settings).", no_args_is_help=True, rich_markup_mode=None)
 
 _CHECK_MESSAGES = [
     {"role": "system", "content": "You answer connectivity checks."},

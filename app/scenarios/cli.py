@@ -51,7 +51,7 @@ def _show(console: Console, scenario: Scenario) -> None:
 
 
 def scenarios(
-    name: Annotated[Optional[str], typer.Argument(help="show this scenario; omit to list them all")] = None,
+    name: Annotated[Optional[str], typer.Argument(metavar="[NAME]", help="show this scenario; omit to list them all")] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON instead of tables")] = False,
     folder: Annotated[
         Optional[Path], typer.Option("--folder", help="scenarios folder (default: $T3_SCENARIOS_DIR or scenarios/)")

@@ -27,7 +27,7 @@ class StlSyntaxError(StlError):
         line = self.text.replace("\n", " ").replace("\t", " ")
         return f"{self.message} (column {self.column})\n  {line}\n  {' ' * (self.column - 1)}^"
 
-    def __reduce__(self):
+    def __reduce__(self) -> tuple[type[StlSyntaxError], tuple[str, str, int]]:
         return (type(self), (self.message, self.text, self.column))
 
 

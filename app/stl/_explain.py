@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TypeGuard
 
 import numpy as np
 
@@ -111,7 +112,7 @@ class _Walker:
     def values(self, node: Formula) -> np.ndarray:
         return self.slots[self.slot_of[id(node)]]
 
-    def window(self, node, i: int) -> range:
+    def window(self, node: Always | Eventually | Until, i: int) -> range:
         if node.interval is None:
             return range(i, self.n)
         bounds = window_samples(node.interval, self.signal.period)
@@ -133,6 +134,7 @@ class _Walker:
     def waypoint_place(self, t: float) -> str:
         """"at waypoint k" (the planner's own numbering: the start is 0) or "between waypoint k and k + 1"."""
         times = self.waypoint_times
+        assert times is not None  # only asked where moment() found waypoint times
         tolerance = 1e-6 + 1e-9 * abs(t)
         k = int(np.searchsorted(times, t - tolerance))
         if k < len(times) and abs(times[k] - t) <= tolerance:
@@ -312,12 +314,11 @@ class _Walker:
         return f"{prefix}{to_text(node)} scores {_number(margin)}"
 
 
-def _is_box(node: Formula) -> bool:
-    return (
-        isinstance(node, And)
-        and all(isinstance(child, LinearPredicate) and len(child.terms) == 1 for child in node.operands)
-        and {child.terms[0][0] for child in node.operands} <= {"x", "y"}
-    )
+def _is_box(node: Formula) -> TypeGuard[And]:
+    if not isinstance(node, And):
+        return False
+    sides = [child for child in node.operands if isinstance(child, LinearPredicate) and len(child.terms) == 1]
+    return len(sides) == len(node.operands) and {side.terms[0][0] for side in sides} <= {"x", "y"}
 
 
 def _box_text(node: And) -> str:

@@ -26,7 +26,7 @@ _TIME_NAMES = ("t", "time")
 _GRID_TOLERANCE = 1e-9
 
 
-def _window(node: Formula) -> tuple[float, float]:
+def _window(node: Always | Eventually | Until) -> tuple[float, float]:
     """(lower, upper) bound of a temporal operator's window in seconds; upper is inf when open."""
     interval = node.interval
     return (0.0, math.inf) if interval is None else (interval.lo, interval.hi)

@@ -10,8 +10,11 @@ signal's base period. On a held signal every operator reads past the last sample
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ._errors import StlSignalError
 from ._signal import Signal
@@ -19,6 +22,9 @@ from ._syntax import BoolConst, DistancePredicate, Formula, InRegion, Interval, 
 from ._windows import shift, sliding, suffix, until_bounded, until_unbounded
 
 __all__ = ["compile_program", "program_of", "robustness", "robustness_signal", "window_samples"]
+
+Step = tuple[Any, ...]  # (kind, operands...): a program instruction
+Array = NDArray[np.float64]
 
 _INF = math.inf
 _SNAP = 1e-9  # a bound within this (relative) of a sample counts as on it
@@ -41,13 +47,13 @@ class Program:
     __slots__ = ("steps", "slot_of")
 
     def __init__(self) -> None:
-        self.steps: list[tuple] = []
+        self.steps: list[Step] = []
         self.slot_of: dict[int, int] = {}
 
-    def run(self, signal: Signal) -> list[np.ndarray]:
+    def run(self, signal: Signal) -> list[Array]:
         n = len(signal)
         period = signal.period
-        slots: list[np.ndarray] = []
+        slots: list[Array] = []
         for step in self.steps:
             slots.append(_STEP[step[0]](step, slots, signal, n, period))
         return slots
@@ -55,7 +61,7 @@ class Program:
 
 def program_of(formula: Formula) -> Program:
     """The formula's compiled evaluation plan, built once per formula object and kept on it."""
-    program = formula.__dict__.get("_program")
+    program: Program | None = formula.__dict__.get("_program")
     if program is None:
         program = compile_program(formula)
         object.__setattr__(formula, "_program", program)  # frozen nodes: a cache, not a field
@@ -64,9 +70,9 @@ def program_of(formula: Formula) -> Program:
 
 def compile_program(formula: Formula) -> Program:
     program = Program()
-    seen: dict[tuple, int] = {}
+    seen: dict[Step, int] = {}
 
-    def emit(key: tuple, step: tuple) -> int:
+    def emit(key: Step, step: Step) -> int:
         slot = seen.get(key)
         if slot is None:
             slot = seen[key] = len(program.steps)
@@ -80,20 +86,20 @@ def compile_program(formula: Formula) -> Program:
         if isinstance(node, InRegion):
             slot = visit(node.body)
         elif isinstance(node, LinearPredicate):
-            step = ("linear", node.terms, node.op in (">", ">="), node.constant)
-            slot = emit(step, step)
+            linear: Step = ("linear", node.terms, node.op in (">", ">="), node.constant)
+            slot = emit(linear, linear)
         elif isinstance(node, DistancePredicate):
             slot = emit(("distance", node.name, id(node.fn)), ("distance", node.fn, node.name))
         elif isinstance(node, BoolConst):
-            step = ("const", _INF if node.value else -_INF)
-            slot = emit(step, step)
+            const: Step = ("const", _INF if node.value else -_INF)
+            slot = emit(const, const)
         else:
             children = tuple(visit(child) for child in node.children)
             kind = type(node).__name__.lower()
             interval = getattr(node, "interval", None)
             bounds = None if interval is None else (interval.lo, interval.hi)
-            step = (kind, children, bounds)
-            slot = emit(step, step)
+            operator: Step = (kind, children, bounds)
+            slot = emit(operator, operator)
         program.slot_of[id(node)] = slot
         return slot
 
@@ -101,7 +107,7 @@ def compile_program(formula: Formula) -> Program:
     return program
 
 
-def _linear(step, slots, signal, n, period):
+def _linear(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     _, terms, greater, constant = step
     total = None
     for name, coef in terms:
@@ -113,7 +119,7 @@ def _linear(step, slots, signal, n, period):
     return total - constant if greater else constant - total
 
 
-def _distance(step, slots, signal, n, period):
+def _distance(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     _, fn, name = step
     values = np.asarray(fn(signal.values), dtype=float)
     if values.shape != (n,):
@@ -121,15 +127,15 @@ def _distance(step, slots, signal, n, period):
     return values
 
 
-def _const(step, slots, signal, n, period):
+def _const(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     return np.full(n, step[1])
 
 
-def _not(step, slots, signal, n, period):
+def _not(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     return -slots[step[1][0]]
 
 
-def _and(step, slots, signal, n, period):
+def _and(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     children = step[1]
     out = np.minimum(slots[children[0]], slots[children[1]])
     for child in children[2:]:
@@ -137,7 +143,7 @@ def _and(step, slots, signal, n, period):
     return out
 
 
-def _or(step, slots, signal, n, period):
+def _or(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     children = step[1]
     out = np.maximum(slots[children[0]], slots[children[1]])
     for child in children[2:]:
@@ -145,12 +151,12 @@ def _or(step, slots, signal, n, period):
     return out
 
 
-def _implies(step, slots, signal, n, period):
+def _implies(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     left, right = step[1]
     return np.maximum(-slots[left], slots[right])
 
 
-def _distance_between(step, slots) -> np.ndarray:
+def _distance_between(step: Step, slots: list[Array]) -> Array:
     # |a - b|, with 0 where a == b: rtamt gives nan for two equal infinities (inf - inf)
     left, right = (slots[child] for child in step[1])
     with np.errstate(invalid="ignore"):
@@ -159,25 +165,25 @@ def _distance_between(step, slots) -> np.ndarray:
     return distance
 
 
-def _iff(step, slots, signal, n, period):
+def _iff(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     return -_distance_between(step, slots)
 
 
-def _xor(step, slots, signal, n, period):
+def _xor(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     return _distance_between(step, slots)
 
 
-def _next(step, slots, signal, n, period):
+def _next(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     values = slots[step[1][0]]
     return shift(values, signal.base_stride, values[-1] if signal.held else _INF)
 
 
-def _window(step, period):
+def _window(step: Step, period: float) -> tuple[int, int | None] | None:
     bounds = step[2]
     return window_samples(Interval(*bounds), period) if bounds is not None else (0, None)
 
 
-def _always(step, slots, signal, n, period):
+def _always(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     values = slots[step[1][0]]
     if step[2] is None:
         return suffix(values, np.minimum)
@@ -185,7 +191,7 @@ def _always(step, slots, signal, n, period):
     return np.full(n, _INF) if window is None else sliding(values, *window, np.minimum, signal.held)
 
 
-def _eventually(step, slots, signal, n, period):
+def _eventually(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     values = slots[step[1][0]]
     if step[2] is None:
         return suffix(values, np.maximum)
@@ -193,7 +199,7 @@ def _eventually(step, slots, signal, n, period):
     return np.full(n, -_INF) if window is None else sliding(values, *window, np.maximum, signal.held)
 
 
-def _until(step, slots, signal, n, period):
+def _until(step: Step, slots: list[Array], signal: Signal, n: int, period: float) -> Array:
     left, right = (slots[child] for child in step[1])
     if step[2] is None:
         return until_unbounded(left, right)
@@ -201,7 +207,7 @@ def _until(step, slots, signal, n, period):
     return np.full(n, -_INF) if window is None else until_bounded(left, right, *window, signal.held)
 
 
-_STEP = {
+_STEP: dict[str, Callable[[Step, list[Array], Signal, int, float], Array]] = {
     "linear": _linear,
     "distance": _distance,
     "const": _const,
@@ -218,7 +224,7 @@ _STEP = {
 }
 
 
-def robustness_signal(formula: Formula, signal: Signal) -> np.ndarray:
+def robustness_signal(formula: Formula, signal: Signal) -> Array:
     """The robustness of `formula` at every sample of `signal` (a new float array of len(signal))."""
     program = program_of(formula)
     slots = program.run(signal)

@@ -232,14 +232,14 @@ def map_children(node: Formula, fn: Callable[[Formula], Formula]) -> Formula:
     The one place that knows which fields of a node hold operands, for tree walkers that rebuild a
     formula; `node.children` lists them for walkers that only read. A leaf comes back as it is.
     """
-    changes = {}
-    for spec in fields(node):
+    changes: dict[str, Formula | tuple[Formula, ...]] = {}
+    for spec in fields(node):  # type: ignore[arg-type]  # every concrete node is a dataclass; the base is not
         value = getattr(node, spec.name)
         if isinstance(value, Formula):
             changes[spec.name] = fn(value)
         elif isinstance(value, tuple) and value and isinstance(value[0], Formula):
             changes[spec.name] = tuple(fn(operand) for operand in value)
-    return replace(node, **changes) if changes else node
+    return replace(node, **changes) if changes else node  # type: ignore[type-var]
 
 
 # --- AST -> text in the parser's dialect; `parse(to_text(f), regions)` gives back `f` ---

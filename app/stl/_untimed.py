@@ -159,7 +159,7 @@ def _has_timing(node: Formula) -> bool:
     return any(_has_timing(child) for child in node.children if not isinstance(node, InRegion))
 
 
-def _simplify(kind, operands: tuple[Formula, ...]) -> Formula:
+def _simplify(kind: type[And] | type[Or], operands: tuple[Formula, ...]) -> Formula:
     absorbing, neutral = (_FALSE, _TRUE) if kind is And else (_TRUE, _FALSE)
     if absorbing in operands:
         return absorbing

@@ -19,7 +19,7 @@ _INF = np.inf
 _DOUBLING_MAX_WIDTH = 128
 
 
-def _doubling(values: np.ndarray, width: int, ufunc, pad: float) -> np.ndarray:
+def _doubling(values: np.ndarray, width: int, ufunc: np.ufunc, pad: float) -> np.ndarray:
     """out[i] = reduction of values[i .. i+width-1], cut at the end (sparse-table doubling)."""
     n = len(values)
     padded = np.full(n + width, pad)
@@ -29,10 +29,11 @@ def _doubling(values: np.ndarray, width: int, ufunc, pad: float) -> np.ndarray:
         padded[:-span] = ufunc(padded[:-span], padded[span:])  # now covers [i, i + 2*span - 1]
         span *= 2
     # two overlapping spans cover [i, i + width - 1]
-    return ufunc(padded[:n], padded[width - span : width - span + n])
+    covered: np.ndarray = ufunc(padded[:n], padded[width - span : width - span + n])
+    return covered
 
 
-def _pad_for(ufunc) -> float:
+def _pad_for(ufunc: np.ufunc) -> float:
     return _INF if ufunc is np.minimum else -_INF
 
 
@@ -45,12 +46,13 @@ def shift(values: np.ndarray, lag: int, fill: float) -> np.ndarray:
     return out
 
 
-def suffix(values: np.ndarray, ufunc) -> np.ndarray:
+def suffix(values: np.ndarray, ufunc: np.ufunc) -> np.ndarray:
     """out[i] = ufunc-reduction of values[i:], e.g. min over the rest of the trace."""
-    return ufunc.accumulate(values[::-1])[::-1]
+    reduced: np.ndarray = ufunc.accumulate(values[::-1])[::-1]
+    return reduced
 
 
-def sliding(values: np.ndarray, lo: int, hi: int | None, ufunc, held: bool = False) -> np.ndarray:
+def sliding(values: np.ndarray, lo: int, hi: int | None, ufunc: np.ufunc, held: bool = False) -> np.ndarray:
     """out[i] = reduction of values[i+lo .. i+hi] cut at the end of the trace.
 
     `hi=None` means to the end. An empty window (i + lo past the end) gives the reduction's identity:

@@ -11,9 +11,9 @@ replay page all call these, and nothing else holds a signal or explains a verdic
 `signals`, verdicts in `verdicts`); `t3 verify` is in `cli`.
 """
 
+from app.domain import Check
 from app.verification.signals import (
     TRAJECTORY_TAIL_S,
-    Check,
     checked_formula,
     densified,
     held_timed_waypoints,

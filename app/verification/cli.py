@@ -19,6 +19,7 @@ import typer
 from app.scenarios import ScenarioError, load_scenario
 from app.stl import (
     DEFAULT_MAX_STEP,
+    Formula,
     Signal,
     StlError,
     StlSyntaxError,
@@ -50,7 +51,7 @@ def _read_formula(value: str) -> str:
         raise BadInput(f"cannot read the formula file {path}: {exc.strerror}") from exc
 
 
-def _rows(path: Path) -> tuple[str | None, list]:
+def _rows(path: Path) -> tuple[str | None, list[Any]]:
     """The file's points and the key they were found under (None for a bare list)."""
     try:
         data = json.loads(path.read_text())
@@ -213,7 +214,7 @@ def verify(
     raise typer.Exit(0 if report.satisfied else 1)
 
 
-def _holding_line(formula, trace: Signal, judged: Signal) -> str:
+def _holding_line(formula: Formula, trace: Signal, judged: Signal) -> str:
     reach = f"horizon {horizon(formula, next_step=trace.base_period):g} s"
     if not judged.held:
         return f"finite trace: judged as it ends at t = {trace.t[-1]:g} s, not held ({reach})"
@@ -221,7 +222,7 @@ def _holding_line(formula, trace: Signal, judged: Signal) -> str:
             "--finite-trace for the value without holding")
 
 
-def _scenario_formula(name: str, text: str, rules: bool):
+def _scenario_formula(name: str, text: str, rules: bool) -> tuple[Formula, float | None]:
     try:
         loaded = load_scenario(name)
     except ScenarioError as exc:

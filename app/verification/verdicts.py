@@ -25,11 +25,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
-from app.domain import Pose, TimedWaypoint, TrajectorySample, Waypoint
+from app.domain import Check, Pose, TimedWaypoint, TrajectorySample, Waypoint
 from app.scenarios import Scenario
 from app.stl import Explanation, Formula, Signal, StlError, explain, hold_to_horizon, robustness
 from app.verification.signals import (
-    Check,
     checked_formula,
     path_point_samples,
     path_points,
