@@ -137,10 +137,11 @@ class _Parser:
         self.pos += 1
         return token
 
-    def enter(self) -> None:
+    def enter(self, opening: _Token) -> None:
+        """Count one more open level; `opening` (the operator or parenthesis) is named when it is too many."""
         self.depth += 1
         if self.depth > _MAX_DEPTH:
-            raise self.error(f"formula nested more than {_MAX_DEPTH} levels deep")
+            raise self.error(f"formula nested more than {_MAX_DEPTH} levels deep", opening)
 
     # -- formulas, loosest first ---------------------------------------------------------------
     def formula(self) -> Formula:
@@ -172,20 +173,20 @@ class _Parser:
         token = self.tok
         if token.is_("not"):
             self.pos += 1
-            self.enter()
+            self.enter(token)
             child = self.unary()
             self.depth -= 1
             return Not(child)
         if token.is_("next"):
             self.pos += 1
-            self.enter()
+            self.enter(token)
             child = self.unary()
             self.depth -= 1
             return Next(child)
         if token.kind == "name" and token.text in _UNARY_TEMPORAL:
             self.pos += 1
             interval = self.interval()
-            self.enter()
+            self.enter(token)
             child = self.unary()
             self.depth -= 1
             return Always(child, interval) if token.text == "always" else Eventually(child, interval)
@@ -229,13 +230,14 @@ class _Parser:
         if token.is_("in") and self.tokens[self.pos + 1].is_("("):
             return self.region()
         if token.is_("("):
-            start = self.pos
+            start, depth = self.pos, self.depth
             try:
                 return self.comparison()
             except StlSyntaxError:
-                self.pos = start
+                # a failed comparison attempt leaves the levels it entered counted: rewind both
+                self.pos, self.depth = start, depth
             self.pos += 1
-            self.enter()
+            self.enter(token)
             inner = self.formula()
             self.depth -= 1
             self.expect(")")
@@ -324,7 +326,7 @@ class _Parser:
         token = self.tok
         if token.is_("-"):
             self.pos += 1
-            self.enter()
+            self.enter(token)
             value = self.factor().scaled(-1.0)
             self.depth -= 1
             return value
@@ -343,7 +345,7 @@ class _Parser:
             return _Affine({token.text: 1.0})
         if token.is_("("):
             self.pos += 1
-            self.enter()
+            self.enter(token)
             value = self.expression()
             self.depth -= 1
             self.expect(")")

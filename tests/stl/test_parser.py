@@ -156,6 +156,21 @@ def test_parse_deep_nesting_is_a_syntax_error_not_a_crash():
         parse("not " * 500 + "x > 1")
 
 
+def test_parse_flat_conjunction_of_64_parenthesised_regions_is_not_counted_as_nesting():
+    """Issue 25 item 7: each closed `(in(...))` used to leave its backtracked level counted."""
+    for term in ("(in(Kitchen))", "eventually[0,5](in(Kitchen))", "always(not (in(LivingRoom)))"):
+        formula = " and ".join([term] * 64)
+        assert len(parse(formula, REGIONS).children) == 64, term
+
+
+def test_parse_nesting_limit_counts_open_levels_and_names_the_column():
+    assert parse("(" * 64 + "in(Kitchen)" + ")" * 64, REGIONS) == InRegion("Kitchen", KITCHEN)
+    too_deep = "(" * 65 + "in(Kitchen)" + ")" * 65
+    with pytest.raises(StlSyntaxError, match="nested more than 64 levels deep") as raised:
+        parse(too_deep, REGIONS)
+    assert raised.value.column == 65
+
+
 @pytest.mark.shared_data
 def test_parse_every_dev_row_round_trips_and_untimed_equals_task_stl(household_dev_rows):
     parsed = 0
