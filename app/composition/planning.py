@@ -22,7 +22,7 @@ from app.composition.backend import BACKENDS, FALLBACKS, planners_for
 from app.composition.configuration import load_configuration
 from app.composition.runner import file_controller_cache, trajectory_stage
 from app.contracts import MemorySink, PlanRefused
-from app.contracts.admission import admit, within_trajectory_cap
+from app.contracts.admission import admit, with_operator_defaults, within_trajectory_cap
 from app.domain import Attempt, Budgets, PlanOutcome, PlanRequest, Stage
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
@@ -68,6 +68,7 @@ def plan(
         loaded = load_scenario(scenario, configuration.service.scenarios_dir)
     except ScenarioError as exc:
         _fail(str(exc))
+    request = with_operator_defaults(request, configuration.service)
     try:
         admit(request, loaded, configuration.service)
         planners = planners_for(request, configuration.llm)

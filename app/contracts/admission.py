@@ -2,11 +2,13 @@
 checks, so the API (before queueing), `t3 plan` (before planning) and the worker (before storing) refuse
 the same requests with the same words.
 
+    request = with_operator_defaults(request, settings)  # budgets it did not name, within the maxima
     admit(request, scenario, settings)                # raises Inadmissible (or the STL's StlSyntaxError)
     outcome = within_trajectory_cap(outcome, settings)
 
-A request is inadmissible when a budget is over the operator's maximum, the start lies off the map, the
-formula looks further ahead than the operator's horizon cap, or the formula's value cannot depend on the
+A request is inadmissible when a budget it names is over the operator's maximum, the start lies off the
+map or inside a wall or an obstacle, the formula looks further ahead than the operator's horizon cap or
+further than a trajectory the operator's sample cap can hold, or the formula's value cannot depend on the
 robot (the constant `true`, a window holding no time step of the scenario): such a plan would be judged
 on an infinite robustness, which verifies nothing.
 """
@@ -19,6 +21,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
+import shapely
 
 from app.contracts.stages import PlanRefused
 from app.core.config import Settings
@@ -51,6 +54,24 @@ class Inadmissible(PlanRefused):
         self.extensions = extensions
 
 
+# Solid region kinds: no robot can stand inside one, whatever the formula says.
+SOLID_KINDS = frozenset({"wall", "obstacle"})
+
+
+def with_operator_defaults(request: PlanRequest, settings: Settings) -> PlanRequest:
+    """`request` with each budget it did not name set to the smaller of its default and the operator's
+    maximum: lowering a maximum below a default must not refuse the requests that name no budgets."""
+    named = request.budgets.model_fields_set
+    lowered = {
+        budget: maximum
+        for budget, (_, maximum) in _budget_maxima(settings).items()
+        if budget not in named and getattr(request.budgets, budget) > maximum
+    }
+    if not lowered:
+        return request
+    return request.model_copy(update={"budgets": request.budgets.model_copy(update=lowered)})
+
+
 def admit(request: PlanRequest, scenario: Scenario, settings: Settings) -> None:
     """Raise `Inadmissible` naming what is wrong with `request` on `scenario`, if anything; an `stl` that
     does not parse raises `app.stl.StlSyntaxError`."""
@@ -60,7 +81,7 @@ def admit(request: PlanRequest, scenario: Scenario, settings: Settings) -> None:
     if request.stl is None or not request.stl.strip():
         return
     spec = scenario.spec(request.stl)
-    _check_horizon(spec, settings)
+    _check_horizon(spec, scenario, settings)
     check_depends_on_robot(spec, request.stl, scenario, start)
 
 
@@ -84,9 +105,9 @@ def within_trajectory_cap(outcome: PlanOutcome, settings: Settings) -> PlanOutco
     )
 
 
-def _check_budgets(request: PlanRequest, settings: Settings) -> None:
-    budgets = request.budgets
-    maxima = {
+def _budget_maxima(settings: Settings) -> dict[str, tuple[str, float]]:
+    """Each budget with an operator maximum: the setting's name and its value."""
+    return {
         "translation_tries": ("max_stage_tries", settings.max_stage_tries),
         "task_tries": ("max_stage_tries", settings.max_stage_tries),
         "time_tries": ("max_stage_tries", settings.max_stage_tries),
@@ -95,7 +116,11 @@ def _check_budgets(request: PlanRequest, settings: Settings) -> None:
         "max_llm_calls": ("max_llm_calls", settings.max_llm_calls),
         "deadline_s": ("max_deadline_s", settings.max_deadline_s),
     }
-    for budget, (setting, maximum) in maxima.items():
+
+
+def _check_budgets(request: PlanRequest, settings: Settings) -> None:
+    budgets = request.budgets
+    for budget, (setting, maximum) in _budget_maxima(settings).items():
         asked = getattr(budgets, budget)
         if asked > maximum:
             raise Inadmissible(
@@ -114,11 +139,22 @@ def _check_start(start: Pose, scenario: Scenario) -> None:
             f"x in [{bounds.x_min:g}, {bounds.x_max:g}], y in [{bounds.y_min:g}, {bounds.y_max:g}].",
             code="start-outside-bounds", title="Start outside the map", field="start", bounds=bounds.as_dict(),
         )
+    point = shapely.Point(start.x, start.y)
+    for region in scenario.regions:
+        if region.kind in SOLID_KINDS and region.geometry.contains(point):
+            raise Inadmissible(
+                f"The start ({start.x:g}, {start.y:g}) lies inside the {region.kind} {region.name!r} "
+                f"{region.shape.to_text()} of scenario {scenario.name!r}: no robot can start there; "
+                "choose a start outside every wall and obstacle.",
+                code="start-inside-obstacle", title="Start inside a wall or an obstacle", field="start",
+                region=region.name, region_kind=region.kind,
+            )
 
 
-def _check_horizon(spec: Formula, settings: Settings) -> None:
+def _check_horizon(spec: Formula, scenario: Scenario, settings: Settings) -> None:
     """A plan is judged on the robot held to the spec's horizon: one longer than the operator's cap would
-    make trajectories (and plan documents) too long to verify or store."""
+    make trajectories (and plan documents) too long to verify or store. A trajectory has a sample every
+    dt from 0 to at least the horizon, so one the sample cap cannot hold is known before planning."""
     looks = horizon(spec)
     if looks > settings.max_horizon_s:
         raise Inadmissible(
@@ -126,6 +162,17 @@ def _check_horizon(spec: Formula, settings: Settings) -> None:
             "set by the operator as T3_MAX_HORIZON_S): shorten its time windows.",
             code="horizon-too-long", title="Specification horizon too long", field="stl",
             horizon_s=looks if math.isfinite(looks) else None,
+        )
+    dt = float(scenario.robot.dt)
+    fewest = math.ceil(looks / dt - 1e-9) + 1
+    cap = settings.max_trajectory_samples
+    if fewest > cap:
+        raise Inadmissible(
+            f"The STL formula looks {looks:g} s ahead: at the robot's time step of {dt:g} s its trajectory has at "
+            f"least {fewest} samples, more than this service stores ({cap}, set by the operator as "
+            "T3_MAX_TRAJECTORY_SAMPLES): shorten its time windows.",
+            code="trajectory-too-long", title="Trajectory longer than the service stores", field="stl",
+            horizon_s=looks, samples=fewest, maximum=cap, setting="T3_MAX_TRAJECTORY_SAMPLES",
         )
 
 

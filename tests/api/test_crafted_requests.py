@@ -128,3 +128,24 @@ def test_start_outside_the_scenario_bounds_is_refused_naming_them(client, start)
 def test_start_on_the_edge_of_the_map_is_accepted(client):
     response = client.post("/plans", json={"scenario": "household", "stl": STL, "start": {"x": 0, "y": 10}})
     assert response.status_code == 202, response.text
+
+
+@pytest.mark.parametrize(
+    "scenario, start, region, kind",
+    [
+        ("navigation", {"x": 2.5, "y": 3}, "O1", "obstacle"),
+        ("chip", {"x": 2, "y": 2}, "wall6", "wall"),
+    ],
+)
+def test_start_inside_a_wall_or_an_obstacle_is_refused_naming_it(client, scenario, start, region, kind):
+    """Issue 25 item 9: such a start used to be queued (202) and fail in the worker."""
+    stl = "eventually[0,30](in(G1))" if scenario == "navigation" else "eventually[0,30](in(goal1))"
+    body = assert_problem(client.post("/plans", json={"scenario": scenario, "stl": stl, "start": start}), 422, "start-inside-obstacle")
+    assert (body["field"], body["region"], body["region_kind"]) == ("start", region, kind)
+    assert f"inside the {kind} '{region}'" in body["detail"]
+    assert client.get("/plans").json()["count"] == 0
+
+
+def test_start_beside_an_obstacle_is_accepted(client):
+    response = client.post("/plans", json={"scenario": "navigation", "stl": "eventually[0,30](in(G1))", "start": {"x": 1.9, "y": 3}})
+    assert response.status_code == 202, response.text

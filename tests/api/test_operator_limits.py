@@ -189,3 +189,30 @@ def test_the_horizon_cap_comes_from_the_settings(tmp_path, migrated_sqlite):
     with serve(tmp_path, migrated_sqlite, max_horizon_s=60) as live, live.client() as http:
         assert_problem(http.post("/plans", json=late), 422, "horizon-too-long")
         assert http.post("/plans", json={"scenario": "household", "stl": "always[10,15](in(Kitchen))"}).status_code == 202
+
+
+def test_budgets_a_request_does_not_name_follow_maxima_below_their_defaults(tmp_path, migrated_sqlite):
+    """Issue 25 item 8: T3_MAX_DEADLINE_S=30 used to refuse every request naming no deadline (default 600 s)."""
+    lowered = dict(max_deadline_s=30, max_stage_tries=2, max_restarts=0, max_llm_calls=5)
+    with serve(tmp_path, migrated_sqlite, **lowered) as live, live.client() as http:
+        accepted = http.post("/plans", json=PLAN)
+        assert accepted.status_code == 202, accepted.text
+        budgets = http.get(f"/plans/{accepted.json()['id']}").json()["budgets"]
+        assert (budgets["deadline_s"], budgets["task_tries"], budgets["restarts"], budgets["max_llm_calls"]) == (30, 2, 0, 5)
+        named = http.post("/plans", json={**PLAN, "budgets": {"deadline_s": 20}}).json()["id"]
+        assert http.get(f"/plans/{named}").json()["budgets"]["deadline_s"] == 20
+        body = assert_problem(http.post("/plans", json={**PLAN, "budgets": {"deadline_s": 600}}), 422, "budget-over-maximum")
+        assert body["field"] == "budgets.deadline_s"  # a budget the client names is still checked
+
+
+def test_a_trajectory_the_sample_cap_cannot_hold_is_refused_at_submission(tmp_path, migrated_sqlite):
+    """Issue 25 item 9: horizon / dt + 1 samples over T3_MAX_TRAJECTORY_SAMPLES is known before planning."""
+    with serve(tmp_path, migrated_sqlite, max_trajectory_samples=200) as live, live.client() as http:
+        body = assert_problem(
+            http.post("/plans", json={"scenario": "household", "stl": "eventually[0,30](in(Kitchen))"}), 422, "trajectory-too-long"
+        )
+        assert body["field"] == "stl" and (body["samples"], body["maximum"]) == (301, 200)
+        assert "T3_MAX_TRAJECTORY_SAMPLES" in body["detail"] and "0.1 s" in body["detail"]
+        fits = http.post("/plans", json={"scenario": "household", "stl": "eventually[0,19.9](in(Kitchen))"})
+        assert fits.status_code == 202, fits.text  # 200 samples: exactly the cap
+        assert http.get("/plans").json()["count"] == 1

@@ -44,7 +44,7 @@ def _t3_plan(env: dict[str, str], stl: str) -> subprocess.CompletedProcess:
     "settings, stl, kind",
     [
         ({"T3_MAX_HORIZON_S": "10"}, HORIZON_30_S, "horizon-too-long"),
-        ({"T3_MAX_STAGE_TRIES": "1"}, KITCHEN, "budget-over-maximum"),  # the default budgets ask for 3 tries
+        ({"T3_MAX_TRAJECTORY_SAMPLES": "100"}, HORIZON_30_S, "trajectory-too-long"),  # 301 samples at dt 0.1 s
         ({}, "true", "stl-independent-of-robot"),
         ({}, "always[0.02,0.08](in(Kitchen))", "stl-independent-of-robot"),
     ],
@@ -61,7 +61,8 @@ def test_t3_plan_and_the_api_refuse_a_request_with_the_same_reason_under_one_env
 
 
 def test_t3_plan_fails_a_plan_whose_trajectory_is_over_the_sample_cap_as_the_worker_does(monkeypatch, tmp_path):
-    done = _t3_plan(_environment(monkeypatch, tmp_path, T3_MAX_TRAJECTORY_SAMPLES="10"), HORIZON_30_S)
+    # an open window looks 0 s ahead: only the plan itself can tell how long the trajectory gets
+    done = _t3_plan(_environment(monkeypatch, tmp_path, T3_MAX_TRAJECTORY_SAMPLES="10"), "eventually in(Kitchen)")
     assert done.returncode == 1, done.stderr
     plan = json.loads(done.stdout)
     assert (plan["status"], plan["trajectory"], plan["rho"]) == ("failed", None, None)
@@ -70,6 +71,14 @@ def test_t3_plan_fails_a_plan_whose_trajectory_is_over_the_sample_cap_as_the_wor
         r"shorten the formula's time bounds", plan["reason"],
     )
     assert cap is not None and int(cap[1]) > 10, plan["reason"]
+
+
+def test_t3_plan_lowers_the_budgets_it_does_not_name_to_the_operators_maxima(monkeypatch, tmp_path):
+    """Issue 25 item 8: a maximum below a default (600 s, 3 tries) no longer refuses a request naming no budgets."""
+    env = _environment(monkeypatch, tmp_path, T3_MAX_DEADLINE_S="30", T3_MAX_STAGE_TRIES="1")
+    done = _t3_plan(env, KITCHEN)
+    assert done.returncode == 0, done.stderr
+    assert "more than this service allows" not in done.stderr
 
 
 def test_t3_plan_reuses_the_controllers_cached_in_the_configured_data_folder(monkeypatch, tmp_path):

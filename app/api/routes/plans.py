@@ -22,6 +22,7 @@ from app.api.presenters import attempt_public, plan_path, plan_public
 from app.api.problems import Problem, problem_responses
 from app.api.schemas import AttemptsPublic, PlanCreate, PlanPublic, PlansPublic
 from app.api.submission import check_plan_request, resolve_backend
+from app.contracts.admission import with_operator_defaults
 from app.domain import PlanRequest, PlanStatus, Stage
 from app.storage import plans as store
 from app.storage.models import FINAL_STATUSES, Plan
@@ -74,7 +75,7 @@ def create_plan(
     idempotency_key: IdempotencyKeyHeader = None,
 ) -> PlanPublic:
     """Submit a plan; it is validated now and queued for a worker (202, Location: the plan)."""
-    plan_request = PlanRequest.model_validate(body.model_dump())
+    plan_request = PlanRequest.model_validate(with_operator_defaults(body, settings).model_dump())
     check_plan_request(plan_request, scenarios, settings)
     with database.write() as session:
         try:
