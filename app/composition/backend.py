@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 from app.cascade import LlmTaskPlanner, LlmTimePlanner, LlmTranslator
 from app.contracts import Planners, PlanRefused
 from app.domain import Backend, PlanRequest
@@ -12,8 +15,29 @@ BACKENDS: tuple[Backend, ...] = ("llm", "solver", "translate+solver")
 FALLBACKS = ("solver",)
 
 
-def choose_backend(request: PlanRequest, llm: LlmSettings) -> Backend:
-    """The backend that runs `request`, or a `PlanRefused` saying what to configure or send instead.
+@dataclass(frozen=True)
+class Wording:
+    """How a refusal names the ways on: the HTTP API's request members, or `t3 plan`'s options."""
+
+    send_stl: Callable[[str], str]  # scenario name -> how to plan from a formula instead
+    choose: Callable[[str], str]  # backend name -> how to ask for it
+    leave_backend_out: str
+
+
+def _api_send_stl(scenario: str) -> str:
+    return (
+        f"send `stl` instead, a formula over the scenario's regions (`GET /scenarios/{scenario}` lists them), "
+        'for example {"scenario": "' + scenario + '", "stl": "eventually[0,20](in(<Region>))"}; '
+        "with `backend` left out it runs on the LLM-free solver backend"
+    )
+
+
+API_WORDING = Wording(_api_send_stl, lambda backend: f"backend {backend!r}", "leave `backend` out")
+
+
+def choose_backend(request: PlanRequest, llm: LlmSettings, wording: Wording = API_WORDING) -> Backend:
+    """The backend that runs `request`, or a `PlanRefused` saying what to configure or send instead
+    (in `wording`: the API's by default).
 
     No backend asked for: `llm` when an LLM is configured, else the LLM-free `solver` (which needs an
     LLM only to translate an instruction given without `stl`). A plan needing an LLM stage that `llm`
@@ -24,13 +48,13 @@ def choose_backend(request: PlanRequest, llm: LlmSettings) -> Backend:
     if backend is None:
         backend = "llm" if llm.configured else ("solver" if has_stl else "translate+solver")
     if backend == "solver" and not has_stl:
-        raise PlanRefused(stl_required_detail(request.scenario, llm), status=422, code="stl-required")
+        raise PlanRefused(stl_required_detail(request.scenario, llm, wording), status=422, code="stl-required")
     for stage in llm_stages(backend, translate=not has_stl):
         try:
             llm.for_stage(stage, model_override=request.model)
         except LlmConfigError as exc:
             raise PlanRefused(
-                llm_missing_detail(stage, backend, request.scenario, exc, llm), status=409,
+                llm_missing_detail(stage, backend, request.scenario, exc, llm, wording), status=409,
                 code="llm-not-configured", stage=stage,
             ) from None
     return backend
@@ -39,37 +63,35 @@ def choose_backend(request: PlanRequest, llm: LlmSettings) -> Backend:
 _CONFIGURE = "set T3_LLM_BASE_URL and T3_LLM_MODEL (any OpenAI-compatible endpoint; see `t3 llm show`)"
 
 
-def _send_stl(scenario: str) -> str:
-    return (
-        f"send `stl` instead, a formula over the scenario's regions (`GET /scenarios/{scenario}` lists them), "
-        'for example {"scenario": "' + scenario + '", "stl": "eventually[0,20](in(<Region>))"}; '
-        "with `backend` left out it runs on the LLM-free solver backend"
-    )
-
-
-def stl_required_detail(scenario: str, llm_settings: LlmSettings) -> str:
+def stl_required_detail(scenario: str, llm_settings: LlmSettings, wording: Wording = API_WORDING) -> str:
     """Why the solver backend refuses an instruction without `stl`, and the two ways on."""
+    either = f"{wording.choose('translate+solver')} or {wording.choose('llm')}"
     translate = (
-        "choose backend 'translate+solver' or 'llm' to have the configured LLM translate the instruction"
+        f"choose {either} to have the configured LLM translate the instruction"
         if llm_settings.stage_configured("translation")
-        else f"an instruction needs an LLM to translate it: {_CONFIGURE}, then choose backend 'translate+solver' or 'llm'"
+        else f"an instruction needs an LLM to translate it: {_CONFIGURE}, then choose {either}"
     )
-    return f"The solver backend plans from an STL formula and cannot read an instruction: {_send_stl(scenario)}; or {translate}."
+    return (
+        "The solver backend plans from an STL formula and cannot read an instruction: "
+        f"{wording.send_stl(scenario)}; or {translate}."
+    )
 
 
-def llm_missing_detail(stage: str, backend: str, scenario: str, problem: Exception, llm_settings: LlmSettings) -> str:
+def llm_missing_detail(
+    stage: str, backend: str, scenario: str, problem: Exception, llm_settings: LlmSettings, wording: Wording = API_WORDING
+) -> str:
     """Why a plan needing an LLM stage cannot be queued, and what to change (configure one, or send STL)."""
     if llm_settings.stage_configured(stage):  # configured but invalid: the settings' own words say what
         return f"This plan needs an LLM for its {stage} stage and its settings are unusable: {problem}."
     if stage == "translation":
         return (
             f"An instruction needs an LLM to translate it to STL, and none is configured: {_CONFIGURE}; "
-            f"or {_send_stl(scenario)}."
+            f"or {wording.send_stl(scenario)}."
         )
     return (
         f"Backend {backend!r} asks an LLM for the {stage} stage, and none is configured for it: {_CONFIGURE} "
-        f"(or T3_LLM_{stage.upper()}_BASE_URL and T3_LLM_{stage.upper()}_MODEL); or leave `backend` out to plan "
-        "the STL on the LLM-free solver backend."
+        f"(or T3_LLM_{stage.upper()}_BASE_URL and T3_LLM_{stage.upper()}_MODEL); or {wording.leave_backend_out} "
+        "to plan the STL on the LLM-free solver backend."
     )
 
 
@@ -95,6 +117,6 @@ def make_planners(backend: Backend, fallback: str | None = None) -> Planners:
     return Planners("translate+solver", LlmTranslator(), SolverTaskPlanner(), SolverTimePlanner())
 
 
-def planners_for(request: PlanRequest, llm: LlmSettings) -> Planners:
+def planners_for(request: PlanRequest, llm: LlmSettings, wording: Wording = API_WORDING) -> Planners:
     """The planners that run `request` (`choose_backend`, then `make_planners`); raises `PlanRefused`."""
-    return make_planners(choose_backend(request, llm), request.fallback)
+    return make_planners(choose_backend(request, llm, wording), request.fallback)

@@ -11,6 +11,7 @@ import sys
 from datetime import datetime, timezone
 from typing import Any, Optional
 
+import shapely
 import typer
 from pydantic import ValidationError
 from rich.console import Console
@@ -18,15 +19,15 @@ from rich.status import Status
 from rich.table import Table
 
 from app.cascade import run_plan
-from app.composition.backend import BACKENDS, FALLBACKS, planners_for
+from app.composition.backend import BACKENDS, FALLBACKS, Wording, planners_for
 from app.composition.configuration import load_configuration
 from app.composition.runner import file_controller_cache, trajectory_stage
 from app.contracts import MemorySink, PlanRefused
-from app.contracts.admission import admit, with_operator_defaults, within_trajectory_cap
+from app.contracts.admission import SOLID_KINDS, admit, with_operator_defaults, within_trajectory_cap
 from app.domain import Attempt, Budgets, PlanOutcome, PlanRequest, Stage
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
-from app.scenarios import ScenarioError, load_scenario
+from app.scenarios import Scenario, ScenarioError, load_scenario
 from app.stl import StlSyntaxError
 
 
@@ -48,7 +49,9 @@ def plan(
     as_json: bool = typer.Option(False, "--json", help="print the plan resource as JSON"),
 ) -> None:
     """Plan one instruction or STL formula in-process and print the outcome and every attempt."""
-    if stl is None and instruction is None:
+    if not (stl or "").strip() and not (instruction or "").strip():
+        if stl is not None:  # `--stl ''`: a formula was meant, not an instruction for an LLM
+            _fail(f"--stl is empty: give a formula over the scenario's regions (`t3 scenarios {scenario}` lists them)")
         _fail("give --stl FORMULA or --instruction TEXT (or both)")
     if logical_mode not in ("relaxed", "untimed"):
         _fail(f"--logical-mode must be relaxed or untimed, not {logical_mode!r}")
@@ -71,7 +74,7 @@ def plan(
     request = with_operator_defaults(request, configuration.service)
     try:
         admit(request, loaded, configuration.service)
-        planners = planners_for(request, configuration.llm)
+        planners = planners_for(request, configuration.llm, _cli_wording(loaded))
     except StlSyntaxError as exc:
         _fail(f"--stl does not parse:\n{exc}")
     except PlanRefused as refused:
@@ -100,6 +103,28 @@ def plan(
     else:
         _print(document)
     raise typer.Exit(0 if outcome.status == "succeeded" else 1)
+
+
+def _cli_wording(scenario: Scenario) -> Wording:
+    """The refusals' advice in this command's options: `--stl` over a region of `scenario`, `t3 scenarios`."""
+    region = _nearest_region(scenario)
+
+    def send_stl(name: str) -> str:
+        return (
+            f"pass --stl instead, a formula over the scenario's regions (`t3 scenarios {name}` lists them), for "
+            f"example --stl 'eventually[0,20](in({region}))'; with --backend left out it runs on the LLM-free "
+            "solver backend"
+        )
+
+    return Wording(send_stl, lambda backend: f"--backend {backend}", "leave --backend out")
+
+
+def _nearest_region(scenario: Scenario) -> str:
+    """The region an example formula can send the robot to soonest: the nearest to the start that is
+    neither solid nor where the robot already stands (any region when there is no such one)."""
+    start = shapely.Point(scenario.robot.start.x, scenario.robot.start.y)
+    away = [r for r in scenario.regions if r.kind not in SOLID_KINDS and not r.geometry.covers(start)]
+    return min(away or scenario.regions, key=lambda region: region.geometry.distance(start)).name
 
 
 class _ProgressSink(MemorySink):
