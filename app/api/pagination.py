@@ -35,15 +35,29 @@ def decode_cursor(cursor: str, arity: int) -> list[Any]:
         position = None
     if not isinstance(position, list) or len(position) != arity:
         raise invalid_cursor()
+    if not all(_is_unicode(item) for item in position if isinstance(item, str)):
+        # JSON's \ud800 escapes decode to a lone surrogate, which no database driver can send
+        raise invalid_cursor("it holds a text that is not valid Unicode")
     return position
 
 
-def invalid_cursor() -> Problem:
+def _is_unicode(text: str) -> bool:
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
+def invalid_cursor(why: str | None = None) -> Problem:
+    because = f" ({why})" if why else ""
     return Problem(
         422,
         "invalid-cursor",
-        "The cursor is not one this API issued: pass the `next_cursor` of a previous page unchanged.",
+        f"The `cursor` query parameter is not a cursor this API issued{because}: pass the `next_cursor` of a "
+        "previous page unchanged.",
         title="Invalid cursor",
+        field="cursor",
     )
 
 

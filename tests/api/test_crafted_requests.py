@@ -56,13 +56,19 @@ def test_non_finite_numbers_are_refused_anywhere_in_the_request(client, body, lo
         ("/plans/{id}/attempts", [2**31]),
         ("/plans/{id}/attempts", [True]),
         ("/plans/{id}/attempts", [-1]),
+        ("/plans", ["2024-01-01T00:00:00+00:00", "\ud800"]),  # a lone surrogate (issue 25 item 14: a 500)
+        ("/plans", ["2024-01-01T00:00:00+00:00", "ab\udfff"]),
+        ("/plans", ["2024-01-01T00:00:00\ud800+00:00", "f" * 32]),
+        ("/plans/{id}/attempts", ["\ud800"]),
     ],
 )
 def test_crafted_cursor_contents_are_an_invalid_cursor_problem(any_db_server, path, position):
     with any_db_server.client() as http:
         plan_id = submit(http)
         response = http.get(path.format(id=plan_id), params={"cursor": _cursor(position)})
-    assert_problem(response, 422, "invalid-cursor")
+        assert http.get("/plans").status_code == 200  # the service is fine afterwards
+    body = assert_problem(response, 422, "invalid-cursor")
+    assert body["field"] == "cursor" and "`cursor` query parameter" in body["detail"]
 
 
 @pytest.mark.parametrize("last_event_id", ["99999999999999999999999", str(2**31), "-1"])
