@@ -138,6 +138,14 @@ def restricted_import(name, globals=None, locals=None, fromlist=(), level=0):
 
 
 _real_import = builtins.__import__
+# The builtins module's loader and spec load any built-in module by name (`__loader__.load_module('posix')`).
+WITHHELD_BUILTINS = frozenset({"__loader__", "__spec__"})
+
+
+def controller_builtins() -> dict:
+    """The builtins a controller runs with: the module's, without its loader and spec, importing `math` only."""
+    names = {name: value for name, value in vars(builtins).items() if name not in WITHHELD_BUILTINS}
+    return {**names, "__import__": restricted_import}
 
 
 class BoundedText(io.TextIOBase):
@@ -255,7 +263,7 @@ def main() -> None:
 
     output = BoundedText()
     sys.stdout = sys.stderr = output
-    namespace = {"__name__": "controller", "__builtins__": {**vars(builtins), "__import__": restricted_import}}
+    namespace = {"__name__": "controller", "__builtins__": controller_builtins()}
     try:
         exec(code, namespace)
         controller_class = namespace.get(request["class_name"])

@@ -2,13 +2,21 @@
 
 The contract (also stated in prompts/controller.txt): a top-level class `Controller` with
 `__init__(self, v_max, w_max, dt)` and `control(self, state, t, waypoints) -> (v, w)`, importing only
-`math`. This check is the first filter that gives the LLM precise, line-numbered feedback; it is not
-the security boundary (the sandbox is), so it does not try to be complete.
+`math`. This check is the first filter that gives the LLM precise, line-numbered feedback; the sandbox
+(seccomp, rlimits, bubblewrap) is the boundary behind it, but the filter holds on its own against the
+known ways out of a controller's objects: the special names and attributes (`__loader__`, `__class__`,
+...), the interpreter-internal attributes of frames and generators, and `str.format` templates whose
+fields walk to attributes or items starting with `_` (`'{0.__func__.__globals__}'.format(f)`). A
+template the filter cannot read (one built at run time) may not be formatted: `.format` and
+`.format_map` are allowed on a string literal only.
 """
 
 from __future__ import annotations
 
+import _string
 import ast
+import string
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 ALLOWED_IMPORTS = frozenset({"math"})
@@ -24,6 +32,8 @@ _INTERNAL_ATTRIBUTES = frozenset(
     {"f_back", "f_builtins", "f_code", "f_globals", "f_locals", "f_lasti", "f_lineno", "f_trace",
      "f_trace_lines", "f_trace_opcodes", "f_generator", "co_code", "co_consts", "co_names", "co_varnames"}
 )
+# str methods whose template walks attributes and items of their arguments (`{0.attr[key]}`)
+_TEMPLATE_METHODS = frozenset({"format", "format_map"})
 _CONTRACT_METHODS = {"__init__": ("v_max", "w_max", "dt"), "control": ("state", "t", "waypoints")}
 
 
@@ -71,7 +81,7 @@ def _node_issues(node: ast.AST) -> list[SyntaxIssue]:
         if node.level or module.split(".")[0] not in ALLOWED_IMPORTS:
             return [SyntaxIssue(line, f"import from {'.' * node.level + module!r} is not allowed (allowed: math)")]
         return []
-    if isinstance(node, ast.Attribute) and node.attr.startswith("__") and node.attr.endswith("__"):
+    if isinstance(node, ast.Attribute) and _is_special(node.attr):
         return [SyntaxIssue(line, f"access to the special attribute {node.attr!r} is not allowed", column)]
     if isinstance(node, ast.Attribute) and _is_internal(node.attr):
         return [SyntaxIssue(line, f"access to the interpreter-internal attribute {node.attr!r} is not allowed", column)]
@@ -79,10 +89,21 @@ def _node_issues(node: ast.AST) -> list[SyntaxIssue]:
         return [
             SyntaxIssue(line, f"matching on the attribute {name!r} is not allowed", column)
             for name in node.kwd_attrs
-            if _is_internal(name) or (name.startswith("__") and name.endswith("__"))
+            if _is_internal(name) or _is_special(name)
         ]
-    if isinstance(node, ast.Name) and node.id in _FORBIDDEN_CALLS | {"__builtins__"}:
+    if isinstance(node, ast.Name) and (node.id in _FORBIDDEN_CALLS or _is_special(node.id)):
+        # special names: `__loader__` and `__spec__` load any module (`__loader__.load_module('posix')`)
         return [SyntaxIssue(line, f"use of {node.id!r} is not allowed in a controller", column)]
+    if isinstance(node, ast.Attribute) and node.attr in _TEMPLATE_METHODS and not _is_str_literal(node.value):
+        return [SyntaxIssue(
+            line, f"`.{node.attr}` is allowed on a string literal only (a template built at run time cannot be "
+            "checked); use an f-string", column,
+        )]
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return [
+            SyntaxIssue(line, f"the format field {{{field}}} walks to a name starting with '_', which is not allowed", column)
+            for field in _private_format_fields(node.value)
+        ]
     if isinstance(node, (ast.Global, ast.Nonlocal)):
         return [SyntaxIssue(line, "global/nonlocal state is not allowed; keep state on the controller instance")]
     return []
@@ -90,6 +111,44 @@ def _node_issues(node: ast.AST) -> list[SyntaxIssue]:
 
 def _is_internal(attribute: str) -> bool:
     return attribute.startswith(_INTERNAL_ATTRIBUTE_PREFIXES) or attribute in _INTERNAL_ATTRIBUTES
+
+
+def _is_special(name: str) -> bool:
+    return name.startswith("__") and name.endswith("__")
+
+
+def _is_str_literal(node: ast.expr) -> bool:
+    return isinstance(node, ast.Constant) and isinstance(node.value, str)
+
+
+def _private_format_fields(text: str) -> list[str]:
+    """The fields of `text`, read as a `str.format` template, that reach an attribute or an item whose name
+    starts with `_` (`{0.__class__}`, `{x[_secret]}`), nested fields of format specs included."""
+    return [field for field in _format_fields(text) if _walks_private(field)]
+
+
+def _format_fields(text: str) -> Iterator[str]:
+    """Every field name `str.format` would look up in `text`, as far as `text` parses as a template (it
+    formats the fields before a malformed part as well)."""
+    if "{" not in text:
+        return
+    try:
+        for _literal, field, spec, _conversion in string.Formatter().parse(text):
+            if field is not None:
+                yield field
+            if spec:
+                yield from _format_fields(spec)
+    except ValueError:
+        return
+
+
+def _walks_private(field: str) -> bool:
+    try:
+        _first, rest = _string.formatter_field_name_split(field)
+        keys = [key for _is_attribute, key in rest]
+    except ValueError:  # not a valid field name: str.format refuses it before looking anything up
+        return "._" in field or "[_" in field
+    return any(isinstance(key, str) and key.startswith("_") for key in keys)
 
 
 def _contract_issues(tree: ast.Module, class_name: str) -> list[SyntaxIssue]:

@@ -5,6 +5,7 @@ The hostile controllers reach the driver's globals through a traceback's frames 
 filter refuses now), so what is tested is the sandbox's own behaviour.
 """
 
+import json
 import os
 
 import pytest
@@ -196,3 +197,54 @@ driver_globals()["builtins"].isinstance = refuse
     result = run_in_sandbox(code, ROBOT, [CASE], OFF)
     assert result.stopped is None, result.stopped
     assert result.cases[0].error is None and len(result.cases[0].controls) == 10
+
+
+@pytest.mark.parametrize("name", ["__loader__", "__spec__"])
+def test_the_controller_runs_without_the_builtins_loader_and_spec(name):
+    """Issue 25 item 15: past the filter, `__loader__.load_module('posix')` reached os without an import."""
+    code = f"""
+LOADER = {name}
+
+class Controller:
+    def __init__(self, v_max, w_max, dt):
+        pass
+
+    def control(self, state, t, waypoints):
+        return 0.0, 0.0
+"""
+    result = run_in_sandbox(code, ROBOT, [CASE], OFF)
+    assert result.load_error is not None and result.load_error.type == "NameError", result
+    assert name in result.load_error.message
+
+
+def test_the_controller_still_imports_math_and_defines_classes_without_them():
+    code = """
+import math
+
+class Controller:
+    def __init__(self, v_max, w_max, dt):
+        self.v = min(v_max, math.sqrt(1.0))
+
+    def control(self, state, t, waypoints):
+        return self.v, 0.0
+"""
+    result = run_in_sandbox(code, ROBOT, [CASE], OFF)
+    assert result.load_error is None and result.cases[0].error is None, result
+    assert result.cases[0].controls[0] == (1.0, 0.0)
+
+
+@pytest.mark.parametrize("name", ["loader_posix", "spec_loader", "format_walk", "template_built_at_run_time"])
+def test_t3_controller_verify_refuses_each_bypass_before_running_it(tmp_path, name):
+    from typer.testing import CliRunner
+
+    from app.controller.cli import controller_cli
+    from tests.controller.test_syntax import BYPASSES, controller_doing
+
+    expression, message = BYPASSES[name]
+    path = tmp_path / "controller.py"
+    path.write_text(controller_doing(expression))
+    result = CliRunner().invoke(controller_cli, ["verify", str(path), "--json"])
+    assert result.exit_code == 1, result.output
+    report = json.loads(result.output)
+    assert report["verdict"] == "error" and report["cases"] == []
+    assert any(message in issue for issue in report["syntax_issues"]), report["syntax_issues"]
