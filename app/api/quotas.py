@@ -1,6 +1,7 @@
 """Per-key quotas on plan submission: plans in flight (queued or running) and plans per minute.
 
-Plans in flight are counted in the database, so the quota holds across API processes. The per-minute
+Plans in flight are counted in the database, so the quota holds across API processes; the count and the
+insert are serialised per key (`app.storage.locks`). The per-minute
 rate is a moving window of the `limits` library, kept in this process's memory: with several API
 processes behind a balancer each enforces it on its own share of the traffic. Anonymous callers
 (allowed while no API key exists) share one quota.
@@ -17,6 +18,7 @@ from sqlalchemy.orm import Session
 from app.api.problems import Problem
 from app.core.config import Settings
 from app.storage import plans as store
+from app.storage.locks import lock_quota_of
 
 # How soon to try again when the in-flight quota is full: plans take seconds to minutes, so the client
 # should come back soon rather than after a fixed window.
@@ -34,7 +36,10 @@ class PlanQuotas:
         """Count one new plan against `key_id`'s quotas, or raise a 429 `Problem` with Retry-After.
 
         Call it in the write transaction that creates the plan, after replays are ruled out (a replay
-        is not a new plan and costs nothing)."""
+        is not a new plan and costs nothing). Submissions for one key take turns from here to the commit,
+        so simultaneous ones cannot all count the same plans in flight."""
+        identity = key_id or _ANONYMOUS
+        lock_quota_of(session, identity)
         in_flight = store.count_plans_in_flight(session, owner_key_id=key_id)
         if in_flight >= self.max_in_flight:
             raise Problem(
@@ -46,7 +51,6 @@ class PlanQuotas:
                 headers={"Retry-After": str(IN_FLIGHT_RETRY_AFTER_SECONDS)},
                 limit=self.max_in_flight,
             )
-        identity = key_id or _ANONYMOUS
         if not self._limiter.hit(self._per_minute, identity):
             reset_at = self._limiter.get_window_stats(self._per_minute, identity).reset_time
             retry_after = max(1, math.ceil(reset_at - time.time()))

@@ -9,7 +9,7 @@ import pytest
 from sqlalchemy import event
 
 from app.storage.plans import create_api_key
-from tests.utils.api_server import CONFIGURED_LLM, fresh_settings, live_server
+from tests.utils.api_server import CONFIGURED_LLM, fresh_settings, live_server, make_settings
 from tests.utils.problems import assert_problem
 from tests.utils.submissions import STL
 
@@ -216,3 +216,34 @@ def test_a_trajectory_the_sample_cap_cannot_hold_is_refused_at_submission(tmp_pa
         fits = http.post("/plans", json={"scenario": "household", "stl": "eventually[0,19.9](in(Kitchen))"})
         assert fits.status_code == 202, fits.text  # 200 samples: exactly the cap
         assert http.get("/plans").json()["count"] == 1
+
+
+def _simultaneous_posts(http: httpx2.Client, count: int, headers: dict[str, str]) -> list[int]:
+    """`count` POST /plans released at once, each on its own connection of `http`'s pool; their status codes."""
+    ready = threading.Barrier(count)
+    codes: list[int] = []
+
+    def post() -> None:
+        ready.wait()
+        codes.append(http.post("/plans", json=PLAN, headers=headers).status_code)
+
+    threads = [threading.Thread(target=post) for _ in range(count)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=60)
+    return codes
+
+
+def test_simultaneous_posts_never_exceed_the_in_flight_quota(tmp_path, database_url):
+    """Issue 25 item 12: on PostgreSQL 24 simultaneous POSTs against a limit of 5 got 20, 9 and 7 accepted."""
+    settings = make_settings(tmp_path, database_url=database_url, max_plans_in_flight_per_key=5)
+    with live_server(settings, llm_settings=CONFIGURED_LLM) as live:
+        with live.database.write() as session:
+            keys = [create_api_key(session, f"key{round}").raw_key for round in range(3)]
+        with live.client(limits=httpx2.Limits(max_connections=24)) as http:
+            for key in keys:  # three rounds, each on a fresh key's empty quota
+                codes = _simultaneous_posts(http, 24, {"X-API-Key": key})
+                assert sorted(codes) == [202] * 5 + [429] * 19, codes
+        with live.client(headers={"X-API-Key": keys[0]}) as http:
+            assert http.get("/plans").json()["count"] == 5
