@@ -30,3 +30,15 @@ def test_the_fast_subset_leaves_out_a_registered_slow_marker():
     assert '.venv/bin/python -m pytest -m "not slow"' in README
     markers = tomllib.loads((REPO_ROOT / "pyproject.toml").read_text())["tool"]["pytest"]["ini_options"]["markers"]
     assert any(marker.startswith("slow:") for marker in markers)
+
+
+def test_the_setup_section_explains_the_sqlite_warning_t3_serve_logs():
+    """Issue 25 item 10: the warning's words and fixed version as the code has them, and the ways out."""
+    from app.storage.db import SQLITE_FIXED_WAL_RESET
+
+    setup = README.split("## Set-up", 1)[1].split("\n## ", 1)[0]
+    fixed = ".".join(map(str, SQLITE_FIXED_WAL_RESET))
+    assert f"has the WAL-reset corruption bug fixed in {fixed}`" in setup
+    assert "https://sqlite.org/wal.html#walresetbug" in setup
+    assert "DATABASE_URL=postgresql+psycopg://" in setup and f"SQLite {fixed} or newer" in setup
+    assert "import sqlite3; print(sqlite3.sqlite_version)" in setup
