@@ -10,7 +10,7 @@ from fastapi_offline import FastAPIOffline
 from app.api.catalog import ScenarioCatalog
 from app.api.events import PlanEventHub
 from app.api.limits import BodySizeLimit, RefuseNulInUrl
-from app.api.problems import UnexpectedErrors, install_problem_handlers
+from app.api.problems import UnexpectedErrors, install_problem_handlers, problem_openapi
 from app.api.quotas import PlanQuotas
 from app.api.router import api_router
 from app.core.config import Settings
@@ -70,6 +70,7 @@ def create_app(
     app.state.event_hub = event_hub
     install_problem_handlers(app)
     app.include_router(api_router)
+    problem_openapi(app)
     app.add_middleware(UnexpectedErrors)
     app.add_middleware(BodySizeLimit, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(RefuseNulInUrl)

@@ -14,6 +14,7 @@ import typer
 import uvicorn
 from pydantic import SecretStr
 
+from app.api.problems import ProblemH11Protocol
 from app.composition.configuration import Configuration, load_configuration
 from app.composition.runner import DEFAULT_RUNNER, RunnerNotFound, load_runner_factory
 from app.composition.web import api_app
@@ -182,6 +183,7 @@ def serve(
             timeout_graceful_shutdown=5,
             log_level="info",
             proxy_headers=False,
+            http=ProblemH11Protocol,  # malformed HTTP is answered as problem+json too
         )
         parts = [f"database {redacted_url(url)}"]
         processes = f"{workers} process" + ("es" if workers > 1 else "")

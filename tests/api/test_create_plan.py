@@ -79,9 +79,9 @@ def test_create_plan_invalid_body_is_a_validation_problem(client, payload, locat
     assert body["detail"].startswith(location + ": ")
 
 
-def test_create_plan_malformed_json_is_a_validation_problem(client):
+def test_create_plan_malformed_json_is_an_invalid_json_problem(client):
     response = client.post("/plans", content=b'{"scenario": ', headers={"content-type": "application/json"})
-    assert_problem(response, 422, "validation-error")
+    assert_problem(response, 422, "invalid-json")
 
 
 def test_create_plan_oversized_declared_body_is_413(client):

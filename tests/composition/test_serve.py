@@ -27,6 +27,7 @@ import pytest
 import yaml
 
 from tests.utils.paths import REPO_ROOT
+from tests.utils.problems import raw_exchange
 from app.storage.db import SQLITE_FIXED_WAL_RESET
 from tests.utils.events import read_events
 from tests.utils.waiting import wait_for
@@ -103,6 +104,8 @@ def test_serve_migrates_answers_never_logs_keys_and_stops_on_sigterm(tmp_path):
             assert http.get("/plans", headers={"Authorization": f"Bearer {key}"}).status_code == 200
             assert http.get("/plans", headers={"X-API-Key": wrong}).status_code == 401
             assert http.get("/plans").status_code == 401
+        malformed = raw_exchange(served.url, b"GET /plans HTTP/1.1\r\nHost: x\r\nNo colon here\r\n\r\n")
+        assert malformed.startswith(b"HTTP/1.1 400 ") and b"content-type: application/problem+json" in malformed
         served.process.send_signal(signal.SIGTERM)
         assert served.process.wait(timeout=20) == 0
         output = served.startup_log + served.process.stdout.read()

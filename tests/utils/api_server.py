@@ -13,6 +13,7 @@ import httpx2
 import uvicorn
 import yaml
 
+from app.api.problems import ProblemH11Protocol
 from app.composition import Configuration, api_app
 from app.core.config import SQLITE_FILE_NAME, Settings
 from app.core.paths import SCENARIOS_DIR
@@ -44,7 +45,8 @@ def live_server(settings: Settings, *, llm_settings: LlmSettings = NO_LLM, migra
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", timeout_graceful_shutdown=2, lifespan="on"))
+    config = uvicorn.Config(app, log_level="warning", timeout_graceful_shutdown=2, lifespan="on", http=ProblemH11Protocol)
+    server = uvicorn.Server(config)
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
     thread.start()
     try:

@@ -19,7 +19,7 @@ from app.api.pagination import (
     is_plan_id,
 )
 from app.api.presenters import attempt_public, plan_path, plan_public
-from app.api.problems import Problem, problem_responses
+from app.api.problems import Problem, problem_responses, readable_header
 from app.api.schemas import AttemptsPublic, PlanCreate, PlanPublic, PlansPublic
 from app.api.submission import check_plan_request, resolve_backend
 from app.contracts.admission import with_operator_defaults
@@ -196,7 +196,7 @@ async def follow_plan(
                 422,
                 "invalid-last-event-id",
                 "Last-Event-ID must be an event id sent by this stream (a whole number up to "
-                f"{MAX_ROW_NUMBER}), got {last_event_id[:40]!r}.",
+                f"{MAX_ROW_NUMBER}), got {readable_header(last_event_id)[:40]!r}.",
             )
         after = int(text)
     hub: events.PlanEventHub = request.app.state.event_hub
