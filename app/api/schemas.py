@@ -24,7 +24,9 @@ class PoseCreate(Pose):
 
 
 class BudgetsCreate(Budgets):
-    """Budgets as a client sends them: finite numbers only (operator maxima are checked at submission)."""
+    """Budgets as a client sends them: finite numbers only. A budget sent over the operator's maximum is
+    refused at submission (422 `budget-over-maximum`); one left out takes its default, or the operator's
+    maximum where that is lower."""
 
     model_config = _FINITE
 
