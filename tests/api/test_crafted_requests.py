@@ -155,3 +155,16 @@ def test_start_inside_a_wall_or_an_obstacle_is_refused_naming_it(client, scenari
 def test_start_beside_an_obstacle_is_accepted(client):
     response = client.post("/plans", json={"scenario": "navigation", "stl": "eventually[0,30](in(G1))", "start": {"x": 1.9, "y": 3}})
     assert response.status_code == 202, response.text
+
+
+def test_a_flat_conjunction_of_64_parenthesised_regions_is_accepted(client):
+    """Issue 25 item 7: refused as "nested more than 64 levels deep" by a depth count that never went down."""
+    stl = " and ".join(["(in(Kitchen))", "eventually[0,20](in(Bedroom))"] * 32)
+    response = client.post("/plans", json={"scenario": "household", "stl": stl})
+    assert response.status_code == 202, response.text
+
+
+def test_a_formula_nested_65_levels_deep_is_refused_at_the_level_too_many(client):
+    stl = "(" * 65 + "in(Kitchen)" + ")" * 65
+    body = assert_problem(client.post("/plans", json={"scenario": "household", "stl": stl}), 422, "stl-syntax-error")
+    assert "nested more than 64 levels deep" in body["detail"] and body["column"] == 65
