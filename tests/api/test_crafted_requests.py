@@ -56,13 +56,19 @@ def test_non_finite_numbers_are_refused_anywhere_in_the_request(client, body, lo
         ("/plans/{id}/attempts", [2**31]),
         ("/plans/{id}/attempts", [True]),
         ("/plans/{id}/attempts", [-1]),
+        ("/plans", ["2024-01-01T00:00:00+00:00", "\ud800"]),  # a lone surrogate (issue 25 item 14: a 500)
+        ("/plans", ["2024-01-01T00:00:00+00:00", "ab\udfff"]),
+        ("/plans", ["2024-01-01T00:00:00\ud800+00:00", "f" * 32]),
+        ("/plans/{id}/attempts", ["\ud800"]),
     ],
 )
 def test_crafted_cursor_contents_are_an_invalid_cursor_problem(any_db_server, path, position):
     with any_db_server.client() as http:
         plan_id = submit(http)
         response = http.get(path.format(id=plan_id), params={"cursor": _cursor(position)})
-    assert_problem(response, 422, "invalid-cursor")
+        assert http.get("/plans").status_code == 200  # the service is fine afterwards
+    body = assert_problem(response, 422, "invalid-cursor")
+    assert body["field"] == "cursor" and "`cursor` query parameter" in body["detail"]
 
 
 @pytest.mark.parametrize("last_event_id", ["99999999999999999999999", str(2**31), "-1"])
@@ -128,3 +134,37 @@ def test_start_outside_the_scenario_bounds_is_refused_naming_them(client, start)
 def test_start_on_the_edge_of_the_map_is_accepted(client):
     response = client.post("/plans", json={"scenario": "household", "stl": STL, "start": {"x": 0, "y": 10}})
     assert response.status_code == 202, response.text
+
+
+@pytest.mark.parametrize(
+    "scenario, start, region, kind",
+    [
+        ("navigation", {"x": 2.5, "y": 3}, "O1", "obstacle"),
+        ("chip", {"x": 2, "y": 2}, "wall6", "wall"),
+    ],
+)
+def test_start_inside_a_wall_or_an_obstacle_is_refused_naming_it(client, scenario, start, region, kind):
+    """Issue 25 item 9: such a start used to be queued (202) and fail in the worker."""
+    stl = "eventually[0,30](in(G1))" if scenario == "navigation" else "eventually[0,30](in(goal1))"
+    body = assert_problem(client.post("/plans", json={"scenario": scenario, "stl": stl, "start": start}), 422, "start-inside-obstacle")
+    assert (body["field"], body["region"], body["region_kind"]) == ("start", region, kind)
+    assert f"inside the {kind} '{region}'" in body["detail"]
+    assert client.get("/plans").json()["count"] == 0
+
+
+def test_start_beside_an_obstacle_is_accepted(client):
+    response = client.post("/plans", json={"scenario": "navigation", "stl": "eventually[0,30](in(G1))", "start": {"x": 1.9, "y": 3}})
+    assert response.status_code == 202, response.text
+
+
+def test_a_flat_conjunction_of_64_parenthesised_regions_is_accepted(client):
+    """Issue 25 item 7: refused as "nested more than 64 levels deep" by a depth count that never went down."""
+    stl = " and ".join(["(in(Kitchen))", "eventually[0,20](in(Bedroom))"] * 32)
+    response = client.post("/plans", json={"scenario": "household", "stl": stl})
+    assert response.status_code == 202, response.text
+
+
+def test_a_formula_nested_65_levels_deep_is_refused_at_the_level_too_many(client):
+    stl = "(" * 65 + "in(Kitchen)" + ")" * 65
+    body = assert_problem(client.post("/plans", json={"scenario": "household", "stl": stl}), 422, "stl-syntax-error")
+    assert "nested more than 64 levels deep" in body["detail"] and body["column"] == 65
