@@ -4,6 +4,7 @@ Coordinates are metres in the scenario frame, headings radians, times seconds fr
 """
 
 from datetime import datetime, timezone
+from enum import StrEnum
 from typing import Any, Literal, Protocol
 
 from pydantic import BaseModel, ConfigDict, Field
@@ -86,7 +87,19 @@ class KinematicFlags(_Value):
 Stage = Literal["translation", "task", "time", "controller", "trajectory"]
 Verdict = Literal["pass", "fail", "error"]
 PlanStatus = Literal["queued", "running", "succeeded", "failed", "cancelled"]
-Backend = Literal["llm", "solver", "translate+solver"]
+
+
+class Backend(StrEnum):
+    """The planners a plan runs on: the LLM's (translation, task, time, controller), the LLM-free solver's
+    (from STL only), or the LLM's translation in front of the solver. The values are the wire names."""
+
+    LLM = "llm"
+    SOLVER = "solver"
+    TRANSLATE_SOLVER = "translate+solver"
+
+
+# The backends that may take over when a plan's own gives up (`PlanRequest.fallback` spells them).
+FALLBACKS: tuple[Backend, ...] = (Backend.SOLVER,)
 
 # JSON has no infinity; robustness can be +-inf (an `always` over an empty window). Such values are
 # written as the strings "Infinity" / "-Infinity", which pydantic and Python's json both read back.

@@ -8,7 +8,7 @@ and `t3 eval` run with.
     app = api_app(configuration, database)                     # the API, with the same backend rule
 """
 
-from app.composition.backend import BACKENDS, choose_backend, llm_stages, make_planners, planners_for
+from app.composition.backend import choose_backend, llm_stages, make_planners, planners_for
 from app.composition.configuration import Configuration, load_configuration
 from app.composition.runner import (
     DEFAULT_RUNNER,
@@ -22,7 +22,6 @@ from app.composition.runner import (
 from app.composition.web import api_app
 
 __all__ = [
-    "BACKENDS",
     "DEFAULT_RUNNER",
     "CascadeRunner",
     "Configuration",

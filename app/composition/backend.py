@@ -4,13 +4,9 @@ from __future__ import annotations
 
 from app.cascade import LlmTaskPlanner, LlmTimePlanner, LlmTranslator
 from app.contracts import Planners, PlanRefused
-from app.domain import Backend, PlanRequest
+from app.domain import FALLBACKS, Backend, PlanRequest
 from app.llm import LlmConfigError, LlmSettings, LlmStage
 from app.solver import SolverTaskPlanner, SolverTimePlanner
-
-BACKENDS: tuple[Backend, ...] = ("llm", "solver", "translate+solver")
-FALLBACKS = ("solver",)
-
 
 def choose_backend(request: PlanRequest, llm: LlmSettings) -> Backend:
     """The backend that runs `request`, or a `PlanRefused` saying what to configure or send instead.
@@ -22,8 +18,8 @@ def choose_backend(request: PlanRequest, llm: LlmSettings) -> Backend:
     has_stl = bool((request.stl or "").strip())
     backend = request.backend
     if backend is None:
-        backend = "llm" if llm.configured else ("solver" if has_stl else "translate+solver")
-    if backend == "solver" and not has_stl:
+        backend = Backend.LLM if llm.configured else (Backend.SOLVER if has_stl else Backend.TRANSLATE_SOLVER)
+    if backend == Backend.SOLVER and not has_stl:
         raise PlanRefused(stl_required_detail(request.scenario, llm), status=422, code="stl-required")
     for stage in llm_stages(backend, translate=not has_stl):
         try:
@@ -50,14 +46,15 @@ def _send_stl(scenario: str) -> str:
 def stl_required_detail(scenario: str, llm_settings: LlmSettings) -> str:
     """Why the solver backend refuses an instruction without `stl`, and the two ways on."""
     translate = (
-        "choose backend 'translate+solver' or 'llm' to have the configured LLM translate the instruction"
+        f"choose backend '{Backend.TRANSLATE_SOLVER}' or '{Backend.LLM}' to have the configured LLM translate the instruction"
         if llm_settings.stage_configured("translation")
-        else f"an instruction needs an LLM to translate it: {_CONFIGURE}, then choose backend 'translate+solver' or 'llm'"
+        else f"an instruction needs an LLM to translate it: {_CONFIGURE}, then choose backend "
+        f"'{Backend.TRANSLATE_SOLVER}' or '{Backend.LLM}'"
     )
     return f"The solver backend plans from an STL formula and cannot read an instruction: {_send_stl(scenario)}; or {translate}."
 
 
-def llm_missing_detail(stage: str, backend: str, scenario: str, problem: Exception, llm_settings: LlmSettings) -> str:
+def llm_missing_detail(stage: str, backend: Backend, scenario: str, problem: Exception, llm_settings: LlmSettings) -> str:
     """Why a plan needing an LLM stage cannot be queued, and what to change (configure one, or send STL)."""
     if llm_settings.stage_configured(stage):  # configured but invalid: the settings' own words say what
         return f"This plan needs an LLM for its {stage} stage and its settings are unusable: {problem}."
@@ -67,7 +64,7 @@ def llm_missing_detail(stage: str, backend: str, scenario: str, problem: Excepti
             f"or {_send_stl(scenario)}."
         )
     return (
-        f"Backend {backend!r} asks an LLM for the {stage} stage, and none is configured for it: {_CONFIGURE} "
+        f"Backend '{backend}' asks an LLM for the {stage} stage, and none is configured for it: {_CONFIGURE} "
         f"(or T3_LLM_{stage.upper()}_BASE_URL and T3_LLM_{stage.upper()}_MODEL); or leave `backend` out to plan "
         "the STL on the LLM-free solver backend."
     )
@@ -76,23 +73,27 @@ def llm_missing_detail(stage: str, backend: str, scenario: str, problem: Excepti
 def llm_stages(backend: Backend, *, translate: bool) -> list[LlmStage]:
     """The LLM stages a plan on `backend` calls (a fallback's are optional)."""
     stages: list[LlmStage] = ["translation"] if translate else []
-    if backend == "llm":
+    if backend == Backend.LLM:
         stages += ["task", "time", "controller"]
     return stages
 
 
-def make_planners(backend: Backend, fallback: str | None = None) -> Planners:
+def make_planners(backend: str, fallback: str | None = None) -> Planners:
     """The planners for a backend name; `fallback="solver"` adds the solver behind the LLM planners."""
-    if backend not in BACKENDS:
-        raise PlanRefused(f"unknown backend {backend!r}; the backends are {', '.join(BACKENDS)}", code="unknown-backend")
+    try:
+        chosen = Backend(backend)
+    except ValueError:
+        raise PlanRefused(
+            f"unknown backend {backend!r}; the backends are {', '.join(Backend)}", code="unknown-backend"
+        ) from None
     if fallback is not None and fallback not in FALLBACKS:
         raise PlanRefused(f"unknown fallback {fallback!r}; the fallbacks are {', '.join(FALLBACKS)}", code="unknown-fallback")
-    if backend == "llm":
-        behind = make_planners("solver") if fallback == "solver" else None
-        return Planners("llm", LlmTranslator(), LlmTaskPlanner(), LlmTimePlanner(), behind)
-    if backend == "solver":
-        return Planners("solver", None, SolverTaskPlanner(), SolverTimePlanner())
-    return Planners("translate+solver", LlmTranslator(), SolverTaskPlanner(), SolverTimePlanner())
+    if chosen == Backend.LLM:
+        behind = make_planners(Backend.SOLVER) if fallback == Backend.SOLVER else None
+        return Planners(chosen, LlmTranslator(), LlmTaskPlanner(), LlmTimePlanner(), behind)
+    if chosen == Backend.SOLVER:
+        return Planners(chosen, None, SolverTaskPlanner(), SolverTimePlanner())
+    return Planners(chosen, LlmTranslator(), SolverTaskPlanner(), SolverTimePlanner())
 
 
 def planners_for(request: PlanRequest, llm: LlmSettings) -> Planners:

@@ -18,12 +18,12 @@ from rich.status import Status
 from rich.table import Table
 
 from app.cascade import run_plan
-from app.composition.backend import BACKENDS, FALLBACKS, planners_for
+from app.composition.backend import planners_for
 from app.composition.configuration import load_configuration
 from app.composition.runner import file_controller_cache, trajectory_stage
 from app.contracts import MemorySink, PlanRefused
 from app.contracts.admission import admit, within_trajectory_cap
-from app.domain import Attempt, Budgets, PlanOutcome, PlanRequest, Stage
+from app.domain import FALLBACKS, Attempt, Backend, Budgets, PlanOutcome, PlanRequest, Stage
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
 from app.scenarios import ScenarioError, load_scenario
@@ -35,7 +35,7 @@ def plan(
     stl: Optional[str] = typer.Option(None, "--stl", help="timed STL over the scenario's regions"),
     instruction: Optional[str] = typer.Option(None, "--instruction", help="natural-language instruction"),
     backend: Optional[str] = typer.Option(
-        None, "--backend", help="llm | solver | translate+solver (default: llm when an LLM is configured)"
+        None, "--backend", help=f"{' | '.join(Backend)} (default: llm when an LLM is configured)"
     ),
     fallback: Optional[str] = typer.Option(None, "--fallback", help="solver: repair when the LLM gives up"),
     model: Optional[str] = typer.Option(None, "--model", help="LLM model for every stage of this plan"),
@@ -52,8 +52,8 @@ def plan(
         _fail("give --stl FORMULA or --instruction TEXT (or both)")
     if logical_mode not in ("relaxed", "untimed"):
         _fail(f"--logical-mode must be relaxed or untimed, not {logical_mode!r}")
-    if backend is not None and backend not in BACKENDS:
-        _fail(f"--backend must be one of {', '.join(BACKENDS)}, not {backend!r}")
+    if backend is not None and backend not in list(Backend):
+        _fail(f"--backend must be one of {', '.join(Backend)}, not {backend!r}")
     if fallback not in (None, *FALLBACKS):
         _fail(f"--fallback can only be {' or '.join(FALLBACKS)}, not {fallback!r}")
     try:

@@ -13,13 +13,11 @@ from typing import Optional, Protocol
 import typer
 
 from app.core.config import Settings
-from app.domain import PlanRequest
+from app.domain import Backend, PlanRequest
 from app.llm import LlmSettings
 from app.storage import Database
 from workers import PlanRunner
 
-
-BACKENDS = ("llm", "solver", "translate+solver")
 EVAL_DATA_SUBDIR = "eval"
 
 
@@ -46,7 +44,7 @@ class EvalWiring(Protocol):
     @property
     def llm(self) -> LlmSettings: ...
 
-    def choose_backend(self, request: PlanRequest) -> str: ...
+    def choose_backend(self, request: PlanRequest) -> Backend: ...
 
     def runner_factory(self, settings: Settings, db: Database) -> PlanRunner: ...
 
@@ -63,7 +61,7 @@ def eval_command_for(wiring: EvalWiring) -> Callable[..., None]:
             None, "--scenario", help="scenario of every row (default: the dataset file's name when it is one)"
         ),
         backend: Optional[str] = typer.Option(
-            None, "--backend", help="llm | solver | translate+solver (default: llm when an LLM is configured, else solver)"
+            None, "--backend", help=f"{' | '.join(Backend)} (default: llm when an LLM is configured, else solver)"
         ),
         model: Optional[str] = typer.Option(None, "--model", help="LLM model for every stage (overrides T3_LLM_MODEL)"),
         concurrency: int = typer.Option(4, "--concurrency", min=1, max=256, help="plans run at once"),
@@ -97,8 +95,8 @@ def eval_command_for(wiring: EvalWiring) -> Callable[..., None]:
             return
         if dataset is None:
             _fail("give a DATASET (a .jsonl file or a scenario name), or --compare A.json B.json")
-        if backend is not None and backend not in BACKENDS:
-            _fail(f"--backend must be one of {', '.join(BACKENDS)}, not {backend!r}")
+        if backend is not None and backend not in list(Backend):
+            _fail(f"--backend must be one of {', '.join(Backend)}, not {backend!r}")
         if out is not None and out.exists() and not out.is_dir():
             _fail(f"--out {out}: exists and is not a folder")
         from app.evaluation import (
@@ -212,9 +210,9 @@ def _configured_model(backend: str, llm: LlmSettings) -> str | None:
     """The model the task planner uses when no --model is given (None for the solver backend)."""
     from app.llm import LlmConfigError
 
-    if backend == "solver":
+    if backend == Backend.SOLVER:
         return None
-    stage = "translation" if backend == "translate+solver" else "task"
+    stage = "translation" if backend == Backend.TRANSLATE_SOLVER else "task"
     try:
         return llm.for_stage(stage).model
     except LlmConfigError:
@@ -229,7 +227,7 @@ def _dataset_path(dataset: Path, scenarios: list[str]) -> Path:
     return instructions_file(str(dataset))
 
 
-def _default_backend(rows, *, config_scenario: str, wiring: EvalWiring) -> str:
+def _default_backend(rows, *, config_scenario: str, wiring: EvalWiring) -> Backend:
     """The backend the first row would run on when none is asked for (`llm` when an LLM is configured)."""
     from app.contracts import PlanRefused
 
@@ -239,7 +237,7 @@ def _default_backend(rows, *, config_scenario: str, wiring: EvalWiring) -> str:
     try:
         return wiring.choose_backend(request)
     except PlanRefused:
-        return "solver"
+        return Backend.SOLVER
 
 
 def _refuse_unrunnable(rows, config, wiring: EvalWiring) -> None:
