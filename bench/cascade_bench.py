@@ -92,7 +92,7 @@ class StageSettings:
 class FollowPathStage:
     """Follows the timed path exactly at the robot's dt and verifies the samples (a stand-in controller)."""
 
-    async def run(self, context: PlanContext, timed_waypoints) -> TrajectoryResult:
+    async def run(self, context: PlanContext, timed_waypoints, **controller_choice) -> TrajectoryResult:
         dt = float(context.scenario.robot.dt)
         knots = np.array([(0.0, context.start.x, context.start.y)] + [(p.t, p.x, p.y) for p in timed_waypoints])
         times = np.arange(0.0, knots[-1, 0] + dt / 2, dt)

@@ -30,7 +30,7 @@ from typing import Any
 from app.cascade._timing import search_schedules, timing_is_followable, timing_key, tracking_facts
 from app.contracts import AttemptRecorder, BudgetExhausted, Feedback, PlanContext, Planners, Proposal, TrajectoryStage
 from app.contracts.admission import Inadmissible, check_depends_on_robot
-from app.domain import Attempt, AttemptSink, PlanOutcome, PlanRequest, Stage, TimedWaypoint, TrajectorySample, Waypoint
+from app.domain import Attempt, AttemptSink, Backend, PlanOutcome, PlanRequest, Stage, TimedWaypoint, TrajectorySample, Waypoint
 from app.llm import LlmClient, LlmSettings
 from app.scenarios import Scenario
 from app.stl import Formula, StlError
@@ -96,6 +96,7 @@ async def run_plan(
         deadline=loop.time() + budgets.deadline_s,
     )
     progress = _Progress()
+    cascade = _Cascade(context, planners, trajectory_stage, logical_mode, progress)
 
     def outcome(status: str, reason: str | None = None, **fields: Any) -> PlanOutcome:
         # A success refers to its final trajectory attempt (the stage's last), a failure to the best one.
@@ -105,7 +106,7 @@ async def run_plan(
         else:
             best = recorder.best
         values: dict[str, Any] = {
-            "stl": context.stl,
+            "stl": cascade.context.stl,  # the translated formula once there is one
             "waypoints": progress.waypoints,
             "timed_waypoints": progress.timed_waypoints,
             "rho": best.rho if best else None,
@@ -120,8 +121,6 @@ async def run_plan(
             prompt_tokens=recorder.prompt_tokens, completion_tokens=recorder.completion_tokens, **values,
         )
 
-    context.backend = planners.name
-    cascade = _Cascade(context, planners, trajectory_stage, logical_mode, progress)
     work = asyncio.ensure_future(cascade.run())
     cancelled = asyncio.ensure_future(cancel_event.wait()) if cancel_event is not None else None
     try:
@@ -163,6 +162,15 @@ class _Cascade:
         # same pass again.
         self.failed_timings: dict[tuple[tuple[float, float, float], ...], str] = {}
         self.replies: dict[str, str | None] = {}  # the latest passing reply of each stage
+        # Why earlier final trajectories failed where the controller was at fault, for the trajectory stage.
+        self.controller_failures: list[str] = []
+
+    @property
+    def spec(self) -> Formula:
+        """The plan's timed spec, for the stages after the specification (which sets it)."""
+        if self.context.spec is None:
+            raise AssertionError("the spec is read before the specification stage set it")
+        return self.context.spec
 
     def _route_trajectory_failure(
         self, timed: list[TimedWaypoint], why: str, result: Any, task_feedback: list[Feedback]
@@ -174,7 +182,7 @@ class _Cascade:
         for_time = f"{why}\n{facts}" if facts else why
         if result.controller_source is not None and timing_is_followable(self.context, timed):
             # The controller is at fault: the same timing may come back for a better controller to drive.
-            self.context.controller_failures.append(
+            self.controller_failures.append(
                 f"{why}\nThe timing gives every leg at least its shortest time (turn at w_max, drive at v_max), "
                 f"so the controller did not track a timing the robot can follow.\n{facts}"
             )
@@ -195,12 +203,12 @@ class _Cascade:
         ))
 
     async def run(self) -> tuple[str, str | None, dict[str, Any]]:
-        context = self.context
         try:
             await self._specification()
         except _StageFailed as failed:
             return "failed", failed.reason, {}
-        logical = context.logical_spec = logical_spec(context.spec, self.logical_mode)
+        logical = logical_spec(self.spec, self.logical_mode)
+        context = self.context = replace(self.context, logical_spec=logical)
         task_feedback: list[Feedback] = []
         planners = self.planners
         restarts_left = context.budgets.restarts
@@ -213,14 +221,16 @@ class _Cascade:
                     return "failed", reason, {}
                 logger.info("%s backend gave up (%s); falling back to %s", planners.name, reason, planners.fallback.name)
                 planners = planners.fallback
-                context.backend = planners.name
                 continue
             await self._start("controller")
             # The robot waits at its last waypoint as long as the spec looks: that is what is driven and stored.
-            driven = held_timed_waypoints(context.spec, context.scenario, context.start, timed)
+            driven = held_timed_waypoints(self.spec, context.scenario, context.start, timed)
             self.progress.timed_waypoints = driven
             try:
-                result = await self.trajectory_stage.run(context, driven)
+                result = await self.trajectory_stage.run(
+                    context, driven, asks_llm_for_controller=planners.asks_llm_for_controller,
+                    controller_failures=tuple(self.controller_failures),
+                )
             except BudgetExhausted as exhausted:
                 return "failed", f"trajectory stage: {exhausted}", {}
             source = {"controller_source": result.controller_source}
@@ -253,17 +263,18 @@ class _Cascade:
         context = self.context
         if context.stl is not None:
             try:
-                context.spec = context.scenario.spec(context.stl)
-                check_depends_on_robot(context.spec, context.stl, context.scenario, context.start)
+                spec = context.scenario.spec(context.stl)
+                check_depends_on_robot(spec, context.stl, context.scenario, context.start)
             except StlError as exc:
                 raise _StageFailed(f"the STL formula does not parse:\n{exc}") from None
             except Inadmissible as refused:  # the API refuses these at once; t3 eval's rows come here
                 raise _StageFailed(f"the STL formula cannot be planned for: {refused}") from None
+            self.context = replace(context, spec=spec)
             return
         if self.planners.translator is None:
             raise _StageFailed(
                 f"the {self.planners.name} backend needs an STL formula: give `stl`, or choose a backend that "
-                "translates instructions (llm, translate+solver)"
+                f"translates instructions ({Backend.LLM}, {Backend.TRANSLATE_SOLVER})"
             )
         await self._start("translation")
         feedback: list[Feedback] = []
@@ -285,7 +296,7 @@ class _Cascade:
                 feedback.append(Feedback("translation", proposal.output, str(exc), reply=proposal.raw_reply))
                 continue
             await self._record("translation", proposal, started, proposal.output, "pass")
-            context.stl, context.spec = proposal.output, spec
+            self.context = replace(context, stl=proposal.output, spec=spec)
             return
         raise _StageFailed(
             f"translation: no usable formula in {tries} tries; the last error: {feedback[-1].explanation}"
@@ -347,7 +358,7 @@ class _Cascade:
                     break
                 continue
             timed = list(proposal.output)
-            verdict = temporal_verification(context.spec, context.scenario, context.start, timed)
+            verdict = temporal_verification(self.spec, context.scenario, context.start, timed)
             explanation = verdict.explanation
             passed = verdict.passed
             if passed and (failed := self.failed_timings.get(timing_key(timed))) is not None:
@@ -375,7 +386,7 @@ class _Cascade:
         context = self.context
         # Off the event loop: up to a few dozen verifications per waypoint.
         search = await asyncio.to_thread(
-            search_schedules, context.spec, context.scenario, context.start, waypoints, dict(self.failed_timings)
+            search_schedules, self.spec, context.scenario, context.start, waypoints, dict(self.failed_timings)
         )
         if search.passing is not None:
             times = _times_text(search.passing)

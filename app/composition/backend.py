@@ -88,12 +88,16 @@ def make_planners(backend: str, fallback: str | None = None) -> Planners:
         ) from None
     if fallback is not None and fallback not in FALLBACKS:
         raise PlanRefused(f"unknown fallback {fallback!r}; the fallbacks are {', '.join(FALLBACKS)}", code="unknown-fallback")
+    # Only the LLM backend asks an LLM for a controller; the solver's (a fallback included) drive a cached or
+    # the reference controller, so a solver plan never depends on an LLM beyond its translation.
     if chosen == Backend.LLM:
         behind = make_planners(Backend.SOLVER) if fallback == Backend.SOLVER else None
-        return Planners(chosen, LlmTranslator(), LlmTaskPlanner(), LlmTimePlanner(), behind)
+        return Planners(
+            chosen, LlmTranslator(), LlmTaskPlanner(), LlmTimePlanner(), behind, asks_llm_for_controller=True
+        )
     if chosen == Backend.SOLVER:
-        return Planners(chosen, None, SolverTaskPlanner(), SolverTimePlanner())
-    return Planners(chosen, LlmTranslator(), SolverTaskPlanner(), SolverTimePlanner())
+        return Planners(chosen, None, SolverTaskPlanner(), SolverTimePlanner(), asks_llm_for_controller=False)
+    return Planners(chosen, LlmTranslator(), SolverTaskPlanner(), SolverTimePlanner(), asks_llm_for_controller=False)
 
 
 def planners_for(request: PlanRequest, llm: LlmSettings) -> Planners:

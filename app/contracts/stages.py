@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Generic, Literal, Protocol, TypeVar, runtime_checkable
 
 from app.contracts.attempts import AttemptRecorder
-from app.domain import Budgets, ControllerSource, KinematicFlags, LlmCallRecord, Pose, TimedWaypoint, TrajectorySample, Waypoint
+from app.domain import Backend, Budgets, ControllerSource, KinematicFlags, LlmCallRecord, Pose, TimedWaypoint, TrajectorySample, Waypoint
 from app.llm import LlmClient, LlmSettings
 from app.scenarios import Scenario
 from app.stl import Formula
@@ -133,13 +133,13 @@ class TrajectoryResult:
         return f"{text}\n{note}" if text else note
 
 
-@dataclass
+@dataclass(frozen=True)
 class PlanContext:
-    """Everything a stage may read about the plan it works on (one per plan, shared by its stages).
+    """Everything a stage may read about the plan it works on, as it stands when the stage is called.
 
-    `backend` names the planners the plan runs on now (`llm`, `solver`, `translate+solver`; it becomes
-    the fallback's name when the fallback takes over): the trajectory stage asks an LLM for a
-    controller only on `llm`.
+    Frozen: the cascade makes a new one where the plan learns something (`dataclasses.replace`: after
+    translation one with `stl` and `spec`, then one with `logical_spec`), and what a stage tells a later
+    one travels as an argument of that stage's call, never through the context.
 
     `sink` numbers the attempts: a stage builds each `Attempt` with any `index` (0 is fine) and awaits
     `context.sink.record(attempt)`; the sink replaces the index with the next one of the plan and
@@ -157,11 +157,7 @@ class PlanContext:
     llm_settings: LlmSettings | None = None
     model: str | None = None  # the request's model override
     deadline: float = float("inf")  # loop.time() by which the plan must end
-    logical_spec: Formula | None = None  # the untimed formula logical verification checks (set with `spec`)
-    backend: str = "llm"
-    # Why earlier final trajectories failed where the controller was at fault (a timing the robot can
-    # follow, turns included, not tracked): the trajectory stage asks for a better controller.
-    controller_failures: list[str] = field(default_factory=list)
+    logical_spec: Formula | None = None  # the untimed formula logical verification checks (None before `spec`)
 
     def llm_calls_left(self) -> int:
         return max(0, self.budgets.max_llm_calls - self.sink.llm_calls)
@@ -199,21 +195,33 @@ class TimePlanner(Protocol):
 
 @runtime_checkable
 class TrajectoryStage(Protocol):
-    """Timed waypoints (verified, after the start) -> a verified trajectory. Emits its own attempts."""
+    """Timed waypoints (verified, after the start) -> a verified trajectory. Emits its own attempts.
 
-    async def run(self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint]) -> TrajectoryResult: ...
+    `asks_llm_for_controller` is the policy of the planners that produced the waypoints
+    (`Planners.asks_llm_for_controller`, chosen by the composition root). `controller_failures` says,
+    oldest first, why this plan's earlier final trajectories failed where the controller was at fault (a
+    timing the robot can follow, turns included, not tracked): the stage then asks for a better controller.
+    """
+
+    async def run(
+        self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint], *, asks_llm_for_controller: bool,
+        controller_failures: Sequence[str] = (),
+    ) -> TrajectoryResult: ...
 
 
 @dataclass(frozen=True)
 class Planners:
     """The planners of one backend; `fallback` takes over when this one cannot go on.
 
-    `translator` is None for a backend that plans only from STL. Built by the composition root
-    (`app.composition.make_planners`), driven by the cascade.
+    `translator` is None for a backend that plans only from STL. `asks_llm_for_controller`: whether the
+    trajectory stage may ask an LLM for a controller while these planners run the plan (else it takes a
+    cached or the reference controller). Built by the composition root (`app.composition.make_planners`),
+    driven by the cascade.
     """
 
-    name: str
+    name: Backend
     translator: Translator | None
     task: TaskPlanner
     time: TimePlanner
     fallback: Planners | None = None
+    asks_llm_for_controller: bool = field(kw_only=True)

@@ -1,13 +1,15 @@
 """`ControllerStage`: the cascade's trajectory stage (the `TrajectoryStage` protocol of app.contracts).
 
 For a plan's timed waypoints it
-1. finds a controller for the robot model: the cache, else the LLM (only on the `llm` backend, bounded
-   by `budgets.controller_tries` and the plan's LLM call budget; the tries are one conversation: the
-   model's reply, then its refusal with the failing cases), else, or when the LLM gives no passing
-   controller and `fallback_to_reference` is set, the bundled reference; every candidate passes
-   motional verification on the case library before it is used. Plans on the `solver` and
-   `translate+solver` backends (and an `llm` plan once its fallback solver has taken over) never ask
-   an LLM for a controller: cache, then reference;
+1. finds a controller for the robot model: the cache, else the LLM (only when the caller says
+   `asks_llm_for_controller`, bounded by `budgets.controller_tries` and the plan's LLM call budget; the
+   tries are one conversation: the model's reply, then its refusal with the failing cases), else, or
+   when the LLM gives no passing controller and `fallback_to_reference` is set, the bundled reference;
+   every candidate passes motional verification on the case library before it is used. After a
+   controller-at-fault failure (`controller_failures`) it asks the LLM for a better one even when one is
+   cached. The composition root sets the policy per backend (`Planners.asks_llm_for_controller`): plans
+   on the `solver` and `translate+solver` backends (and an `llm` plan once its fallback solver has taken
+   over) never ask an LLM for a controller: cache, then reference;
 2. drives the accepted controller along the timed waypoints in the sandbox, re-simulates its controls
    with our model and checks the plan's full timed spec (`context.spec`) on that trajectory.
 It emits a `controller` attempt per candidate and one `trajectory` attempt through `context.sink`.
@@ -77,14 +79,18 @@ class ControllerStage:
         self.settings = settings or ControllerStageSettings()
         self._reference_reports: dict[str, MotionalReport] = {}
 
-    async def run(self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint]) -> TrajectoryResult:
+    async def run(
+        self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint], *, asks_llm_for_controller: bool,
+        controller_failures: Sequence[str] = (),
+    ) -> TrajectoryResult:
         robot = context.scenario.robot.kinematics()
         try:
             library = load_case_library(robot, self.settings.cases_folder)
         except CaseLibraryError as exc:
             return TrajectoryResult(passed=False, reason=f"no motional verification possible: {exc}")
         try:
-            chosen, why_not = await self._controller(context, library)
+            asks_llm = asks_llm_for_controller and self.settings.use_llm and _llm_configured(context)
+            chosen, why_not = await self._controller(context, library, asks_llm, controller_failures)
             if chosen is None:
                 return TrajectoryResult(passed=False, reason=why_not)
             return await self._final_trajectory(context, robot, chosen, list(timed_waypoints))
@@ -100,13 +106,14 @@ class ControllerStage:
 
     # --- choosing a controller -------------------------------------------------------------------
 
-    async def _controller(self, context: PlanContext, library: CaseLibrary) -> tuple[_Chosen | None, str | None]:
+    async def _controller(
+        self, context: PlanContext, library: CaseLibrary, asks_llm: bool, controller_failures: Sequence[str]
+    ) -> tuple[_Chosen | None, str | None]:
         key = robot_model_key(library.robot, library)
         cached = self.cache.get(key)
-        asks_llm = self.settings.use_llm and context.backend == "llm" and _llm_configured(context)
-        if cached is not None and context.controller_failures and asks_llm:
+        if cached is not None and controller_failures and asks_llm:
             # The controller drove a timing the robot can follow and failed it: ask for a better one.
-            failed = RefusedController(_TRACKING_FAILURE + context.controller_failures[-1], code=cached.code)
+            failed = RefusedController(_TRACKING_FAILURE + controller_failures[-1], code=cached.code)
             code, why_not = await self._llm_controller(context, library, key, failed)
             if code is not None:
                 return _Chosen(code, "llm"), None
@@ -126,8 +133,8 @@ class ControllerStage:
         why_not = None
         if asks_llm:
             failed = None
-            if context.controller_failures:
-                failed = RefusedController(_TRACKING_FAILURE + context.controller_failures[-1], code=reference_code())
+            if controller_failures:
+                failed = RefusedController(_TRACKING_FAILURE + controller_failures[-1], code=reference_code())
             code, why_not = await self._llm_controller(context, library, key, failed)
             if code is not None:
                 return _Chosen(code, "llm"), None

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from app.cascade._prompts import conversation
-from app.contracts import AttemptRecorder, Feedback, MemorySink, PlanContext
+from app.contracts import AttemptRecorder, Feedback, MemorySink, PlanContext, TrajectoryResult
 from app.contracts.conversation import estimate_tokens
 from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
 from app.domain import Budgets, Pose, PlanRequest, TimedWaypoint
@@ -247,10 +247,50 @@ async def test_a_controller_at_fault_is_replaced_not_reused_from_the_cache(house
         context = PlanContext(
             scenario=household, instruction=None, stl=SPEC, spec=household.spec(SPEC), start=Pose(x=1, y=3, theta=1.0),
             budgets=Budgets(), sink=AttemptRecorder(MemorySink()), llm_client=llm_client,
-            llm_settings=FastStageSettings(server), controller_failures=["the robot reached the Kitchen at 7.9 s, late"],
+            llm_settings=FastStageSettings(server),
         )
-        result = await stage.run(context, [TimedWaypoint(x=3.5, y=4.5, t=3.0), TimedWaypoint(x=0.5, y=1.0, t=7.0)])
+        result = await stage.run(
+            context, [TimedWaypoint(x=3.5, y=4.5, t=3.0), TimedWaypoint(x=0.5, y=1.0, t=7.0)],
+            asks_llm_for_controller=True, controller_failures=["the robot reached the Kitchen at 7.9 s, late"],
+        )
     assert result.passed and result.controller_source == "llm"
     prompt = script.bodies["controller"][1]["messages"][-1]["content"]
+    assert "its trajectory failed:\nthe robot reached the Kitchen at 7.9 s, late" in prompt
+    assert "Your previous controller was refused" in prompt
+
+
+class FirstRunNotTracked:
+    """The real trajectory stage behind a first run that reports an LLM controller off a followable timing."""
+
+    def __init__(self, stage: ControllerStage) -> None:
+        self.stage = stage
+        self.failures_given: list[list[str]] = []
+
+    async def run(self, context, timed_waypoints, *, asks_llm_for_controller, controller_failures=()):
+        self.failures_given.append(list(controller_failures))
+        if len(self.failures_given) == 1:
+            return TrajectoryResult(
+                passed=False, rho=-0.3, explanation="the robot reached the Kitchen at 7.9 s, late", controller_source="llm"
+            )
+        return await self.stage.run(
+            context, timed_waypoints, asks_llm_for_controller=asks_llm_for_controller,
+            controller_failures=controller_failures,
+        )
+
+
+async def test_a_replan_after_a_controller_at_fault_hands_the_failure_to_the_trajectory_stage(
+    household, llm_client, tmp_path
+):
+    """The cascade passes what it learned from the failed trajectory to the stage's next run as an argument,
+    and the stage asks the LLM for a controller that tracks it."""
+    stage = FirstRunNotTracked(controller_stage(tmp_path))
+    script = StageScript(task=[RIGHT_WAYPOINTS], time=[RIGHT_TIMES], controller=[f"```python\n{reference_code()}```"])
+    with ScriptedLlmServer(responder=script) as server:
+        outcome, attempts = await plan(server, household, llm_client, stage=stage)
+    assert outcome.status == "succeeded", outcome.reason
+    assert outcome.controller_source == "llm"
+    assert stage.failures_given[0] == [] and len(stage.failures_given[1]) == 1
+    assert stage.failures_given[1][0].startswith("the robot reached the Kitchen at 7.9 s, late\n")
+    prompt = script.bodies["controller"][0]["messages"][-1]["content"]
     assert "its trajectory failed:\nthe robot reached the Kitchen at 7.9 s, late" in prompt
     assert "Your previous controller was refused" in prompt

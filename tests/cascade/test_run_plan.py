@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 import time
+from dataclasses import FrozenInstanceError
 
 import pytest
 
 from app.cascade import LlmTaskPlanner, LlmTimePlanner, run_plan
 from app.composition import make_planners, planners_for
 from app.contracts import MemorySink, PlanRefused, Planners, Proposal, TrajectoryResult
-from app.domain import Budgets, KinematicFlags, PlanRequest, TimedWaypoint, Waypoint
+from app.domain import Backend, Budgets, KinematicFlags, PlanRequest, TimedWaypoint, Waypoint
 from app.evaluation import PlanRecord, failure_cause
 from app.llm import LlmSettings
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
@@ -301,7 +303,7 @@ async def test_run_plan_trajectory_failure_restarts_at_the_task_planner(househol
     assert [len(seen) for seen in stage.controller_failures] == [0, 1]
     assert "stand-in failure" in stage.controller_failures[1][0]
     assert "so the controller did not track a timing the robot can follow" in stage.controller_failures[1][0]
-    assert stage.backends == ["llm", "llm"]
+    assert stage.asks_llm_for_controller == [True, True]
     assert_history_complete(outcome, attempts, server)
 
 
@@ -407,12 +409,52 @@ class FixedTimePlanner:
                         backend="solver", solver_stats={"lp_iterations": 7})
 
 
+class RecordingTranslator:
+    def __init__(self, stl):
+        self.stl = stl
+        self.contexts = []
+
+    async def translate(self, context, feedback):
+        self.contexts.append(context)
+        return Proposal(output=self.stl, raw_reply=json.dumps({"stl": self.stl}))
+
+
+class RecordingTaskPlanner(FixedTaskPlanner):
+    def __init__(self, points):
+        super().__init__(points)
+        self.contexts = []
+
+    async def plan_waypoints(self, context, feedback):
+        self.contexts.append(context)
+        return await super().plan_waypoints(context, feedback)
+
+
+async def test_each_stage_reads_a_frozen_context_of_what_the_plan_knew_when_it_was_called(household):
+    translated = "eventually[0,10](in(Kitchen))"
+    translator, task = RecordingTranslator(translated), RecordingTaskPlanner([(0.5, 1.0)])
+    outcome = await run_plan(
+        PlanRequest(scenario="household", instruction="Go to the Kitchen."), scenario=household,
+        trajectory_stage=LinearTrajectoryStage(), sink=MemorySink(), planners=Planners(
+            Backend.TRANSLATE_SOLVER, translator, task, FixedTimePlanner([3.0]), asks_llm_for_controller=False
+        ),
+    )
+    assert outcome.status == "succeeded", outcome.reason
+    assert outcome.stl == translated
+    asked = translator.contexts[0]
+    assert (asked.stl, asked.spec, asked.logical_spec) == (None, None, None)  # not rewritten after translation
+    planned = task.contexts[0]
+    assert planned.stl == translated and planned.spec == household.spec(translated)
+    assert planned.logical_spec is not None and planned.sink is asked.sink and planned.deadline == asked.deadline
+    with pytest.raises(FrozenInstanceError):
+        planned.spec = None
+
+
 async def test_run_plan_falls_back_when_the_llm_budget_is_spent(household, llm_client):
     script = StageScript(task=[SKIPS_KITCHEN])
     solver_task = FixedTaskPlanner([(3.5, 4.5), (0.5, 1.0)])
     planners = Planners(
-        "llm", None, LlmTaskPlanner(), LlmTimePlanner(),
-        fallback=Planners("solver", None, solver_task, FixedTimePlanner([3.0, 7.0])),
+        Backend.LLM, None, LlmTaskPlanner(), LlmTimePlanner(), asks_llm_for_controller=True,
+        fallback=Planners(Backend.SOLVER, None, solver_task, FixedTimePlanner([3.0, 7.0]), asks_llm_for_controller=False),
     )
     stage = LinearTrajectoryStage()
     with ScriptedLlmServer(responder=script) as server:
@@ -422,7 +464,7 @@ async def test_run_plan_falls_back_when_the_llm_budget_is_spent(household, llm_c
             llm_client=llm_client, llm_settings=FastStageSettings(server), trajectory_stage=stage,
             sink=sink, planners=planners,
         )
-    assert stage.backends == ["solver"]  # the trajectory stage knows the fallback has taken over
+    assert stage.asks_llm_for_controller == [False]  # the fallback's policy, not the LLM backend's
     attempts = sink.attempts
     assert outcome.status == "succeeded", outcome.reason
     assert [(a.stage, a.backend, a.verdict) for a in attempts] == [
@@ -438,7 +480,9 @@ async def test_run_plan_solver_backend_without_stl_is_refused(household, llm_cli
     outcome = await run_plan(
         PlanRequest(scenario="household", instruction="Go to the Kitchen."), scenario=household,
         llm_client=llm_client, llm_settings=None, trajectory_stage=LinearTrajectoryStage(), sink=MemorySink(),
-        planners=Planners("solver", None, FixedTaskPlanner([(0.5, 1.0)]), FixedTimePlanner([3.0])),
+        planners=Planners(
+            Backend.SOLVER, None, FixedTaskPlanner([(0.5, 1.0)]), FixedTimePlanner([3.0]), asks_llm_for_controller=False
+        ),
     )
     assert outcome.status == "failed"
     assert outcome.reason.startswith("the solver backend needs an STL formula")

@@ -1,6 +1,7 @@
 """The trajectory stage end to end: scripted LLM over real HTTP, sandbox, case library, cache, final check."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -8,7 +9,8 @@ import pytest
 from app.contracts import AttemptRecorder, BudgetExhausted, MemorySink, PlanContext, TrajectoryStage
 from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
 from app.robot import reference_code
-from app.domain import Budgets, Pose, TimedWaypoint
+from app.composition import make_planners
+from app.domain import Backend, Budgets, Pose, TimedWaypoint
 from app.llm import LlmClient, LlmSettings
 from app.llm.testing import ScriptedLlmServer
 from app.scenarios import load_scenario
@@ -31,7 +33,7 @@ def fenced(code: str) -> str:
     return f"Here is the controller.\n\n```python\n{code}```\n"
 
 
-def context(llm_client=None, server=None, backend="llm", **budgets) -> tuple[PlanContext, MemorySink]:
+def context(llm_client=None, server=None, **budgets) -> tuple[PlanContext, MemorySink]:
     """A plan's context on the household robot, and the sink its attempts arrive in."""
     scenario = load_scenario("household")
     settings = LlmSettings(base_url=server.base_url, model="scripted", max_retries=0) if server else None
@@ -39,7 +41,6 @@ def context(llm_client=None, server=None, backend="llm", **budgets) -> tuple[Pla
     ctx = PlanContext(
         scenario=scenario, instruction=None, stl=STL, spec=scenario.spec(STL), start=Pose(x=1, y=3, theta=1.0),
         budgets=Budgets(**budgets), sink=AttemptRecorder(memory), llm_client=llm_client, llm_settings=settings,
-        backend=backend,
     )
     return ctx, memory
 
@@ -58,7 +59,7 @@ async def test_the_stage_implements_the_cascade_protocol(tmp_path):
 
 async def test_without_an_llm_the_verified_reference_drives_the_plan(tmp_path):
     ctx, memory = context()
-    result = await stage(tmp_path).run(ctx, WAYPOINTS)
+    result = await stage(tmp_path).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
     assert result.passed, result.explanation or result.reason
     assert result.rho > 0
     assert attempts(memory) == [("controller", "reference", "pass"), ("trajectory", "reference", "pass")]
@@ -71,7 +72,7 @@ async def test_a_wrong_controller_is_refused_with_its_failing_cases_then_a_right
     with ScriptedLlmServer([fenced(wrong), fenced(reference_code())]) as server:
         async with LlmClient() as client:
             ctx, memory = context(client, server)
-            result = await stage(tmp_path).run(ctx, WAYPOINTS)
+            result = await stage(tmp_path).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
         assert result.passed, result.explanation or result.reason
         assert len(server.requests) == 2
         first, second = (request["messages"][-1]["content"] for request in server.requests)
@@ -89,7 +90,7 @@ async def test_a_wrong_controller_is_refused_with_its_failing_cases_then_a_right
     with ScriptedLlmServer([]) as server:
         async with LlmClient() as client:
             again, again_memory = context(client, server)
-            result = await stage(tmp_path).run(again, WAYPOINTS)
+            result = await stage(tmp_path).run(again, WAYPOINTS, asks_llm_for_controller=True)
         assert server.requests == []
     assert result.passed
     assert attempts(again_memory) == [("controller", "cache", "pass"), ("trajectory", "cache", "pass")]
@@ -108,7 +109,7 @@ async def test_the_third_try_goes_on_with_every_earlier_reply_and_refusal(tmp_pa
     with ScriptedLlmServer(replies) as server:
         async with LlmClient() as client:
             ctx, memory = context(client, server)
-            result = await stage(tmp_path, fallback_to_reference=False).run(ctx, WAYPOINTS)
+            result = await stage(tmp_path, fallback_to_reference=False).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
     assert not result.passed
     assert attempts(memory) == [("controller", "llm", "fail")] * 3
     third = server.requests[2]["messages"]
@@ -130,7 +131,7 @@ async def test_controller_tries_run_out_and_the_plan_fails_without_the_reference
     with ScriptedLlmServer([wrong, "I cannot write code today."]) as server:
         async with LlmClient() as client:
             ctx, memory = context(client, server, controller_tries=2)
-            result = await stage(tmp_path, fallback_to_reference=False).run(ctx, WAYPOINTS)
+            result = await stage(tmp_path, fallback_to_reference=False).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
         assert len(server.requests) == 2
         assert "Case long_leg_full_speed (9 m straight" in server.requests[1]["messages"][-1]["content"]
     assert not result.passed
@@ -146,11 +147,11 @@ async def test_the_llm_call_budget_is_respected(tmp_path):
         async with LlmClient() as client:
             ctx, _ = context(client, server, max_llm_calls=1)
             with pytest.raises(BudgetExhausted, match="budget"):
-                await stage(tmp_path, fallback_to_reference=False).run(ctx, WAYPOINTS)
+                await stage(tmp_path, fallback_to_reference=False).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
             assert len(server.requests) == 1
 
             fallback, fallback_memory = context(client, server, max_llm_calls=1)
-            result = await stage(tmp_path).run(fallback, WAYPOINTS)
+            result = await stage(tmp_path).run(fallback, WAYPOINTS, asks_llm_for_controller=True)
         assert len(server.requests) == 2
     assert result.passed
     assert attempts(fallback_memory) == [
@@ -164,7 +165,8 @@ async def test_the_llm_call_budget_is_respected(tmp_path):
 async def test_a_final_trajectory_that_violates_the_spec_goes_back_with_the_reason(tmp_path):
     late = [TimedWaypoint(x=3.5, y=4.5, t=1.5), TimedWaypoint(x=3.5, y=4.5, t=2.5), TimedWaypoint(x=0.5, y=1.0, t=8.0)]
     ctx, memory = context()
-    result = await stage(tmp_path).run(ctx, late)  # the Kitchen at 8 s misses eventually[3, 6]
+    # the Kitchen at 8 s misses eventually[3, 6]
+    result = await stage(tmp_path).run(ctx, late, asks_llm_for_controller=True)
     assert not result.passed
     assert result.rho < 0
     assert "eventually[3, 6] (in(Kitchen)) fails everywhere in its window" in result.explanation
@@ -235,12 +237,13 @@ KITCHEN_AT_ONCE = "eventually[0, 0.7] in(Kitchen)"
 TIGHT = [TimedWaypoint(x=0.5, y=1.0, t=0.7)]
 
 
-@pytest.mark.parametrize(("backend", "asked"), [("llm", 1), ("solver", 0), ("translate+solver", 0)])
+@pytest.mark.parametrize(("backend", "asked"), [(Backend.LLM, 1), (Backend.SOLVER, 0), (Backend.TRANSLATE_SOLVER, 0)])
 async def test_only_the_llm_backend_asks_the_llm_for_a_controller(tmp_path, backend, asked):
+    policy = make_planners(backend).asks_llm_for_controller  # the composition root's choice for the backend
     with ScriptedLlmServer(responder=lambda body: fenced(reference_code())) as server:
         async with LlmClient() as client:
-            ctx, memory = context(client, server, backend=backend)
-            result = await stage(tmp_path).run(ctx, WAYPOINTS)
+            ctx, memory = context(client, server)
+            result = await stage(tmp_path).run(ctx, WAYPOINTS, asks_llm_for_controller=policy)
         assert len(server.requests) == asked
     assert result.passed, result.explanation or result.reason
     source = "llm" if asked else "reference"
@@ -250,9 +253,9 @@ async def test_only_the_llm_backend_asks_the_llm_for_a_controller(tmp_path, back
 async def test_a_solver_plan_reuses_a_cached_controller(tmp_path):
     with ScriptedLlmServer([fenced(OVER_ASKING)]) as server:
         async with LlmClient() as client:
-            await stage(tmp_path).run(context(client, server)[0], WAYPOINTS)  # an llm plan caches it
-            ctx, memory = context(client, server, backend="solver")
-            result = await stage(tmp_path).run(ctx, WAYPOINTS)
+            await stage(tmp_path).run(context(client, server)[0], WAYPOINTS, asks_llm_for_controller=True)  # caches it
+            ctx, memory = context(client, server)
+            result = await stage(tmp_path).run(ctx, WAYPOINTS, asks_llm_for_controller=False)  # a solver plan
         assert len(server.requests) == 1
     assert result.passed
     assert attempts(memory) == [("controller", "cache", "pass"), ("trajectory", "cache", "pass")]
@@ -262,9 +265,11 @@ async def test_clipped_controls_are_flagged_and_the_clipped_trajectory_is_what_i
     with ScriptedLlmServer([fenced(OVER_ASKING)]) as server:
         async with LlmClient() as client:
             ctx, memory = context(client, server)
-            result = await stage(tmp_path).run(ctx, WAYPOINTS)
+            result = await stage(tmp_path).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
     reference_ctx, _ = context()
-    reference = await stage(tmp_path / "reference", use_llm=False).run(reference_ctx, WAYPOINTS)
+    reference = await stage(tmp_path / "reference", use_llm=False).run(
+        reference_ctx, WAYPOINTS, asks_llm_for_controller=True
+    )
     assert attempts(memory) == [("controller", "llm", "pass"), ("trajectory", "llm", "pass")]
     # Our simulator clipped every request, so the robot did what the reference does: feasible, and judged as such.
     assert result.passed and result.rho == reference.rho
@@ -282,8 +287,8 @@ async def test_a_violated_trajectory_with_clipped_controls_says_the_timing_asks_
     with ScriptedLlmServer([fenced(OVER_ASKING)]) as server:
         async with LlmClient() as client:
             ctx, memory = context(client, server)
-            ctx.spec = ctx.scenario.spec(KITCHEN_AT_ONCE)
-            result = await stage(tmp_path).run(ctx, TIGHT)
+            ctx = replace(ctx, spec=ctx.scenario.spec(KITCHEN_AT_ONCE))
+            result = await stage(tmp_path).run(ctx, TIGHT, asks_llm_for_controller=True)
     assert not result.passed and result.rho < 0
     flags = result.kinematic_flags
     assert flags.w_exceeded > 0

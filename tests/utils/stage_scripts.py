@@ -93,20 +93,24 @@ class LinearTrajectoryStage:
 
     It verifies the sampled trajectory on `context.spec` like the real stage and emits one `trajectory`
     attempt. `fail_first` makes its first n runs report a failure (to exercise restarts), with
-    `kinematic_flags` as the simulator's clipping when given. `backends` records `context.backend` per run.
+    `kinematic_flags` as the simulator's clipping when given. Per run it records the `asks_llm_for_controller`
+    and `controller_failures` it was given.
     """
 
     def __init__(self, fail_first: int = 0, kinematic_flags: KinematicFlags | None = None) -> None:
         self.fail_first = fail_first
         self.kinematic_flags = kinematic_flags
         self.runs: list[list[TimedWaypoint]] = []
-        self.backends: list[str] = []
-        self.controller_failures: list[list[str]] = []  # context.controller_failures at each run
+        self.asks_llm_for_controller: list[bool] = []
+        self.controller_failures: list[list[str]] = []
 
-    async def run(self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint]) -> TrajectoryResult:
+    async def run(
+        self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint], *, asks_llm_for_controller: bool,
+        controller_failures: Sequence[str] = (),
+    ) -> TrajectoryResult:
         self.runs.append(list(timed_waypoints))
-        self.backends.append(context.backend)
-        self.controller_failures.append(list(context.controller_failures))
+        self.asks_llm_for_controller.append(asks_llm_for_controller)
+        self.controller_failures.append(list(controller_failures))
         dt = float(context.scenario.robot.dt)
         points = [(0.0, context.start.x, context.start.y)] + [(p.t, p.x, p.y) for p in timed_waypoints]
         t_end = points[-1][0]
