@@ -142,7 +142,7 @@ def scripted_waypoints(scenario, stl: str) -> list[list[float]]:
 def _solver_answers(scenario, stl: str) -> tuple[list[list[float]], list[float]] | None:
     """Waypoints and times from app.solver (found before timing starts), or None without an answer."""
     try:
-        from app.solver import SolverTaskPlanner, SolverTimePlanner
+        from app.solver import solver_planners
     except ImportError:
         return None
     try:
@@ -155,11 +155,12 @@ def _solver_answers(scenario, stl: str) -> tuple[list[list[float]], list[float]]
     )
 
     async def solve() -> tuple[list[list[float]], list[float]] | None:
-        task = await SolverTaskPlanner().plan_waypoints(context, [])
+        task_planner, time_planner = solver_planners()
+        task = await task_planner.plan_waypoints(context, [])
         if not task.output:
             return None
         waypoints = [Waypoint(x=x, y=y) for x, y in path_points(scenario.robot.start, task.output)[1:]]
-        timed = await SolverTimePlanner().plan_times(context, waypoints, [])
+        timed = await time_planner.plan_times(context, waypoints, [])
         if not timed.output:
             return None
         return [[p.x, p.y] for p in waypoints], [p.t for p in timed.output]

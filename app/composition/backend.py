@@ -6,7 +6,7 @@ from app.cascade import LlmTaskPlanner, LlmTimePlanner, LlmTranslator
 from app.contracts import Planners, PlanRefused
 from app.domain import FALLBACKS, Backend, PlanRequest
 from app.llm import LlmConfigError, LlmSettings, LlmStage
-from app.solver import SolverTaskPlanner, SolverTimePlanner
+from app.solver import solver_planners
 
 def choose_backend(request: PlanRequest, llm: LlmSettings) -> Backend:
     """The backend that runs `request`, or a `PlanRefused` saying what to configure or send instead.
@@ -79,7 +79,10 @@ def llm_stages(backend: Backend, *, translate: bool) -> list[LlmStage]:
 
 
 def make_planners(backend: str, fallback: str | None = None) -> Planners:
-    """The planners for a backend name; `fallback="solver"` adds the solver behind the LLM planners."""
+    """The planners of one plan on a backend name; `fallback="solver"` adds the solver behind the LLM planners.
+
+    Made per plan: the solver's task stage hands its times to its time stage through state of the plan.
+    """
     try:
         chosen = Backend(backend)
     except ValueError:
@@ -96,8 +99,8 @@ def make_planners(backend: str, fallback: str | None = None) -> Planners:
             chosen, LlmTranslator(), LlmTaskPlanner(), LlmTimePlanner(), behind, asks_llm_for_controller=True
         )
     if chosen == Backend.SOLVER:
-        return Planners(chosen, None, SolverTaskPlanner(), SolverTimePlanner(), asks_llm_for_controller=False)
-    return Planners(chosen, LlmTranslator(), SolverTaskPlanner(), SolverTimePlanner(), asks_llm_for_controller=False)
+        return Planners(chosen, None, *solver_planners(), asks_llm_for_controller=False)
+    return Planners(chosen, LlmTranslator(), *solver_planners(), asks_llm_for_controller=False)
 
 
 def planners_for(request: PlanRequest, llm: LlmSettings) -> Planners:

@@ -4,8 +4,9 @@
     result.status            # "solved" | "unsatisfiable" | "gave_up"
     result.timed_waypoints   # after the start; rho >= 0 on the densified timed path when solved
 
-`SolverTaskPlanner` / `SolverTimePlanner` put it behind the cascade's stage interfaces (imported on
-first use, so `solve` works without the cascade). Design: docs/solver.md.
+`SolverTaskPlanner` / `SolverTimePlanner` put it behind the cascade's stage interfaces, and
+`solver_planners()` makes the pair for one plan (imported on first use, so `solve` works without the
+cascade). Design: docs/solver.md.
 """
 
 from app.solver._solve import (
@@ -34,6 +35,7 @@ __all__ = [
     "SolverTaskPlanner",
     "SolverTimePlanner",
     "reference_tracking",
+    "solver_planners",
     "solve",
     "solve_times",
     "stage_acceptance",
@@ -41,7 +43,7 @@ __all__ = [
 
 
 def __getattr__(name: str):
-    if name in ("SolverTaskPlanner", "SolverTimePlanner"):
+    if name in ("SolverTaskPlanner", "SolverTimePlanner", "solver_planners"):
         from app.solver import _backend
 
         return getattr(_backend, name)

@@ -1,8 +1,9 @@
 """The solver behind the cascade's stage interfaces (`TaskPlanner`, `TimePlanner`).
 
-The task stage solves the whole timed problem once, proposes its waypoints and keeps their times;
-the time stage then proposes those times (or, for waypoints it did not plan, searches times for
-them). A plan is proposed only when its timed path and the reference controller's trajectory along
+The task stage solves the whole timed problem once, proposes its waypoints and keeps their times in
+the plan's `SolvedTimes`; the time stage given the same `SolvedTimes` then proposes those times (or,
+for waypoints it did not plan, searches times for them). `solver_planners()` makes the pair for one
+plan. A plan is proposed only when its timed path and the reference controller's trajectory along
 it both satisfy the spec, and its untimed path passes the cascade's logical verification. A proof of
 unsatisfiability or a spent budget ends the stage (`give_up`) with the reason. While a search runs, its
 progress (effort used of the budget, the best robustness so far, `search` or `tracking`) goes to the
@@ -23,14 +24,33 @@ from app.contracts import Feedback, PlanContext, Proposal
 from app.domain import Stage, TimedWaypoint, Waypoint
 from app.solver._solve import DEFAULT_BUDGET_S, DEFAULT_EFFORT, AcceptCheck, SolverResult, solve, solve_times
 from app.solver._tracking import reference_tracking, stage_acceptance
+from app.stl import Formula
 
 _RESERVE_S = 2.0  # left of the plan's deadline for the trajectory stage (at most a quarter of what is left)
-_SOLVED: OrderedDict[tuple, list[TimedWaypoint]] = OrderedDict()  # task stage -> time stage hand-over
-_SOLVED_LIMIT = 256
+
+_SolvedKey = tuple[Formula | None, tuple[tuple[float, float], ...]]
 
 
-def _key(context: PlanContext, waypoints: Sequence[Waypoint]) -> tuple:
-    return (id(context), id(context.spec), tuple((round(p.x, 6), round(p.y, 6)) for p in waypoints))
+class SolvedTimes:
+    """The hand-over from a plan's solver task stage to its solver time stage: the times the solver found
+    with the waypoints it proposed, by spec and waypoints. One per plan (`solver_planners`): an entry per
+    task try, at most `kept` (the oldest dropped first)."""
+
+    def __init__(self, kept: int = 64) -> None:
+        self._times: OrderedDict[_SolvedKey, list[TimedWaypoint]] = OrderedDict()
+        self._kept = kept
+
+    @staticmethod
+    def _key(spec: Formula | None, waypoints: Sequence[Waypoint]) -> _SolvedKey:
+        return spec, tuple((round(p.x, 6), round(p.y, 6)) for p in waypoints)
+
+    def keep(self, spec: Formula | None, waypoints: Sequence[Waypoint], timed: list[TimedWaypoint]) -> None:
+        self._times[self._key(spec, waypoints)] = timed
+        while len(self._times) > self._kept:
+            self._times.popitem(last=False)
+
+    def get(self, spec: Formula | None, waypoints: Sequence[Waypoint]) -> list[TimedWaypoint] | None:
+        return self._times.get(self._key(spec, waypoints))
 
 
 @dataclass
@@ -170,10 +190,14 @@ def _refused(feedback: Sequence[Feedback]) -> list[list[TimedWaypoint]]:
 class SolverTaskPlanner:
     """Waypoints from the solver; each refusal in `feedback` asks for a more robust, different plan."""
 
-    def __init__(self, budget_s: float = DEFAULT_BUDGET_S, effort: int = DEFAULT_EFFORT) -> None:
-        """`effort` / `budget_s` (the wall-clock cap): used when the request's budgets name none."""
+    def __init__(
+        self, budget_s: float = DEFAULT_BUDGET_S, effort: int = DEFAULT_EFFORT, *, solved: SolvedTimes | None = None
+    ) -> None:
+        """`effort` / `budget_s` (the wall-clock cap): used when the request's budgets name none. The times of
+        each proposal go to `solved` (for the time stage that shares it)."""
         self.budget_s = budget_s
         self.effort = effort
+        self.solved = solved if solved is not None else SolvedTimes()
 
     async def plan_waypoints(self, context: PlanContext, feedback: Sequence[Feedback]) -> Proposal[list[Waypoint]]:
         started = time.perf_counter()
@@ -188,26 +212,28 @@ class SolverTaskPlanner:
         if not result.solved:
             return proposal
         waypoints = result.waypoints
-        _SOLVED[_key(context, waypoints)] = result.timed_waypoints
-        while len(_SOLVED) > _SOLVED_LIMIT:
-            _SOLVED.popitem(last=False)
+        self.solved.keep(context.spec, waypoints, result.timed_waypoints)
         proposal.output = waypoints
         proposal.raw_reply = f"solver visits: {', '.join(result.stats.get('visits', [])) or 'none (stay)'}"
         return proposal
 
 
 class SolverTimePlanner:
-    """Times for the waypoints: the task stage's own when it planned them, else a timing search."""
+    """Times for the waypoints: the task stage's own when it planned them (kept in `solved`), else a timing
+    search."""
 
-    def __init__(self, budget_s: float = DEFAULT_BUDGET_S, effort: int = DEFAULT_EFFORT) -> None:
+    def __init__(
+        self, budget_s: float = DEFAULT_BUDGET_S, effort: int = DEFAULT_EFFORT, *, solved: SolvedTimes | None = None
+    ) -> None:
         self.budget_s = budget_s
         self.effort = effort
+        self.solved = solved if solved is not None else SolvedTimes()
 
     async def plan_times(
         self, context: PlanContext, waypoints: Sequence[Waypoint], feedback: Sequence[Feedback]
     ) -> Proposal[list[TimedWaypoint]]:
         started = time.perf_counter()
-        known = _SOLVED.get(_key(context, waypoints))
+        known = self.solved.get(context.spec, waypoints)
         if known is not None and not feedback:
             return Proposal(
                 output=list(known), backend="solver", latency_s=time.perf_counter() - started,
@@ -223,3 +249,14 @@ class SolverTimePlanner:
         if result.solved:
             proposal.output = result.timed_waypoints
         return proposal
+
+
+def solver_planners(
+    budget_s: float = DEFAULT_BUDGET_S, effort: int = DEFAULT_EFFORT
+) -> tuple[SolverTaskPlanner, SolverTimePlanner]:
+    """The solver's task and time stages for one plan, handing the task stage's times to the time stage."""
+    solved = SolvedTimes()
+    return (
+        SolverTaskPlanner(budget_s, effort, solved=solved),
+        SolverTimePlanner(budget_s, effort, solved=solved),
+    )

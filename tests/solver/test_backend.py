@@ -161,3 +161,22 @@ async def test_the_task_stage_checks_the_plans_own_logical_spec(navigation):
     untimed = await SolverTaskPlanner(budget_s=1.0).plan_waypoints(contexts["untimed"], [])
     assert untimed.output is None and untimed.give_up
     assert untimed.parse_error.startswith("solver: gave up")
+
+
+async def test_the_time_stage_proposes_the_task_stages_times_when_they_plan_together(household):
+    from app.contracts import AttemptRecorder, PlanContext
+    from app.solver import solver_planners
+
+    spec = household.spec("eventually[0,10](in(Kitchen))")
+    context = PlanContext(
+        scenario=household, instruction=None, stl="eventually[0,10](in(Kitchen))", spec=spec, start=household.robot.start,
+        budgets=Budgets(), sink=AttemptRecorder(MemorySink()),
+    )
+    task_stage, time_stage = solver_planners()
+    proposal = await task_stage.plan_waypoints(context, [])
+    assert proposal.output, proposal.parse_error
+    handed = await time_stage.plan_times(context, proposal.output, [])
+    assert handed.solver_stats == {"status": "solved", "source": "task stage"} and handed.output
+    assert [(p.x, p.y) for p in handed.output] == [(p.x, p.y) for p in proposal.output]
+    searched = await SolverTimePlanner().plan_times(context, proposal.output, [])  # another plan's time stage
+    assert "source" not in searched.solver_stats and searched.solver_stats["status"] == "solved"
