@@ -36,20 +36,6 @@ def few_shot_examples(scenario_name: str, folder: Path = PROMPTS_DIR) -> tuple[d
     return tuple(json.loads(path.read_text())["examples"])
 
 
-_ENVIRONMENTS: dict[int, tuple[Any, str]] = {}
-_ENVIRONMENTS_KEPT = 64
-
-
-def _environment(scenario: Any) -> str:
-    """`scenario.describe()`, once per scenario object (plans usually share a loaded scenario)."""
-    cached = _ENVIRONMENTS.get(id(scenario))
-    if cached is None or cached[0] is not scenario:
-        if len(_ENVIRONMENTS) >= _ENVIRONMENTS_KEPT:
-            _ENVIRONMENTS.clear()
-        cached = _ENVIRONMENTS[id(scenario)] = (scenario, scenario.describe())
-    return cached[1]
-
-
 def _points_text(points: Any) -> str:
     return json.dumps(points, separators=(", ", ": "))
 
@@ -131,7 +117,7 @@ def translation_messages(context: PlanContext, feedback: Sequence[Feedback]) -> 
         for example in few_shot_examples(context.scenario.name)
     )
     user = prompt_template("translation").substitute(
-        environment=_environment(context.scenario), primer=prompt_text("stl_primer"),
+        environment=context.scenario.describe(), primer=prompt_text("stl_primer"),
         examples=examples, instruction=context.instruction or "",
     )
     return conversation(user, feedback, "translation")
@@ -144,7 +130,7 @@ def task_messages(context: PlanContext, feedback: Sequence[Feedback]) -> list[di
         for example in few_shot_examples(context.scenario.name)
     )
     user = prompt_template("task").substitute(
-        environment=_environment(context.scenario),
+        environment=context.scenario.describe(),
         primer=prompt_text("stl_primer"),
         start_x=f"{context.start.x:g}",
         start_y=f"{context.start.y:g}",
@@ -175,7 +161,7 @@ def time_messages(
             f"drive {leg.distance:.2f} m ({leg.drive_s:.2f} s at v_max): at least {leg.shortest_s:.2f} s"
         )
     user = prompt_template("time").substitute(
-        environment=_environment(context.scenario),
+        environment=context.scenario.describe(),
         v_max=f"{v_max:g}",
         w_max=f"{w_max:g}",
         start_x=f"{context.start.x:g}",

@@ -16,6 +16,7 @@ class Scenario(ScenarioData):
 
     _regions_table: dict[str, Formula] | None = PrivateAttr(default=None)
     _rule_formulas: dict[str, Formula] | None = PrivateAttr(default=None)
+    _description: str | None = PrivateAttr(default=None)
 
     def regions_table(self) -> dict[str, Formula]:
         """Region name -> the formula `in(Name)` stands for (the `regions` argument of `app.stl.parse`)."""
@@ -47,7 +48,13 @@ class Scenario(ScenarioData):
         return And((instruction, *self.rule_formulas().values()))
 
     def describe(self) -> str:
-        """The environment block a planner prompt shows: map, robot, regions and standing rules."""
+        """The environment block a planner prompt shows: map, robot, regions and standing rules (written once:
+        the scenario is frozen)."""
+        if self._description is None:
+            self._description = self._environment()
+        return self._description
+
+    def _environment(self) -> str:
         robot = self.robot
         lines = [
             f"Scenario: {self.name} ({self.title})",

@@ -27,7 +27,9 @@ def test_describe_follows_the_data(scenario_folder):
     data = copy.deepcopy(VALID)
     data["regions"][0].update(name="Workbench", colour="orange", box=[1, 2.25, 1, 2])
     data["robot"]["v_max"] = 0.7
-    text = load_scenario_file(scenario_folder(data)).describe()
+    scenario = load_scenario_file(scenario_folder(data))
+    text = scenario.describe()
+    assert scenario.describe() is text  # written once per scenario, which is frozen
     assert "- Workbench (room, orange): box (1, 2.25, 1, 2)" in text and "Bench (" not in text
     assert "speed at most 0.7 m/s" in text
     assert "- Nook (goal, green): polygon [(3, 2), (4, 2), (4, 3), (3, 3)]" in text
