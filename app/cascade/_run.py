@@ -30,7 +30,9 @@ from typing import Any
 from app.cascade._timing import search_schedules, timing_is_followable, timing_key, tracking_facts
 from app.contracts import AttemptRecorder, BudgetExhausted, Feedback, PlanContext, Planners, Proposal, TrajectoryStage
 from app.contracts.admission import Inadmissible, check_depends_on_robot
-from app.domain import Attempt, AttemptSink, Backend, PlanOutcome, PlanRequest, Stage, TimedWaypoint, TrajectorySample, Waypoint
+from app.domain import (
+    Attempt, AttemptSink, Backend, PlanOutcome, PlanRequest, Stage, TimedWaypoint, TrajectorySample, Waypoint,
+)
 from app.llm import LlmClient, LlmSettings
 from app.scenarios import Scenario
 from app.stl import Formula, StlError

@@ -6,7 +6,7 @@ from concurrent.futures import ThreadPoolExecutor
 import pytest
 
 from app.core.config import Settings
-from app.domain import PlanRequest
+from app.domain import Backend, PlanRequest
 from app.storage import Database
 from app.storage import plans as store
 from tests.api import worker_steps as worker
@@ -53,7 +53,7 @@ def test_concurrent_requests_with_one_key_make_one_plan(db: Database):
 
 def test_stored_request_is_what_the_worker_runs(db: Database):
     with db.write() as session:
-        created = store.create_plan(session, REQUEST, stored_request=REQUEST.model_copy(update={"backend": "solver"}))
+        created = store.create_plan(session, REQUEST, stored_request=REQUEST.model_copy(update={"backend": Backend.SOLVER}))
     with db.read() as session:
         plan = store.get_plan(session, created.plan.id)
         assert plan.request["backend"] == "solver"
