@@ -8,7 +8,7 @@ import shlex
 import signal
 from pathlib import Path
 from collections.abc import Callable
-from typing import Optional, Protocol
+from typing import NoReturn, Optional, Protocol
 
 import typer
 
@@ -26,7 +26,7 @@ def register(cli: typer.Typer) -> None:
     cli.command("export-sft")(export_sft_command)
 
 
-def _fail(message: str) -> None:
+def _fail(message: str) -> NoReturn:
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(2)
 
