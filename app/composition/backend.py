@@ -7,13 +7,9 @@ from dataclasses import dataclass
 
 from app.cascade import LlmTaskPlanner, LlmTimePlanner, LlmTranslator
 from app.contracts import Planners, PlanRefused
-from app.domain import Backend, PlanRequest
+from app.domain import FALLBACKS, Backend, PlanRequest
 from app.llm import LlmConfigError, LlmSettings, LlmStage
-from app.solver import SolverTaskPlanner, SolverTimePlanner
-
-BACKENDS: tuple[Backend, ...] = ("llm", "solver", "translate+solver")
-FALLBACKS = ("solver",)
-
+from app.solver import solver_planners
 
 @dataclass(frozen=True)
 class Wording:
@@ -32,7 +28,7 @@ def _api_send_stl(scenario: str) -> str:
     )
 
 
-API_WORDING = Wording(_api_send_stl, lambda backend: f"backend {backend!r}", "leave `backend` out")
+API_WORDING = Wording(_api_send_stl, lambda backend: f"backend '{backend}'", "leave `backend` out")
 
 
 def choose_backend(request: PlanRequest, llm: LlmSettings, wording: Wording = API_WORDING) -> Backend:
@@ -46,8 +42,8 @@ def choose_backend(request: PlanRequest, llm: LlmSettings, wording: Wording = AP
     has_stl = bool((request.stl or "").strip())
     backend = request.backend
     if backend is None:
-        backend = "llm" if llm.configured else ("solver" if has_stl else "translate+solver")
-    if backend == "solver" and not has_stl:
+        backend = Backend.LLM if llm.configured else (Backend.SOLVER if has_stl else Backend.TRANSLATE_SOLVER)
+    if backend == Backend.SOLVER and not has_stl:
         raise PlanRefused(stl_required_detail(request.scenario, llm, wording), status=422, code="stl-required")
     for stage in llm_stages(backend, translate=not has_stl):
         try:
@@ -65,7 +61,7 @@ _CONFIGURE = "set T3_LLM_BASE_URL and T3_LLM_MODEL (any OpenAI-compatible endpoi
 
 def stl_required_detail(scenario: str, llm_settings: LlmSettings, wording: Wording = API_WORDING) -> str:
     """Why the solver backend refuses an instruction without `stl`, and the two ways on."""
-    either = f"{wording.choose('translate+solver')} or {wording.choose('llm')}"
+    either = f"{wording.choose(Backend.TRANSLATE_SOLVER)} or {wording.choose(Backend.LLM)}"
     translate = (
         f"choose {either} to have the configured LLM translate the instruction"
         if llm_settings.stage_configured("translation")
@@ -78,7 +74,8 @@ def stl_required_detail(scenario: str, llm_settings: LlmSettings, wording: Wordi
 
 
 def llm_missing_detail(
-    stage: str, backend: str, scenario: str, problem: Exception, llm_settings: LlmSettings, wording: Wording = API_WORDING
+    stage: str, backend: Backend, scenario: str, problem: Exception, llm_settings: LlmSettings,
+    wording: Wording = API_WORDING,
 ) -> str:
     """Why a plan needing an LLM stage cannot be queued, and what to change (configure one, or send STL)."""
     if llm_settings.stage_configured(stage):  # configured but invalid: the settings' own words say what
@@ -89,7 +86,7 @@ def llm_missing_detail(
             f"or {wording.send_stl(scenario)}."
         )
     return (
-        f"Backend {backend!r} asks an LLM for the {stage} stage, and none is configured for it: {_CONFIGURE} "
+        f"Backend '{backend}' asks an LLM for the {stage} stage, and none is configured for it: {_CONFIGURE} "
         f"(or T3_LLM_{stage.upper()}_BASE_URL and T3_LLM_{stage.upper()}_MODEL); or {wording.leave_backend_out} "
         "to plan the STL on the LLM-free solver backend."
     )
@@ -98,23 +95,34 @@ def llm_missing_detail(
 def llm_stages(backend: Backend, *, translate: bool) -> list[LlmStage]:
     """The LLM stages a plan on `backend` calls (a fallback's are optional)."""
     stages: list[LlmStage] = ["translation"] if translate else []
-    if backend == "llm":
+    if backend == Backend.LLM:
         stages += ["task", "time", "controller"]
     return stages
 
 
-def make_planners(backend: Backend, fallback: str | None = None) -> Planners:
-    """The planners for a backend name; `fallback="solver"` adds the solver behind the LLM planners."""
-    if backend not in BACKENDS:
-        raise PlanRefused(f"unknown backend {backend!r}; the backends are {', '.join(BACKENDS)}", code="unknown-backend")
+def make_planners(backend: str, fallback: str | None = None) -> Planners:
+    """The planners of one plan on a backend name; `fallback="solver"` adds the solver behind the LLM planners.
+
+    Made per plan: the solver's task stage hands its times to its time stage through state of the plan.
+    """
+    try:
+        chosen = Backend(backend)
+    except ValueError:
+        raise PlanRefused(
+            f"unknown backend {backend!r}; the backends are {', '.join(Backend)}", code="unknown-backend"
+        ) from None
     if fallback is not None and fallback not in FALLBACKS:
         raise PlanRefused(f"unknown fallback {fallback!r}; the fallbacks are {', '.join(FALLBACKS)}", code="unknown-fallback")
-    if backend == "llm":
-        behind = make_planners("solver") if fallback == "solver" else None
-        return Planners("llm", LlmTranslator(), LlmTaskPlanner(), LlmTimePlanner(), behind)
-    if backend == "solver":
-        return Planners("solver", None, SolverTaskPlanner(), SolverTimePlanner())
-    return Planners("translate+solver", LlmTranslator(), SolverTaskPlanner(), SolverTimePlanner())
+    # Only the LLM backend asks an LLM for a controller; the solver's (a fallback included) drive a cached or
+    # the reference controller, so a solver plan never depends on an LLM beyond its translation.
+    if chosen == Backend.LLM:
+        behind = make_planners(Backend.SOLVER) if fallback == Backend.SOLVER else None
+        return Planners(
+            chosen, LlmTranslator(), LlmTaskPlanner(), LlmTimePlanner(), behind, asks_llm_for_controller=True
+        )
+    if chosen == Backend.SOLVER:
+        return Planners(chosen, None, *solver_planners(), asks_llm_for_controller=False)
+    return Planners(chosen, LlmTranslator(), *solver_planners(), asks_llm_for_controller=False)
 
 
 def planners_for(request: PlanRequest, llm: LlmSettings, wording: Wording = API_WORDING) -> Planners:
