@@ -18,7 +18,19 @@ import math
 from dataclasses import dataclass, field
 
 from app.solver._geometry import deep_point
-from app.solver._ir import Box, Node, conjuncts, durations, is_state, time_constants, walk
+from app.solver._ir import (
+    Box,
+    Node,
+    Poly,
+    Shape,
+    conjuncts,
+    durations,
+    is_region,
+    is_state,
+    shape_contains,
+    time_constants,
+    walk,
+)
 
 INF = math.inf
 
@@ -27,7 +39,7 @@ INF = math.inf
 class Target:
     index: int
     name: str
-    box: Box
+    box: Shape
     point: tuple[float, float]
     clearance: float
 
@@ -36,8 +48,8 @@ class Target:
 class Gate:
     """`boxes` are closed until a visit to one of `keys` that dwells at least `dwell` seconds."""
 
-    boxes: tuple[Box, ...]
-    keys: tuple[Box, ...]
+    boxes: tuple[Shape, ...]
+    keys: tuple[Shape, ...]
     dwell: float
 
 
@@ -46,7 +58,7 @@ class Step:
     """Be in `box` at some time in [lo, hi] after the arrival of step `anchor` (after t = 0 when None),
     and stay `dwell` seconds; `early`: the stay must already have begun at the window's start."""
 
-    box: Box
+    box: Shape
     lo: float
     hi: float
     anchor: int | None
@@ -62,23 +74,23 @@ class SpecInfo:
     root: Node
     bounds: Box
     start: tuple[float, float]
-    hard: list[Box]
+    hard: list[Shape]
     gates: list[Gate]
-    soft: list[Box]
+    soft: list[Shape]
     targets: list[Target]
     times: list[float]
     dwells: list[float]
-    names: dict[Box, str] = field(default_factory=dict)
+    names: dict[Shape, str] = field(default_factory=dict)
     sequences: list[tuple[Step, ...]] = field(default_factory=list)
 
 
-def _forbidden(node: Node) -> list[Box] | None:
-    """Boxes where the state formula `node` is certainly false, if it has that simple shape."""
+def _forbidden(node: Node) -> list[Shape] | None:
+    """Regions where the state formula `node` is certainly false, if it has that simple shape."""
     if node.op == "not":
         inner = node.args[0]
-        if inner.op == "box":
+        if is_region(inner):
             return [inner.box]
-        if inner.op == "or" and all(a.op == "box" for a in inner.args):
+        if inner.op == "or" and all(is_region(a) for a in inner.args):
             return [a.box for a in inner.args]
         if inner.op == "or":
             parts = [_forbidden(Node("not", (a,))) for a in inner.args]
@@ -104,10 +116,10 @@ def _forbidden(node: Node) -> list[Box] | None:
     return None
 
 
-def _boxes_of(node: Node) -> list[Box] | None:
-    if node.op == "box":
+def _boxes_of(node: Node) -> list[Shape] | None:
+    if is_region(node):
         return [node.box]
-    if node.op == "or" and all(a.op == "box" for a in node.args):
+    if node.op == "or" and all(is_region(a) for a in node.args):
         return [a.box for a in node.args]
     return None
 
@@ -137,12 +149,12 @@ def _gate(node: Node) -> Gate | None:
     return Gate(tuple(gated), tuple(keys), dwell)
 
 
-def analyse(root: Node, bounds: Box, start: tuple[float, float], names: dict[Box, str] | None = None) -> SpecInfo:
+def analyse(root: Node, bounds: Box, start: tuple[float, float], names: dict[Shape, str] | None = None) -> SpecInfo:
     names = dict(names or {})
     for n in walk(root):
-        if n.op == "box" and n.name and n.box not in names:
+        if is_region(n) and n.name and n.box not in names:
             names[n.box] = n.name
-    hard: list[Box] = []
+    hard: list[Shape] = []
     gates: list[Gate] = []
     for conjunct in conjuncts(root):
         if conjunct.op == "alw" and conjunct.lo == 0 and conjunct.hi == INF and is_state(conjunct.args[0]):
@@ -157,9 +169,9 @@ def analyse(root: Node, bounds: Box, start: tuple[float, float], names: dict[Box
     hard = [b for b in hard if not b.empty]
     map_area = bounds.area()
     gated = {b for g in gates for b in g.boxes}
-    region_like: list[Box] = []
+    region_like: list[Shape] = []
     for n in walk(root):
-        if n.op == "box":
+        if is_region(n):
             clipped = n.box.clip(bounds)
             if not clipped.empty and n.box.bounded and clipped.area() < 0.5 * map_area and n.box not in region_like:
                 region_like.append(n.box)
@@ -169,8 +181,8 @@ def analyse(root: Node, bounds: Box, start: tuple[float, float], names: dict[Box
     for box in region_like:
         if box in hard:
             continue
-        others = [b for b in avoid_for_points if b != box and not _contains(b, box)]
-        point, clearance = deep_point(box, bounds, [b for b in others if not _contains(box, b)])
+        others = [b for b in avoid_for_points if b != box and not shape_contains(b, box, bounds)]
+        point, clearance = deep_point(box, bounds, [b for b in others if not shape_contains(box, b, bounds)])
         if clearance <= 0:
             point, clearance = deep_point(box, bounds, hard)
         if clearance > 0:
@@ -209,7 +221,7 @@ def visit_sequences(root: Node) -> list[tuple[Step, ...]]:
 
 def _extend(alternatives: list[list[Step]], node: Node, anchor: int | None, lo: float, hi: float) -> list[list[Step]]:
     """Each alternative extended by the steps that make `node` hold at some time in [lo, hi] after `anchor`."""
-    if node.op == "box":
+    if is_region(node):
         return [steps + [Step(node.box, lo, hi, anchor)] for steps in alternatives]
     if node.op == "ev" or node.op == "until":
         target = node.args[-1]
@@ -218,12 +230,12 @@ def _extend(alternatives: list[list[Step]], node: Node, anchor: int | None, lo: 
         if not math.isfinite(node.hi):
             return alternatives
         body = node.args[0]
-        if body.op == "box":
+        if is_region(body):
             step = Step(body.box, lo + node.lo, hi + node.lo, anchor, node.hi - node.lo, early=True)
             return [steps + [step] for steps in alternatives]
         return _extend(alternatives, body, anchor, lo + node.lo, hi + node.lo)
     if node.op == "and":
-        here = next((a for a in node.args if a.op == "box"), None)
+        here = next((a for a in node.args if is_region(a)), None)
         if here is None:  # a dwell where the conjunction holds: `always[0, 3] in(A) and eventually[0, 9] in(B)`
             here = next((a for a in node.args if _is_dwell(a)), None)
         if here is None:
@@ -248,14 +260,12 @@ def _extend(alternatives: list[list[Step]], node: Node, anchor: int | None, lo: 
 
 
 def _is_dwell(node: Node) -> bool:
-    return node.op == "alw" and node.lo == 0 and math.isfinite(node.hi) and node.args[0].op == "box"
+    return node.op == "alw" and node.lo == 0 and math.isfinite(node.hi) and is_region(node.args[0])
 
 
-def _contains(outer: Box, inner: Box) -> bool:
-    return outer.x_lo <= inner.x_lo and outer.x_hi >= inner.x_hi and outer.y_lo <= inner.y_lo and outer.y_hi >= inner.y_hi
-
-
-def _box_text(box: Box) -> str:
+def _box_text(box: Shape) -> str:
+    if isinstance(box, Poly):
+        return box.name
     def f(v: float) -> str:
         return f"{v:g}"
 

@@ -10,7 +10,12 @@ regions geometrically while its quantitative semantics stay identical to app.stl
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
+
+import numpy as np
+import shapely
+import shapely.ops
 
 from app.stl import (
     Always,
@@ -81,6 +86,147 @@ class Box:
         return max(self.x_hi - self.x_lo, 0.0) * max(self.y_hi - self.y_lo, 0.0)
 
 
+class Poly:
+    """A polygonal region (`in(Name)` of a polygon region): robustness is the signed distance to its
+    boundary, positive inside (app.scenarios' predicate), so every question the search asks of a `Box`
+    (depth, containment, inflation, area) has the same meaning here.
+
+    Equal when name and shape are equal; `inflate` and `clip` give new polygons (named after the region)."""
+
+    __slots__ = ("name", "geometry", "_key", "_inflated", "_edges")
+
+    def __init__(self, name: str, geometry: shapely.Polygon) -> None:
+        self.name = name
+        self.geometry = geometry
+        shapely.prepare(geometry)
+        self._key = (name, shapely.to_wkb(geometry))
+        self._inflated: dict[float, Poly] = {}
+        rings = [] if geometry.is_empty else [geometry.exterior, *geometry.interiors]
+        starts, ends = [], []
+        for ring in rings:
+            coords = np.asarray(ring.coords, dtype=float)
+            starts.append(coords[:-1])
+            ends.append(coords[1:])
+        self._edges = (np.concatenate(starts), np.concatenate(ends)) if rings else (np.zeros((0, 2)), np.zeros((0, 2)))
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Poly) and other._key == self._key
+
+    def __hash__(self) -> int:
+        return hash(self._key)
+
+    def __repr__(self) -> str:  # pragma: no cover - debugging aid
+        return f"Poly({self.name}, {len(self.vertices())} vertices)"
+
+    bounded = True
+
+    @property
+    def empty(self) -> bool:
+        return self.geometry.is_empty or self.geometry.area <= 0
+
+    def depth_many(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Signed distance of each point (x, y) to the boundary, positive inside: the region predicate's
+        value (`app.scenarios`' shapely distance), computed edge by edge in numpy, which for the few
+        edges of a region is many times faster."""
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        shape = x.shape
+        x, y = x.ravel(), y.ravel()
+        out = np.empty(len(x))
+        chunk = max(1, 2_000_000 // max(len(self._edges[0]), 1))
+        for begin in range(0, len(x), chunk):
+            out[begin : begin + chunk] = self._signed(x[begin : begin + chunk], y[begin : begin + chunk])
+        return out.reshape(shape)
+
+    def _signed(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        a, b = self._edges
+        if len(a) == 0:
+            return np.full(len(x), -math.inf)
+        px, py = x[:, None], y[:, None]
+        ax, ay, dx, dy = a[:, 0], a[:, 1], b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+        length2 = np.maximum(dx * dx + dy * dy, 1e-300)
+        rx, ry = px - ax, py - ay
+        t = np.clip((rx * dx + ry * dy) / length2, 0.0, 1.0)
+        ex, ey = rx - t * dx, ry - t * dy
+        distance = np.sqrt((ex * ex + ey * ey).min(axis=1))
+        # even-odd crossings of a ray to +x (a point on the boundary has distance 0: its sign is moot)
+        straddles = (ay > py) != (b[:, 1] > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            crossing_x = ax + (py - ay) * dx / np.where(dy == 0, 1.0, dy)
+        inside = (straddles & (px < crossing_x)).sum(axis=1) % 2 == 1
+        return np.where(inside, distance, -distance)
+
+    def depth(self, x: float, y: float) -> float:
+        return float(self._signed(np.array([float(x)]), np.array([float(y)]))[0])
+
+    def contains(self, x: float, y: float, tolerance: float = 0.0) -> bool:
+        return self.depth(x, y) > -tolerance
+
+    def inflate(self, margin: float) -> Poly:
+        """Grown (or, for a negative margin, shrunk) by `margin`: mitred corners, so the grown polygon
+        keeps at least `margin` from the region everywhere, with no more vertices than it has."""
+        margin = round(margin, 9)
+        found = self._inflated.get(margin)
+        if found is None:
+            grown = self.geometry.buffer(margin, join_style="mitre", mitre_limit=3.0) if margin else self.geometry
+            if isinstance(grown, shapely.MultiPolygon):  # a shrunk non-convex polygon may fall apart
+                grown = max(grown.geoms, key=lambda g: g.area)
+            found = Poly(self.name, grown if isinstance(grown, shapely.Polygon) else shapely.Polygon())
+            self._inflated[margin] = found
+        return found
+
+    def clip(self, bounds: Box, pad: float = 0.0) -> Poly:
+        area = shapely.box(bounds.x_lo - pad, bounds.y_lo - pad, bounds.x_hi + pad, bounds.y_hi + pad)
+        if area.covers(self.geometry):
+            return self
+        clipped = self.geometry.intersection(area)
+        return Poly(self.name, clipped if isinstance(clipped, shapely.Polygon) else shapely.Polygon())
+
+    def vertices(self) -> list[tuple[float, float]]:
+        return [] if self.empty else list(self.geometry.exterior.coords)[:-1]
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        point = self.geometry.representative_point()
+        return (point.x, point.y)
+
+    def area(self) -> float:
+        return float(self.geometry.area)
+
+    def inradius(self) -> float:
+        """Radius of the largest disc inside (the depth of its pole of inaccessibility)."""
+        return 0.0 if self.empty else self.depth(*pole_of_inaccessibility(self.geometry))
+
+
+def pole_of_inaccessibility(geometry: shapely.Polygon) -> tuple[float, float]:
+    scale = max(geometry.bounds[2] - geometry.bounds[0], geometry.bounds[3] - geometry.bounds[1])
+    point = shapely.ops.polylabel(geometry, tolerance=max(scale * 1e-3, 1e-6))
+    return (point.x, point.y)
+
+
+Shape = Box | Poly  # a region as the solver sees it
+
+
+def shape_geometry(shape: Shape, bounds: Box, pad: float = 0.0) -> shapely.Polygon:
+    """The shape as a shapely polygon (an unbounded box: its part inside the map grown by `pad`)."""
+    if isinstance(shape, Poly):
+        return shape.geometry
+    b = shape.clip(bounds, pad)
+    return shapely.box(b.x_lo, b.y_lo, b.x_hi, b.y_hi) if not b.empty else shapely.Polygon()
+
+
+def shape_contains(outer: Shape, inner: Shape, bounds: Box) -> bool:
+    """Whether `outer` covers `inner` (boxes compared exactly, side by side)."""
+    if isinstance(outer, Box) and isinstance(inner, Box):
+        return outer.x_lo <= inner.x_lo and outer.x_hi >= inner.x_hi and outer.y_lo <= inner.y_lo and outer.y_hi >= inner.y_hi
+    return bool(shape_geometry(outer, bounds, 2.0).covers(shape_geometry(inner, bounds, 2.0)))
+
+
+def is_region(node: Node) -> bool:
+    """A region atom: a (fused) box or a polygon."""
+    return node.op in ("box", "poly")
+
+
 class Node:
     """One solver-IR node. `op` is one of the names below; `args` its children; `lo`/`hi` a window."""
 
@@ -106,8 +252,10 @@ class Node:
 
 
 class _Builder:
-    def __init__(self) -> None:
+    def __init__(self, shapes: Mapping[str, shapely.Polygon]) -> None:
         self._interned: dict[tuple, Node] = {}
+        self._shapes = shapes
+        self._polys: dict[str, Poly] = {}
 
     def make(self, op, args=(), **kw) -> Node:
         node = Node(op, args, **kw)
@@ -120,6 +268,9 @@ class _Builder:
             case LinearPredicate():
                 return self._linear(formula)
             case DistancePredicate(name=name, fn=fn):
+                if name in self._shapes:
+                    poly = self._polys.setdefault(name, Poly(name, self._shapes[name]))
+                    return self.make("poly", box=poly, name=name, fn=fn)
                 return self.make("dist", name=name, fn=fn)
             case InRegion(name=name, body=body):
                 inner = self.convert(body)
@@ -190,9 +341,10 @@ class _Builder:
         return self.make(op, unique)
 
 
-def to_ir(formula: Formula) -> Node:
-    """The solver IR of an app.stl formula."""
-    return _Builder().convert(formula)
+def to_ir(formula: Formula, shapes: Mapping[str, shapely.Polygon] | None = None) -> Node:
+    """The solver IR of an app.stl formula. `shapes`: the polygon regions' geometry by name (a distance
+    predicate named after one becomes a `poly` atom the search can reason about geometrically)."""
+    return _Builder(shapes or {}).convert(formula)
 
 
 def walk(node: Node):

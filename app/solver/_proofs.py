@@ -45,7 +45,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from app.solver._analysis import SpecInfo
 from app.solver._geometry import segments_hit
-from app.solver._ir import Box, Node, conjuncts, is_state, walk
+from app.solver._ir import Box, Node, Poly, Shape, conjuncts, is_state, shape_contains, walk
 
 INF = math.inf
 CELL = 0.05
@@ -79,9 +79,27 @@ def state_value(node: Node, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return np.minimum.reduce([state_value(a, x, y) for a in node.args])
     if op == "or":
         return np.maximum.reduce([state_value(a, x, y) for a in node.args])
+    if op == "poly":
+        return polygon_depth(node.box, x, y)
     if op == "dist":
         return np.asarray(node.fn({"x": x, "y": y}), dtype=float)
     return np.full(x.shape, INF)  # iff / xor: no claim
+
+
+EXACT_BAND = 4 * CELL  # a polygon's depth is computed exactly within this of its bounding box
+
+
+def polygon_depth(poly: Poly, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """A polygon's signed distance at the points: exact within `EXACT_BAND` of its bounding box, farther
+    out the (negative) distance to that box, which is as far below every threshold the proofs compare
+    with (at most a cell) as the exact value, so a grid of the whole map costs what its box's cells do."""
+    x_lo, y_lo, x_hi, y_hi = poly.geometry.bounds
+    outside = np.hypot(np.maximum.reduce([x_lo - x, x - x_hi, np.zeros_like(x)]), np.maximum.reduce([y_lo - y, y - y_hi, np.zeros_like(y)]))
+    out = -outside
+    near = outside <= EXACT_BAND
+    if near.any():
+        out[near] = poly.depth_many(x[near], y[near])
+    return out
 
 
 def now(node: Node) -> Node | None:
@@ -174,8 +192,10 @@ def _reads_time(node: Node) -> bool:
     return any(n.op == "lin" and any(name not in ("x", "y") for name, _ in n.terms) for n in walk(node))
 
 
-def describe(node: Node, names: dict[Box, str]) -> str:
+def describe(node: Node, names: dict[Shape, str]) -> str:
     op = node.op
+    if op == "poly":
+        return f"in {node.name}"
     if op == "box":
         name = names.get(node.box) or node.name
         if name:
@@ -293,7 +313,7 @@ def _led_to(starts: list[tuple], successors: dict[tuple, list[Node]]) -> dict[tu
     return found
 
 
-def _endless(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str]) -> str | None:
+def _endless(root: Node, required: list[Node], grid: _Grid, names: dict[Shape, str]) -> str | None:
     """Responses that can never stop: with rules "after A, eventually B", take the last moment at which
     any region reachable from a required one through the rules holds (the held final state, if the
     robot ends in one); every rule from it must be met at that same place, so the region and everything
@@ -325,7 +345,7 @@ def _endless(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str
     )
 
 
-def _trapped(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str]) -> str | None:
+def _trapped(root: Node, required: list[Node], grid: _Grid, names: dict[Shape, str]) -> str | None:
     """A region that keeps the robot: `always (A implies (always[0,d] A and ...))` with d > 0 means
     every sample in A needs A for d more seconds, so once in A the robot ends in A and, held there,
     stays in A forever. Every `eventually` the rule also demands is then due at that final position."""
@@ -357,13 +377,14 @@ def _trapped(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str
     return None
 
 
-def _covered_by_obstacle(requirement: Node, info: SpecInfo) -> Box | None:
-    """A hard obstacle that contains every point where the box-shaped `requirement` holds."""
-    boxes = [requirement.box] if requirement.op == "box" else None
-    if requirement.op == "or" and all(a.op == "box" for a in requirement.args):
+def _covered_by_obstacle(requirement: Node, info: SpecInfo) -> Shape | None:
+    """A hard obstacle that contains every point where the region-shaped `requirement` holds."""
+    region_ops = ("box", "poly")
+    boxes = [requirement.box] if requirement.op in region_ops else None
+    if requirement.op == "or" and all(a.op in region_ops for a in requirement.args):
         boxes = [a.box for a in requirement.args]
     if requirement.op == "and":
-        boxes = [a.box for a in requirement.args if a.op == "box"][:1] or None
+        boxes = [a.box for a in requirement.args if a.op in region_ops][:1] or None
     if not boxes:
         return None
     covering = None
@@ -371,15 +392,11 @@ def _covered_by_obstacle(requirement: Node, info: SpecInfo) -> Box | None:
         region = box.clip(info.bounds, pad=2.0)
         if region.empty:
             continue
-        inside = next((h for h in info.hard if _contains(h, region)), None)
+        inside = next((h for h in info.hard if shape_contains(h, region, info.bounds)), None)
         if inside is None:
             return None
         covering = covering or inside
     return covering
-
-
-def _contains(outer: Box, inner: Box) -> bool:
-    return outer.x_lo <= inner.x_lo and outer.x_hi >= inner.x_hi and outer.y_lo <= inner.y_lo and outer.y_hi >= inner.y_hi
 
 
 def _too_far(windows: list[tuple[Node, float, float]], grid: _Grid, info: SpecInfo, v_max: float) -> str | None:
@@ -411,12 +428,14 @@ def _too_far(windows: list[tuple[Node, float, float]], grid: _Grid, info: SpecIn
 
 
 def _box_built(node: Node) -> bool:
-    return all(n.op in ("box", "and", "or", "not", "const") for n in walk(node))
+    """Built of regions (boxes, polygons: 1-Lipschitz depths, so a cell centre stands for its cell)."""
+    return all(n.op in ("box", "poly", "and", "or", "not", "const") for n in walk(node))
 
 
 class _DistanceBound:
     """Lower bounds on the length of a path from the start that avoids the always-avoided boxes.
 
+    Polygon obstacles are left out (fewer obstacles only shorten the way: still a lower bound).
     The boxes are shrunk by a millimetre; a shortest path among them bends only at their corners and
     where their edges cross (the reflex corners of their union), so Dijkstra over those points, with
     an edge wherever the straight segment misses every box's interior, gives exact geodesic distances
@@ -426,7 +445,7 @@ class _DistanceBound:
     SHRINK = 1e-3
 
     def __init__(self, info: SpecInfo) -> None:
-        boxes = [b.inflate(-self.SHRINK) for b in info.hard]
+        boxes = [b.inflate(-self.SHRINK) for b in info.hard if isinstance(b, Box)]
         boxes = [b for b in boxes if not b.empty]
         points = [(x, y) for b in boxes for x in (b.x_lo, b.x_hi) for y in (b.y_lo, b.y_hi)]
         for i, a in enumerate(boxes):
@@ -477,8 +496,11 @@ class _Grid:
         self.ys = np.arange(b.y_lo - pad + CELL / 2, b.y_hi + pad, CELL)
         self.gx, self.gy = np.meshgrid(self.xs, self.ys, indexing="ij")
         blocked = np.zeros(self.gx.shape, dtype=bool)
-        for box in info.hard:  # closed boxes: the seam between two touching obstacles is no passage
-            blocked |= (self.gx >= box.x_lo) & (self.gx <= box.x_hi) & (self.gy >= box.y_lo) & (self.gy <= box.y_hi)
+        for box in info.hard:  # closed regions: the seam between two touching obstacles is no passage
+            if isinstance(box, Poly):
+                blocked |= polygon_depth(box, self.gx, self.gy) >= 0
+            else:
+                blocked |= (self.gx >= box.x_lo) & (self.gx <= box.x_hi) & (self.gy >= box.y_lo) & (self.gy <= box.y_hi)
         labels, _ = ndimage.label(~blocked, structure=np.ones((3, 3)))
         i = int(np.clip(np.searchsorted(self.xs, info.start[0]), 0, len(self.xs) - 1))
         j = int(np.clip(np.searchsorted(self.ys, info.start[1]), 0, len(self.ys) - 1))

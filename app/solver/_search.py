@@ -31,11 +31,11 @@ from dataclasses import dataclass, replace
 
 from app.solver._analysis import SpecInfo, Step, Target
 from app.solver._geometry import PathPlanner
-from app.solver._ir import Box, Node, walk
+from app.solver._ir import Node, Shape, walk
 from app.solver._score import Objective
 from app.stl import Signal
 
-HARD_MARGINS = (0.35, 0.22, 0.12)
+HARD_MARGINS = (0.35, 0.22, 0.12, 0.06, 0.03)  # the last two: doorways narrower than 0.24 m
 SOFT_EXTRA = 0.1
 TIME_MARGIN = 0.6
 PACES = (0.7, 0.85, 0.95, 1.0)  # tight deadlines need more than the comfortable 70 % of v_max
@@ -161,13 +161,14 @@ class Planner:
         self._paths: dict[tuple, list | None] = {}
         self._reaches: dict[tuple, tuple[Visit, ...] | None] = {}
         self._evals: dict[tuple, Evaluation] = {}
+        self._opened_by: dict[tuple[int, float], set[int]] = {}
         self.stats = SearchStats()
         self.margin = 0.25
         self.effort = Effort(10**12, math.inf)  # replaced by the search's budget
         self.found: dict[tuple, Evaluation] = {}  # plans with rho >= 0, by timed path: the margin ladder
 
     # --- geometry -------------------------------------------------------------------------------
-    def _planner(self, obstacles: tuple[Box, ...], margin: float) -> PathPlanner:
+    def _planner(self, obstacles: tuple[Shape, ...], margin: float) -> PathPlanner:
         key = (obstacles, margin)
         planner = self._planners.get(key)
         if planner is None:
@@ -175,7 +176,7 @@ class Planner:
             self._planners[key] = planner
         return planner
 
-    def closed_boxes(self, open_gates: frozenset[int]) -> list[Box]:
+    def closed_boxes(self, open_gates: frozenset[int]) -> list[Shape]:
         return [b for i, g in enumerate(self.info.gates) if i not in open_gates for b in g.boxes]
 
     def leg(self, start: tuple[float, float], goal: tuple[float, float], open_gates: frozenset[int]) -> list | None:
@@ -190,7 +191,7 @@ class Planner:
         opened = [b for i, g in enumerate(self.info.gates) if i in open_gates for b in g.boxes]
         ends = [start, goal]
 
-        def free_of_ends(boxes: list[Box], extra: float) -> list[Box]:
+        def free_of_ends(boxes: list[Shape], extra: float) -> list[Shape]:
             return [b for b in boxes if not any(b.contains(x, y, extra) for x, y in ends)]
 
         soft = free_of_ends(self.info.soft + opened, HARD_MARGINS[0] + SOFT_EXTRA)
@@ -210,12 +211,16 @@ class Planner:
         return result
 
     def gates_opened_by(self, target: Target, dwell: float) -> set[int]:
-        x, y = target.point
-        return {
-            i
-            for i, g in enumerate(self.info.gates)
-            if dwell >= g.dwell + 0.3 * (g.dwell > 0) and any(k.contains(x, y) for k in g.keys)
-        }
+        key = (target.index, dwell)
+        found = self._opened_by.get(key)
+        if found is None:
+            x, y = target.point
+            found = self._opened_by[key] = {
+                i
+                for i, g in enumerate(self.info.gates)
+                if dwell >= g.dwell + 0.3 * (g.dwell > 0) and any(k.contains(x, y) for k in g.keys)
+            }
+        return found
 
     # --- timelines ------------------------------------------------------------------------------
     def timeline(self, plan: Plan) -> Timeline:

@@ -7,17 +7,18 @@ import random
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from functools import partial
 from typing import TYPE_CHECKING, Literal
 
 from app.domain import SOLVER_MAX_EFFORT, SOLVER_MAX_WALL_S, Pose, TimedWaypoint, Waypoint
+import shapely
+
 from app.solver._analysis import SpecInfo, Target, analyse
 from app.solver._ir import Box, to_ir
 from app.solver._proofs import beyond_plans_reason, unsatisfiable_reason
 from app.solver._score import Objective
 from app.solver._search import Effort, Evaluation, Plan, Planner, Visit, local_search
-from app.stl import Formula, StlError
-from app.verification import TRAJECTORY_TAIL_S, judged_robustness, judged_timed_path, timed_path_signal, violations
+from app.stl import Formula, Signal, StlError
+from app.verification import TRAJECTORY_TAIL_S, judged_robustness, judged_signal, path_step, timed_path_signal, violations
 
 if TYPE_CHECKING:
     from app.scenarios import Scenario
@@ -74,8 +75,29 @@ def region_names(scenario: Scenario) -> dict[Box, str]:
     return names
 
 
+def region_shapes(scenario: Scenario) -> dict[str, shapely.Polygon]:
+    """The polygon regions' geometry by name (boxes are read from their inequalities)."""
+    return {region.name: region.geometry for region in scenario.regions if region.polygon is not None}
+
+
+def spec_view(spec: Formula, scenario: Scenario, start: tuple[float, float]) -> SpecInfo:
+    """The solver IR of `spec` on `scenario`, analysed from `start`."""
+    return analyse(to_ir(spec, region_shapes(scenario)), scenario_bounds(scenario), start, region_names(scenario))
+
+
 def timed_path(start: Pose, timed: Sequence[TimedWaypoint]) -> list[tuple[float, float, float]]:
     return [(0.0, start.x, start.y)] + [(p.t, p.x, p.y) for p in timed]
+
+
+def judged_paths(spec: Formula, scenario: Scenario) -> Callable[[Sequence[tuple[float, float, float]]], Signal]:
+    """`app.verification.judged_timed_path` for one spec and scenario, with the scenario's sample step
+    read once (a polygon map's thinnest region is a pole-of-inaccessibility search each time it is asked)."""
+    period, step = float(scenario.robot.dt), path_step(scenario)
+
+    def judged(points: Sequence[tuple[float, float, float]]) -> Signal:
+        return judged_signal(spec, Signal.from_timed_waypoints(points, period=period, max_step=step))
+
+    return judged
 
 
 def path_rho(spec: Formula, scenario: Scenario, path: list[tuple[float, float, float]]) -> float:
@@ -109,8 +131,7 @@ def solve(
     started = time.monotonic()
     budget = Effort(max(int(effort), 1), started + max(budget_s, 0.0), should_stop)
     start = start or scenario.robot.start
-    root = to_ir(spec)
-    info = analyse(root, scenario_bounds(scenario), (start.x, start.y), region_names(scenario))
+    info = spec_view(spec, scenario, (start.x, start.y))
     stats: dict = {"targets": len(info.targets) - 1, "gates": len(info.gates), "hard_obstacles": len(info.hard)}
 
     def finish(status: SolverStatus, **kw) -> SolverResult:
@@ -129,8 +150,8 @@ def solve(
         return finish("gave_up", reason=f"the solver cannot evaluate this spec on a path: {exc}")
 
     planner = Planner(
-        info, Objective(spec), float(scenario.robot.v_max), float(scenario.robot.dt),
-        partial(judged_timed_path, spec, scenario), w_max=float(scenario.robot.w_max), heading=start.theta,
+        info, Objective(spec, region_shapes(scenario)), float(scenario.robot.v_max), float(scenario.robot.dt),
+        judged_paths(spec, scenario), w_max=float(scenario.robot.w_max), heading=start.theta,
         tail_s=TRAJECTORY_TAIL_S,
     )
     planner.margin = margin
@@ -201,15 +222,14 @@ def solve_times(
     started = time.monotonic()
     budget = Effort(max(int(effort), 1), started + max(budget_s, 0.0), should_stop)
     start = start or scenario.robot.start
-    root = to_ir(spec)
-    info = analyse(root, scenario_bounds(scenario), (start.x, start.y), region_names(scenario))
+    info = spec_view(spec, scenario, (start.x, start.y))
     info.targets = [
         Target(i, f"waypoint {i + 1}", Box(p.x, p.x, p.y, p.y), (p.x, p.y), 0.0) for i, p in enumerate(waypoints)
     ]
     info.gates = []
     planner = Planner(
-        info, Objective(spec), float(scenario.robot.v_max), float(scenario.robot.dt),
-        partial(judged_timed_path, spec, scenario), timing_only=True, w_max=float(scenario.robot.w_max),
+        info, Objective(spec, region_shapes(scenario)), float(scenario.robot.v_max), float(scenario.robot.dt),
+        judged_paths(spec, scenario), timing_only=True, w_max=float(scenario.robot.w_max),
         heading=start.theta, tail_s=TRAJECTORY_TAIL_S,
     )
     planner.margin = margin
