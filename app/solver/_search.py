@@ -36,6 +36,7 @@ from app.solver._score import Objective
 from app.stl import Signal
 
 HARD_MARGINS = (0.35, 0.22, 0.12, 0.06, 0.03)  # the last two: doorways narrower than 0.24 m
+CLEARANCE_SHARE = 0.8  # the margin asked of a plan whose legs keep only clearance c: this share of c
 SOFT_EXTRA = 0.1
 TIME_MARGIN = 0.6
 PACES = (0.7, 0.85, 0.95, 1.0)  # tight deadlines need more than the comfortable 70 % of v_max
@@ -71,6 +72,7 @@ class Timeline:
     departures: list[float]
     earliest: list[float]  # arrival time with zero slack
     feasible: bool
+    clearance: float = math.inf  # the least obstacle clearance a leg had to make do with (`HARD_MARGINS`)
 
 
 @dataclass
@@ -159,6 +161,7 @@ class Planner:
         self.period = period
         self._planners: dict[tuple, PathPlanner] = {}
         self._paths: dict[tuple, list | None] = {}
+        self._clearances: dict[tuple, float] = {}
         self._reaches: dict[tuple, tuple[Visit, ...] | None] = {}
         self._evals: dict[tuple, Evaluation] = {}
         self._opened_by: dict[tuple[int, float], set[int]] = {}
@@ -206,9 +209,14 @@ class Planner:
             )
             result = self._planner(obstacles, margin).path(start, goal)
             if result is not None:
+                self._clearances[key] = margin
                 break
         self._paths[key] = result
         return result
+
+    def leg_clearance(self, start: tuple[float, float], goal: tuple[float, float], open_gates: frozenset[int]) -> float:
+        """The clearance the (already planned) leg keeps from the obstacles: a narrow passage's."""
+        return self._clearances.get((start, goal, open_gates), math.inf)
 
     def gates_opened_by(self, target: Target, dwell: float) -> set[int]:
         key = (target.index, dwell)
@@ -231,11 +239,14 @@ class Planner:
         open_gates: frozenset[int] = frozenset()
         arrivals, departures, earliest = [], [], []
         heading = self.heading
+        clearance = math.inf
         for visit in plan.visits:
             target = targets[visit.target]
             path = self.leg(pos, target.point, open_gates)
             if path is None:
                 return Timeline(waypoints, arrivals, departures, earliest, False)
+            if not self.timing_only:
+                clearance = min(clearance, self.leg_clearance(pos, target.point, open_gates))
             # each segment: its length at the nominal speed plus the turn onto it at (nearly) w_max
             pieces = []
             for a, b in zip(path, path[1:]):
@@ -270,13 +281,13 @@ class Planner:
         # waypoint but on a trajectory that may not be there yet, so hold past it. (A window that opens
         # after both end is judged on both held at their final state, never met vacuously.)
         if self.timing_only:  # the answer is one time per given waypoint: no hold after the last
-            return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True)
+            return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True, clearance)
         end = t + max(plan.hold, self.period)
         for c in self.info.times:
             if end < c <= end + self.tail_s + 1e-9:
                 end = c + TIME_MARGIN
         waypoints.append((pos[0], pos[1], end))
-        return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True)
+        return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True, clearance)
 
     def signal(self, waypoints: list[tuple[float, float, float]]) -> Signal:
         """The timed path as temporal verification samples and holds it (thin regions are not stepped over,
@@ -296,7 +307,10 @@ class Planner:
         else:
             signal = self.signal(timeline.waypoints)
             self.effort.spend(len(signal) * self.temporal_work // SAMPLE_WORK_PER_UNIT)
-            score = self.objective.shortfall(signal, self.margin)
+            # a plan through a passage narrower than the comfortable clearance cannot be more robust than
+            # the passage allows: ask for that much (as a thin region caps what its requirement asks)
+            margin = min(self.margin, CLEARANCE_SHARE * timeline.clearance)
+            score = self.objective.shortfall(signal, margin)
             rho = self.objective.rho(signal)
             total = timeline.waypoints[-1][2]
             simplicity = 1e-4 * total + 1e-3 * len(plan.visits) + 1e-3 * (plan.turn_share < 1)
