@@ -87,16 +87,19 @@ def state_value(node: Node, x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 EXACT_BAND = 4 * CELL  # a polygon's depth is computed exactly within this of its bounding box
+EXACT_POINTS = 64  # so few points are always computed exactly (the start, a single position)
 
 
 def polygon_depth(poly: Poly, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """A polygon's signed distance at the points: exact within `EXACT_BAND` of its bounding box, farther
-    out the (negative) distance to that box, which is as far below every threshold the proofs compare
-    with (at most a cell) as the exact value, so a grid of the whole map costs what its box's cells do."""
+    """A polygon's signed distance at the points: exact within `EXACT_BAND` of its bounding box, and
+    -`EXACT_BAND` farther out, where the exact value is lower still. The proofs compare these values
+    only with thresholds between -CELL and 0, where both agree (also under `not`, `and`, `or`), so a
+    grid of the whole map costs what the cells near the polygon do."""
+    if x.size <= EXACT_POINTS:
+        return poly.depth_many(x, y)
     x_lo, y_lo, x_hi, y_hi = poly.geometry.bounds
-    outside = np.hypot(np.maximum.reduce([x_lo - x, x - x_hi, np.zeros_like(x)]), np.maximum.reduce([y_lo - y, y - y_hi, np.zeros_like(y)]))
-    out = -outside
-    near = outside <= EXACT_BAND
+    near = (x >= x_lo - EXACT_BAND) & (x <= x_hi + EXACT_BAND) & (y >= y_lo - EXACT_BAND) & (y <= y_hi + EXACT_BAND)
+    out = np.full(x.shape, -EXACT_BAND)
     if near.any():
         out[near] = poly.depth_many(x[near], y[near])
     return out
