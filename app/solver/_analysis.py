@@ -173,9 +173,12 @@ def analyse(root: Node, bounds: Box, start: tuple[float, float], names: dict[Sha
     for n in walk(root):
         if is_region(n):
             clipped = n.box.clip(bounds)
-            if not clipped.empty and n.box.bounded and clipped.area() < 0.5 * map_area and n.box not in region_like:
+            # an inequality's half of the map is no place to visit; a named region of any size is
+            large = clipped.area() >= 0.5 * map_area
+            if not clipped.empty and n.box.bounded and (not large or n.name) and n.box not in region_like:
                 region_like.append(n.box)
-    soft = [b for b in region_like if b not in hard and b not in gated]
+    # a region covering most of the map is no detour worth making around: legs may cross it
+    soft = [b for b in region_like if b not in hard and b not in gated and b.clip(bounds).area() < 0.5 * map_area]
     targets: list[Target] = []
     avoid_for_points = hard + soft + list(gated)
     for box in region_like:

@@ -49,6 +49,7 @@ from app.solver._ir import Box, Node, Poly, Shape, conjuncts, is_state, shape_co
 
 INF = math.inf
 CELL = 0.05
+MAX_GRID_CELLS = 4_000_000  # the proof grid's size limit (a 100 m x 100 m map); larger maps get no proof
 MAX_PLAN_S = 3600.0  # the longest plan (robot time) the solver makes: 36 000 samples at dt = 0.1
 
 
@@ -268,6 +269,8 @@ def unsatisfiable_reason(info: SpecInfo, v_max: float = INF) -> str | None:
                 f"the spec needs the robot to be {describe(requirement, info.names)} at some time, but also never "
                 f"to be {describe(Node('box', box=covering), info.names)}, which covers all of it"
             )
+    if _Grid.cells(info) > MAX_GRID_CELLS:
+        return None  # a map too large for the proof grid: no claim (the search still runs)
     grid = _Grid(info)
     if math.isfinite(v_max):
         found = _too_far(windows, grid, info, v_max)
@@ -492,9 +495,16 @@ def _window_text(node: Node) -> str:
 class _Grid:
     """The map (plus a band around it) in CELL squares: free cells and the start's component."""
 
+    PAD = 1.5
+
+    @classmethod
+    def cells(cls, info: SpecInfo) -> int:
+        b = info.bounds
+        return math.ceil((b.x_hi - b.x_lo + 2 * cls.PAD) / CELL) * math.ceil((b.y_hi - b.y_lo + 2 * cls.PAD) / CELL)
+
     def __init__(self, info: SpecInfo) -> None:
         b = info.bounds
-        pad = 1.5
+        pad = self.PAD
         self.xs = np.arange(b.x_lo - pad + CELL / 2, b.x_hi + pad, CELL)
         self.ys = np.arange(b.y_lo - pad + CELL / 2, b.y_hi + pad, CELL)
         self.gx, self.gy = np.meshgrid(self.xs, self.ys, indexing="ij")

@@ -156,3 +156,26 @@ def test_a_goal_covered_by_an_avoided_polygon_is_proved_unsatisfiable():
     result = solve(scenario.spec("eventually in(Coffee) and always not in(Kitchen)"), scenario, budget_s=30)
     assert result.status == "unsatisfiable"
     assert "Kitchen" in result.reason and "Coffee" in result.reason
+
+
+HANGAR_MAP = """
+name: hangar
+title: A 120 m hangar whose hall covers most of the floor
+bounds: [0, 120, 0, 100]
+robot: {kind: unicycle, dt: 0.1, v_max: 3.0, w_max: 5.0, start: {x: 5, y: 5, theta: 0}}
+regions:
+  - {name: Hall, kind: room, colour: blue, polygon: [[20, 10], [115, 10], [115, 95], [20, 95], [12, 50]]}
+  - {name: Crate, kind: obstacle, colour: brown, polygon: [[8, 8], [14, 7], [13, 14], [9, 13]]}
+  - {name: Office, kind: room, colour: green, box: [2, 10, 80, 95]}
+"""
+
+
+def test_a_room_covering_most_of_a_large_map_is_reached(tmp_path):
+    (tmp_path / "hangar.yaml").write_text(HANGAR_MAP)
+    scenario = load_scenario_file(tmp_path / "hangar.yaml")
+    for stl in ("eventually in(Hall) and always not in(Crate)", "eventually[0, 60] in(Office) and always not in(Hall)"):
+        spec = scenario.spec(stl)
+        result = solve(spec, scenario, budget_s=60)
+        assert result.status == "solved", (stl, result.reason)
+        rho, tracked = independent_check(spec, scenario, result.timed_waypoints)
+        assert rho >= 0 and tracked >= 0
