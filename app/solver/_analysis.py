@@ -113,6 +113,8 @@ def _forbidden(node: Node) -> list[Shape] | None:
         if box.y_hi < INF:
             out.append(Box(y_lo=box.y_hi))
         return out
+    if node.op == "poly":
+        return [node.box.outside()]
     return None
 
 

@@ -183,7 +183,18 @@ class Poly:
         return Poly(self.name, clipped if isinstance(clipped, shapely.Polygon) else shapely.Polygon())
 
     def vertices(self) -> list[tuple[float, float]]:
-        return [] if self.empty else list(self.geometry.exterior.coords)[:-1]
+        """Corners of the outline and of any holes (a hole's corners are where paths inside it bend)."""
+        if self.empty:
+            return []
+        rings = [self.geometry.exterior, *self.geometry.interiors]
+        return [corner for ring in rings for corner in list(ring.coords)[:-1]]
+
+    def outside(self, reach: float = 1000.0) -> Poly:
+        """Everything within `reach` of the polygon but outside it (a hole in a square): what "always stay
+        in here" forbids. The caller clips it to the map."""
+        x_lo, y_lo, x_hi, y_hi = self.geometry.bounds
+        square = shapely.box(x_lo - reach, y_lo - reach, x_hi + reach, y_hi + reach)
+        return Poly(f"outside {self.name}", square.difference(self.geometry))
 
     @property
     def centre(self) -> tuple[float, float]:

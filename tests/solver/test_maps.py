@@ -179,3 +179,27 @@ def test_a_room_covering_most_of_a_large_map_is_reached(tmp_path):
         assert result.status == "solved", (stl, result.reason)
         rho, tracked = independent_check(spec, scenario, result.timed_waypoints)
         assert rho >= 0 and tracked >= 0
+
+
+YARD_MAP = """
+name: yard
+title: An L-shaped yard the robot must never leave
+bounds: [0, 12, 0, 12]
+robot: {kind: unicycle, dt: 0.1, v_max: 2.0, w_max: 4.0, start: {x: 1.5, y: 10, theta: 0}}
+regions:
+  - {name: Yard, kind: room, colour: green, polygon: [[0.5, 0.5], [11, 0.5], [11, 3], [3, 3], [3, 11.5], [0.5, 11.5]]}
+  - {name: Shed, kind: goal, colour: blue, box: [9, 10.5, 1, 2.5]}
+"""
+
+
+def test_a_robot_told_to_stay_in_a_non_convex_polygon_goes_round_its_corner(tmp_path):
+    (tmp_path / "yard.yaml").write_text(YARD_MAP)
+    scenario = load_scenario_file(tmp_path / "yard.yaml")
+    spec = scenario.spec("always in(Yard) and eventually[0, 20] in(Shed)")
+    info = spec_view(spec, scenario, (1.5, 10.0))
+    assert len(info.hard) == 1 and info.hard[0].contains(6, 6)  # the yard's outside is an obstacle
+    result = solve(spec, scenario, budget_s=60, accept=stage_acceptance(spec, scenario, scenario.robot.start))
+    assert result.status == "solved", result.reason
+    rho, tracked = independent_check(spec, scenario, result.timed_waypoints)
+    assert rho >= 0 and tracked >= 0
+    assert result.stats["evaluations"] < 50  # planned round the corner, not found by chance
