@@ -43,7 +43,7 @@ def segments_hit(p: np.ndarray, q: np.ndarray, boxes: np.ndarray) -> np.ndarray:
 
 
 _CORNER_OFFSET = 1e-6  # graph corners sit this far outside their obstacle, so legs may touch its boundary
-_SOLID_SHRINK = 1e-7  # a polygon's solid part for hit tests: its open interior, give or take this
+SOLID_SHRINK = 1e-7  # a polygon's solid part for hit tests: its open interior, give or take this
 
 
 class _Polygons:
@@ -51,7 +51,7 @@ class _Polygons:
 
     def __init__(self, polys: list[Poly]) -> None:
         self.polys = polys
-        self.solids = [p.inflate(-_SOLID_SHRINK).geometry for p in polys]
+        self.solids = [p.inflate(-SOLID_SHRINK).geometry for p in polys]
         self.corners = [
             np.array(p.inflate(_CORNER_OFFSET).vertices(), dtype=float).reshape(-1, 2) for p in polys
         ]

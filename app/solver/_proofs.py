@@ -20,7 +20,7 @@ Necessary conditions, each derived syntactically from the formula and checked ge
 6. Deadlines: `deadline_requirements` lists state formulas that must hold at some sample in an
    absolute window [lo, hi] (eventually / until windows added up through nesting, an `always`'s first
    moment, conjunctions). One needed by `hi` whose every point lies farther from the start than
-   v_max * hi, measured around the always-avoided boxes (doors count as open, which only shortens
+   v_max * hi, measured around the always-avoided regions (doors count as open, which only shortens
    the way), cannot be met by a robot that never exceeds v_max.
 Every verdict judges the robot held at its final state (docs/stl.md, "Holding the final state"), so
 none of these reads a window that opens after the plan ends as met vacuously or as empty.
@@ -44,8 +44,10 @@ from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 
 from app.solver._analysis import SpecInfo
-from app.solver._geometry import segments_hit
-from app.solver._ir import Box, Node, Poly, Shape, conjuncts, is_state, shape_contains, walk
+import shapely
+
+from app.solver._geometry import SOLID_SHRINK, polygons_hit, segments_hit
+from app.solver._ir import Box, Node, Poly, Shape, conjuncts, is_state, shape_contains, shape_geometry, walk
 
 INF = math.inf
 CELL = 0.05
@@ -419,12 +421,13 @@ def _too_far(windows: list[tuple[Node, float, float]], grid: _Grid, info: SpecIn
         if not xs.size:
             continue
         reach = v_max * hi + CELL  # a region point is within a cell of a centre
-        if float(np.min(np.hypot(xs - info.start[0], ys - info.start[1]))) <= reach:
+        nearest = float(np.min(np.hypot(xs - info.start[0], ys - info.start[1])))
+        if nearest <= reach:
             distance = distance or _DistanceBound(info)
-            if distance.lower_bound(xs, ys) <= reach:
+            nearest = distance.lower_bound(xs, ys)
+            if nearest <= reach:
                 continue
-        nearest = max(0.0, (distance.lower_bound(xs, ys) if distance else float(
-            np.min(np.hypot(xs - info.start[0], ys - info.start[1])))) - CELL)
+        nearest = max(0.0, nearest - CELL)
         return (
             f"the spec needs the robot to be {describe(requirement, info.names)} by t = {hi:g} s, but every such "
             f"point is at least {nearest:.2f} m from the start ({info.start[0]:g}, {info.start[1]:g}) around the "
@@ -439,16 +442,18 @@ def _box_built(node: Node) -> bool:
 
 
 class _DistanceBound:
-    """Lower bounds on the length of a path from the start that avoids the always-avoided boxes.
+    """Lower bounds on the length of a path from the start that avoids the always-avoided regions.
 
-    Polygon obstacles are left out (fewer obstacles only shorten the way: still a lower bound).
-    The boxes are shrunk by a millimetre; a shortest path among them bends only at their corners and
-    where their edges cross (the reflex corners of their union), so Dijkstra over those points, with
-    an edge wherever the straight segment misses every box's interior, gives exact geodesic distances
-    to them. A path to a point q either goes straight (|s - q|) or leaves its last bend c
-    (d(c) + |c - q|): the minimum over both, with visibility ignored, never exceeds the true length."""
+    The regions are shrunk by a millimetre each (a seam between two stays open); a shortest path among
+    them bends only at their corners and where their edges cross (the corners of their union; with
+    polygons, shapely's union gives them), so Dijkstra over those points, with an edge wherever the
+    straight segment misses every region's interior, gives exact geodesic distances d(c) to them.
+    A path to a point p leaves its last bend c (or the start) along a free segment, so its length is at
+    least d(c) + |c - p| over the bends c that see p (`lower_bound`)."""
 
     SHRINK = 1e-3
+    CHUNK = 256  # cells whose visibility is tested at once
+    VISIBILITY_WORK = 2_000_000  # segment tests one bound may make before settling for a weaker one
 
     def __init__(self, info: SpecInfo) -> None:
         boxes = [b.inflate(-self.SHRINK) for b in info.hard if isinstance(b, Box)]
@@ -464,28 +469,76 @@ class _DistanceBound:
                     for y in (a.y_lo, a.y_hi):
                         if b.y_lo <= y <= b.y_hi and a.x_lo <= x <= a.x_hi:
                             points.append((x, y))
-        self.start = np.array(info.start, dtype=float)
+        polygons = [p.inflate(-self.SHRINK) for p in info.hard if isinstance(p, Poly)]
+        polygons = [p for p in polygons if not p.empty]
+        solid = None
+        if polygons:
+            union = shapely.union_all([p.geometry for p in polygons] + [shape_geometry(b, info.bounds, 2.0) for b in boxes])
+            for part in getattr(union, "geoms", [union]):
+                for ring in [part.exterior, *part.interiors]:
+                    points.extend(tuple(c) for c in list(ring.coords)[:-1])
+            solid = _solid(polygons, SOLID_SHRINK)
         nodes = np.array([info.start] + points, dtype=float)
-        box_array = np.array([[b.x_lo, b.x_hi, b.y_lo, b.y_hi] for b in boxes]) if boxes else np.zeros((0, 4))
         n = len(nodes)
         weights = np.zeros((n, n))
         if n > 1:
             ii, jj = np.triu_indices(n, 1)
-            free = ~segments_hit(nodes[ii], nodes[jj], box_array).any(axis=1)
+            free = ~segments_hit(nodes[ii], nodes[jj], _box_array(boxes)).any(axis=1)
+            free &= ~polygons_hit(nodes[ii], nodes[jj], solid)
             lengths = np.linalg.norm(nodes[ii] - nodes[jj], axis=1)
             weights[ii[free], jj[free]] = np.maximum(lengths[free], 1e-12)
             weights = weights + weights.T
-        self.corners = nodes[1:]
-        self.corner_distance = dijkstra(weights, directed=False, indices=0)[1:] if n > 1 else np.zeros(0)
+        distance = dijkstra(weights, directed=False, indices=0) if n > 1 else np.zeros(1)
+        reached = np.isfinite(distance)
+        self.nodes, self.node_distance = nodes[reached], distance[reached]  # the start first, at 0
+        # Seen from a bend, a cell centre within a cell of a point the bend sees is seen past the
+        # regions shrunk by a cell (the two segments share the bend and end that close), so these
+        # decide which bends see a cell.
+        self._sight_boxes = _box_array([b for b in (b.inflate(-CELL) for b in boxes) if not b.empty])
+        self._sight_solid = _solid([p for p in (p.inflate(-CELL) for p in polygons) if not p.empty], 0.0)
 
     def lower_bound(self, xs: np.ndarray, ys: np.ndarray) -> float:
-        """The least path length from the start to any of the points (xs, ys), bounded from below."""
-        best = float(np.min(np.hypot(xs - self.start[0], ys - self.start[1])))
-        reached = np.isfinite(self.corner_distance)
-        for (cx, cy), d in zip(self.corners[reached], self.corner_distance[reached]):
-            if d < best:
-                best = min(best, float(d + np.min(np.hypot(xs - cx, ys - cy))))
-        return best
+        """A lower bound on the path length from the start to the nearest of the cell centres (xs, ys)
+        of a requirement, less than a cell's half-diagonal over the true distance to its region.
+
+        Cells are taken in the order of the bound with visibility ignored (min over bends of
+        d(c) + |c - q|), each then bounded over the bends that see it, until the next cell's
+        visibility-free bound is no lower than the best found (or the work limit is reached: the
+        visibility-free bound of what is left stands in for it)."""
+        cells = np.stack([xs, ys], axis=1)
+        blind = np.full(len(cells), np.inf)
+        for begin in range(0, len(cells), 4096):
+            part = cells[begin : begin + 4096]
+            spans = np.linalg.norm(part[None, :, :] - self.nodes[:, None, :], axis=2)
+            blind[begin : begin + 4096] = (self.node_distance[:, None] + spans).min(axis=0)
+        order = np.argsort(blind)
+        best, work = np.inf, 0
+        for begin in range(0, len(order), self.CHUNK):
+            chunk = order[begin : begin + self.CHUNK]
+            if blind[chunk[0]] >= best:
+                break
+            work += len(chunk) * len(self.nodes)
+            if work > self.VISIBILITY_WORK:
+                return float(min(best, blind[chunk[0]]))
+            p = np.repeat(self.nodes, len(chunk), axis=0)
+            q = np.tile(cells[chunk], (len(self.nodes), 1))
+            hidden = segments_hit(p, q, self._sight_boxes).any(axis=1) | polygons_hit(p, q, self._sight_solid)
+            lengths = np.repeat(self.node_distance, len(chunk)) + np.linalg.norm(q - p, axis=1)
+            best = min(best, float(np.where(hidden, np.inf, lengths).min()))
+        return float(best)
+
+
+def _box_array(boxes: list[Box]) -> np.ndarray:
+    return np.array([[b.x_lo, b.x_hi, b.y_lo, b.y_hi] for b in boxes]) if boxes else np.zeros((0, 4))
+
+
+def _solid(polygons: list[Poly], shrink: float):
+    """The polygons' union (each shrunk by `shrink`), prepared for hit tests; None when there are none."""
+    if not polygons:
+        return None
+    solid = shapely.union_all([(p.inflate(-shrink) if shrink else p).geometry for p in polygons])
+    shapely.prepare(solid)
+    return solid
 
 
 def _window_text(node: Node) -> str:

@@ -203,3 +203,17 @@ def test_a_robot_told_to_stay_in_a_non_convex_polygon_goes_round_its_corner(tmp_
     rho, tracked = independent_check(spec, scenario, result.timed_waypoints)
     assert rho >= 0 and tracked >= 0
     assert result.stats["evaluations"] < 50  # planned round the corner, not found by chance
+
+
+def test_a_deadline_out_of_reach_around_a_polygon_wall_is_proved_and_one_within_reach_is_met(tmp_path):
+    (tmp_path / "cup.yaml").write_text(CUP_MAP)
+    scenario = load_scenario_file(tmp_path / "cup.yaml")
+    # straight to the room is 4.2 m (2.1 s at 2 m/s); round the cup and in through the lid's opening
+    # it is about 8.5 m (4.3 s)
+    late = solve(scenario.spec("eventually[0, 3.5] in(Room) and always not in(Cup)"), scenario, budget_s=30)
+    assert late.status == "unsatisfiable" and "by t = 3.5 s" in late.reason, late.reason
+    spec = scenario.spec("eventually[0, 7] in(Room) and always not in(Cup)")
+    result = solve(spec, scenario, budget_s=60)
+    assert result.status == "solved", result.reason
+    rho, tracked = independent_check(spec, scenario, result.timed_waypoints)
+    assert rho >= 0 and tracked >= 0
