@@ -59,7 +59,7 @@ def main() -> None:
         "success_definition": "final simulated trajectory (reference controller, sandboxed, the map's robot) has rho >= 0",
         "maps": {},
     }
-    print(f"{'set':<8} {'map':<10} {'robot':<26} {'rows':>4} {'success':>7} {'rate':>6} {'unsat':>5} "
+    print(f"{'set':<8} {'map':<10} {'robot':<38} {'rows':>4} {'success':>7} {'rate':>6} {'unsat':>5} "
           f"{'median s':>8} {'max s':>6} {'effort med/max':>15}  digest")
     for set_name in args.sets.split(","):
         for scenario_file, rows in maps_of(SETS[set_name]):
@@ -93,7 +93,7 @@ def main() -> None:
             }
             report["maps"][f"{set_name}/{scenario.name}"] = summary
             print(
-                f"{set_name:<8} {scenario.name:<10} {robot.describe()[9:-1]:<26} {len(results):>4} {successes:>7} "
+                f"{set_name:<8} {scenario.name:<10} {robot.describe()[9:-1]:<38} {len(results):>4} {successes:>7} "
                 f"{summary['success_rate']:>6.1%} {summary['unsatisfiable']:>5} {summary['median_s']:>8.2f} "
                 f"{summary['max_s']:>6.1f} {summary['effort_median']:>7.0f}/{summary['effort_max']:<7}  {summary['digest']}",
                 flush=True,

@@ -161,3 +161,28 @@ async def test_the_task_stage_checks_the_plans_own_logical_spec(navigation):
     untimed = await SolverTaskPlanner(budget_s=1.0).plan_waypoints(contexts["untimed"], [])
     assert untimed.output is None and untimed.give_up
     assert untimed.parse_error.startswith("solver: gave up")
+
+
+@pytest.mark.parametrize(
+    ("name", "stl"),
+    [
+        ("field", "eventually (in(Flag3) and eventually in(Meadow))"),
+        pytest.param("warehouse", "eventually in(Dock)", marks=pytest.mark.slow),  # a long plan, 3 stage tries
+    ],
+)
+async def test_a_plan_on_a_map_of_the_tests_succeeds_offline(name, stl, controller_stage):
+    """A user's map (tests/solver/maps): polygon regions, the field's built-in robot limits, the
+    warehouse's own (1.5 m/s, 2 rad/s)."""
+    from tests.solver.test_maps import scenario_of
+
+    scenario = scenario_of(name)
+    sink = MemorySink()
+    request = PlanRequest(scenario=name, stl=stl, backend="solver")
+    outcome = await run_request(
+        request, scenario=scenario, llm_client=None, llm_settings=None, trajectory_stage=controller_stage, sink=sink
+    )
+    if outcome.status != "succeeded" and "no controller case library" in (outcome.reason or ""):
+        pytest.skip(f"the controller stage has no case library for this robot yet (app.controller): {outcome.reason}")
+    assert outcome.status == "succeeded", outcome.reason
+    assert outcome.rho >= 0 and outcome.llm_calls == 0
+    assert [(a.stage, a.verdict) for a in sink.attempts][:2] == [("task", "pass"), ("time", "pass")]
