@@ -572,6 +572,14 @@ class _Grid:
         j = int(np.clip(np.searchsorted(self.ys, info.start[1]), 0, len(self.ys) - 1))
         start_label = labels[i, j]
         self.component = labels == start_label if start_label else ~blocked
+        self._start_cell = (i, j)
+
+    def _at_start_cell(self, requirement: Node) -> bool:
+        """Whether the requirement holds (within a cell) at the start's own cell: one point, where a rule
+        over every obstacle of a rocky field costs what the whole grid would."""
+        i, j = self._start_cell
+        x, y = self.gx[i : i + 1, j], self.gy[i : i + 1, j]
+        return bool(state_value(requirement, x, y)[0] >= -CELL)
 
     def _cells(self, requirement: Node) -> np.ndarray:
         # a requirement met only on a boundary (rho = 0) still counts: accept cells within a cell of it
@@ -584,7 +592,10 @@ class _Grid:
         return self.gx[mask], self.gy[mask]
 
     def anywhere(self, requirement: Node) -> bool:
-        return bool(self._cells(requirement).any())
+        return self._at_start_cell(requirement) or bool(self._cells(requirement).any())
 
     def reachable(self, requirement: Node) -> bool:
+        i, j = self._start_cell
+        if self.component[i, j] and self._at_start_cell(requirement):
+            return True
         return bool((self._cells(requirement) & self.component).any())
