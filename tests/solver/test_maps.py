@@ -68,7 +68,8 @@ def test_every_map_has_twenty_specs_and_differs_from_the_builtins():
         scenario = scenario_of(name)
         assert len(rows_of(name)) >= 20
         assert scenario.name not in ("household", "chip", "navigation")
-    assert any(scenario_of(n).regions[i].polygon is not None for n in MAP_NAMES for i in range(3))
+        polygons = [r for r in scenario.regions if r.polygon is not None]
+        assert polygons and len(polygons) < len(scenario.regions)  # polygons and boxes
     robot = scenario_of("warehouse").robot
     assert (robot.v_max, robot.w_max) == (1.5, 2.0)  # not the built-in robot's 3 m/s, 5 rad/s
 
