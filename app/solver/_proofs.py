@@ -20,7 +20,7 @@ Necessary conditions, each derived syntactically from the formula and checked ge
 6. Deadlines: `deadline_requirements` lists state formulas that must hold at some sample in an
    absolute window [lo, hi] (eventually / until windows added up through nesting, an `always`'s first
    moment, conjunctions). One needed by `hi` whose every point lies farther from the start than
-   v_max * hi, measured around the always-avoided boxes (doors count as open, which only shortens
+   v_max * hi, measured around the always-avoided regions (doors count as open, which only shortens
    the way), cannot be met by a robot that never exceeds v_max.
 Every verdict judges the robot held at its final state (docs/stl.md, "Holding the final state"), so
 none of these reads a window that opens after the plan ends as met vacuously or as empty.
@@ -44,11 +44,14 @@ from scipy import ndimage
 from scipy.sparse.csgraph import dijkstra
 
 from app.solver._analysis import SpecInfo
-from app.solver._geometry import segments_hit
-from app.solver._ir import Box, Node, conjuncts, is_state, walk
+import shapely
+
+from app.solver._geometry import SOLID_SHRINK, polygons_hit, segments_hit
+from app.solver._ir import Box, Node, Poly, Shape, conjuncts, is_state, shape_contains, shape_geometry, walk
 
 INF = math.inf
 CELL = 0.05
+MAX_GRID_CELLS = 4_000_000  # the proof grid's size limit (a 100 m x 100 m map); larger maps get no proof
 MAX_PLAN_S = 3600.0  # the longest plan (robot time) the solver makes: 36 000 samples at dt = 0.1
 
 
@@ -79,9 +82,30 @@ def state_value(node: Node, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return np.minimum.reduce([state_value(a, x, y) for a in node.args])
     if op == "or":
         return np.maximum.reduce([state_value(a, x, y) for a in node.args])
+    if op == "poly":
+        return polygon_depth(node.box, x, y)
     if op == "dist":
         return np.asarray(node.fn({"x": x, "y": y}), dtype=float)
     return np.full(x.shape, INF)  # iff / xor: no claim
+
+
+EXACT_BAND = 4 * CELL  # a polygon's depth is computed exactly within this of its bounding box
+EXACT_POINTS = 64  # so few points are always computed exactly (the start, a single position)
+
+
+def polygon_depth(poly: Poly, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """A polygon's signed distance at the points: exact within `EXACT_BAND` of its bounding box, and
+    -`EXACT_BAND` farther out, where the exact value is lower still. The proofs compare these values
+    only with thresholds between -CELL and 0, where both agree (also under `not`, `and`, `or`), so a
+    grid of the whole map costs what the cells near the polygon do."""
+    if x.size <= EXACT_POINTS:
+        return poly.depth_many(x, y)
+    x_lo, y_lo, x_hi, y_hi = poly.geometry.bounds
+    near = (x >= x_lo - EXACT_BAND) & (x <= x_hi + EXACT_BAND) & (y >= y_lo - EXACT_BAND) & (y <= y_hi + EXACT_BAND)
+    out = np.full(x.shape, -EXACT_BAND)
+    if near.any():
+        out[near] = poly.depth_many(x[near], y[near])
+    return out
 
 
 def now(node: Node) -> Node | None:
@@ -174,8 +198,10 @@ def _reads_time(node: Node) -> bool:
     return any(n.op == "lin" and any(name not in ("x", "y") for name, _ in n.terms) for n in walk(node))
 
 
-def describe(node: Node, names: dict[Box, str]) -> str:
+def describe(node: Node, names: dict[Shape, str]) -> str:
     op = node.op
+    if op == "poly":
+        return f"in {node.name}"
     if op == "box":
         name = names.get(node.box) or node.name
         if name:
@@ -245,6 +271,8 @@ def unsatisfiable_reason(info: SpecInfo, v_max: float = INF) -> str | None:
                 f"the spec needs the robot to be {describe(requirement, info.names)} at some time, but also never "
                 f"to be {describe(Node('box', box=covering), info.names)}, which covers all of it"
             )
+    if _Grid.cells(info) > MAX_GRID_CELLS:
+        return None  # a map too large for the proof grid: no claim (the search still runs)
     grid = _Grid(info)
     if math.isfinite(v_max):
         found = _too_far(windows, grid, info, v_max)
@@ -293,7 +321,7 @@ def _led_to(starts: list[tuple], successors: dict[tuple, list[Node]]) -> dict[tu
     return found
 
 
-def _endless(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str]) -> str | None:
+def _endless(root: Node, required: list[Node], grid: _Grid, names: dict[Shape, str]) -> str | None:
     """Responses that can never stop: with rules "after A, eventually B", take the last moment at which
     any region reachable from a required one through the rules holds (the held final state, if the
     robot ends in one); every rule from it must be met at that same place, so the region and everything
@@ -325,7 +353,7 @@ def _endless(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str
     )
 
 
-def _trapped(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str]) -> str | None:
+def _trapped(root: Node, required: list[Node], grid: _Grid, names: dict[Shape, str]) -> str | None:
     """A region that keeps the robot: `always (A implies (always[0,d] A and ...))` with d > 0 means
     every sample in A needs A for d more seconds, so once in A the robot ends in A and, held there,
     stays in A forever. Every `eventually` the rule also demands is then due at that final position."""
@@ -357,13 +385,14 @@ def _trapped(root: Node, required: list[Node], grid: _Grid, names: dict[Box, str
     return None
 
 
-def _covered_by_obstacle(requirement: Node, info: SpecInfo) -> Box | None:
-    """A hard obstacle that contains every point where the box-shaped `requirement` holds."""
-    boxes = [requirement.box] if requirement.op == "box" else None
-    if requirement.op == "or" and all(a.op == "box" for a in requirement.args):
+def _covered_by_obstacle(requirement: Node, info: SpecInfo) -> Shape | None:
+    """A hard obstacle that contains every point where the region-shaped `requirement` holds."""
+    region_ops = ("box", "poly")
+    boxes = [requirement.box] if requirement.op in region_ops else None
+    if requirement.op == "or" and all(a.op in region_ops for a in requirement.args):
         boxes = [a.box for a in requirement.args]
     if requirement.op == "and":
-        boxes = [a.box for a in requirement.args if a.op == "box"][:1] or None
+        boxes = [a.box for a in requirement.args if a.op in region_ops][:1] or None
     if not boxes:
         return None
     covering = None
@@ -371,15 +400,11 @@ def _covered_by_obstacle(requirement: Node, info: SpecInfo) -> Box | None:
         region = box.clip(info.bounds, pad=2.0)
         if region.empty:
             continue
-        inside = next((h for h in info.hard if _contains(h, region)), None)
+        inside = next((h for h in info.hard if shape_contains(h, region, info.bounds)), None)
         if inside is None:
             return None
         covering = covering or inside
     return covering
-
-
-def _contains(outer: Box, inner: Box) -> bool:
-    return outer.x_lo <= inner.x_lo and outer.x_hi >= inner.x_hi and outer.y_lo <= inner.y_lo and outer.y_hi >= inner.y_hi
 
 
 def _too_far(windows: list[tuple[Node, float, float]], grid: _Grid, info: SpecInfo, v_max: float) -> str | None:
@@ -396,12 +421,13 @@ def _too_far(windows: list[tuple[Node, float, float]], grid: _Grid, info: SpecIn
         if not xs.size:
             continue
         reach = v_max * hi + CELL  # a region point is within a cell of a centre
-        if float(np.min(np.hypot(xs - info.start[0], ys - info.start[1]))) <= reach:
+        nearest = float(np.min(np.hypot(xs - info.start[0], ys - info.start[1])))
+        if nearest <= reach:
             distance = distance or _DistanceBound(info)
-            if distance.lower_bound(xs, ys) <= reach:
+            nearest = distance.lower_bound(xs, ys)
+            if nearest <= reach:
                 continue
-        nearest = max(0.0, (distance.lower_bound(xs, ys) if distance else float(
-            np.min(np.hypot(xs - info.start[0], ys - info.start[1])))) - CELL)
+        nearest = max(0.0, nearest - CELL)
         return (
             f"the spec needs the robot to be {describe(requirement, info.names)} by t = {hi:g} s, but every such "
             f"point is at least {nearest:.2f} m from the start ({info.start[0]:g}, {info.start[1]:g}) around the "
@@ -411,22 +437,26 @@ def _too_far(windows: list[tuple[Node, float, float]], grid: _Grid, info: SpecIn
 
 
 def _box_built(node: Node) -> bool:
-    return all(n.op in ("box", "and", "or", "not", "const") for n in walk(node))
+    """Built of regions (boxes, polygons: 1-Lipschitz depths, so a cell centre stands for its cell)."""
+    return all(n.op in ("box", "poly", "and", "or", "not", "const") for n in walk(node))
 
 
 class _DistanceBound:
-    """Lower bounds on the length of a path from the start that avoids the always-avoided boxes.
+    """Lower bounds on the length of a path from the start that avoids the always-avoided regions.
 
-    The boxes are shrunk by a millimetre; a shortest path among them bends only at their corners and
-    where their edges cross (the reflex corners of their union), so Dijkstra over those points, with
-    an edge wherever the straight segment misses every box's interior, gives exact geodesic distances
-    to them. A path to a point q either goes straight (|s - q|) or leaves its last bend c
-    (d(c) + |c - q|): the minimum over both, with visibility ignored, never exceeds the true length."""
+    The regions are shrunk by a millimetre each (a seam between two stays open); a shortest path among
+    them bends only at their corners and where their edges cross (the corners of their union; with
+    polygons, shapely's union gives them), so Dijkstra over those points, with an edge wherever the
+    straight segment misses every region's interior, gives exact geodesic distances d(c) to them.
+    A path to a point p leaves its last bend c (or the start) along a free segment, so its length is at
+    least d(c) + |c - p| over the bends c that see p (`lower_bound`)."""
 
     SHRINK = 1e-3
+    CHUNK = 256  # cells whose visibility is tested at once
+    VISIBILITY_WORK = 2_000_000  # segment tests one bound may make before settling for a weaker one
 
     def __init__(self, info: SpecInfo) -> None:
-        boxes = [b.inflate(-self.SHRINK) for b in info.hard]
+        boxes = [b.inflate(-self.SHRINK) for b in info.hard if isinstance(b, Box)]
         boxes = [b for b in boxes if not b.empty]
         points = [(x, y) for b in boxes for x in (b.x_lo, b.x_hi) for y in (b.y_lo, b.y_hi)]
         for i, a in enumerate(boxes):
@@ -439,28 +469,76 @@ class _DistanceBound:
                     for y in (a.y_lo, a.y_hi):
                         if b.y_lo <= y <= b.y_hi and a.x_lo <= x <= a.x_hi:
                             points.append((x, y))
-        self.start = np.array(info.start, dtype=float)
+        polygons = [p.inflate(-self.SHRINK) for p in info.hard if isinstance(p, Poly)]
+        polygons = [p for p in polygons if not p.empty]
+        solid = None
+        if polygons:
+            union = shapely.union_all([p.geometry for p in polygons] + [shape_geometry(b, info.bounds, 2.0) for b in boxes])
+            for part in getattr(union, "geoms", [union]):
+                for ring in [part.exterior, *part.interiors]:
+                    points.extend(tuple(c) for c in list(ring.coords)[:-1])
+            solid = _solid(polygons, SOLID_SHRINK)
         nodes = np.array([info.start] + points, dtype=float)
-        box_array = np.array([[b.x_lo, b.x_hi, b.y_lo, b.y_hi] for b in boxes]) if boxes else np.zeros((0, 4))
         n = len(nodes)
         weights = np.zeros((n, n))
         if n > 1:
             ii, jj = np.triu_indices(n, 1)
-            free = ~segments_hit(nodes[ii], nodes[jj], box_array).any(axis=1)
+            free = ~segments_hit(nodes[ii], nodes[jj], _box_array(boxes)).any(axis=1)
+            free &= ~polygons_hit(nodes[ii], nodes[jj], solid)
             lengths = np.linalg.norm(nodes[ii] - nodes[jj], axis=1)
             weights[ii[free], jj[free]] = np.maximum(lengths[free], 1e-12)
             weights = weights + weights.T
-        self.corners = nodes[1:]
-        self.corner_distance = dijkstra(weights, directed=False, indices=0)[1:] if n > 1 else np.zeros(0)
+        distance = dijkstra(weights, directed=False, indices=0) if n > 1 else np.zeros(1)
+        reached = np.isfinite(distance)
+        self.nodes, self.node_distance = nodes[reached], distance[reached]  # the start first, at 0
+        # Seen from a bend, a cell centre within a cell of a point the bend sees is seen past the
+        # regions shrunk by a cell (the two segments share the bend and end that close), so these
+        # decide which bends see a cell.
+        self._sight_boxes = _box_array([b for b in (b.inflate(-CELL) for b in boxes) if not b.empty])
+        self._sight_solid = _solid([p for p in (p.inflate(-CELL) for p in polygons) if not p.empty], 0.0)
 
     def lower_bound(self, xs: np.ndarray, ys: np.ndarray) -> float:
-        """The least path length from the start to any of the points (xs, ys), bounded from below."""
-        best = float(np.min(np.hypot(xs - self.start[0], ys - self.start[1])))
-        reached = np.isfinite(self.corner_distance)
-        for (cx, cy), d in zip(self.corners[reached], self.corner_distance[reached]):
-            if d < best:
-                best = min(best, float(d + np.min(np.hypot(xs - cx, ys - cy))))
-        return best
+        """A lower bound on the path length from the start to the nearest of the cell centres (xs, ys)
+        of a requirement, less than a cell's half-diagonal over the true distance to its region.
+
+        Cells are taken in the order of the bound with visibility ignored (min over bends of
+        d(c) + |c - q|), each then bounded over the bends that see it, until the next cell's
+        visibility-free bound is no lower than the best found (or the work limit is reached: the
+        visibility-free bound of what is left stands in for it)."""
+        cells = np.stack([xs, ys], axis=1)
+        blind = np.full(len(cells), np.inf)
+        for begin in range(0, len(cells), 4096):
+            part = cells[begin : begin + 4096]
+            spans = np.linalg.norm(part[None, :, :] - self.nodes[:, None, :], axis=2)
+            blind[begin : begin + 4096] = (self.node_distance[:, None] + spans).min(axis=0)
+        order = np.argsort(blind)
+        best, work = np.inf, 0
+        for begin in range(0, len(order), self.CHUNK):
+            chunk = order[begin : begin + self.CHUNK]
+            if blind[chunk[0]] >= best:
+                break
+            work += len(chunk) * len(self.nodes)
+            if work > self.VISIBILITY_WORK:
+                return float(min(best, blind[chunk[0]]))
+            p = np.repeat(self.nodes, len(chunk), axis=0)
+            q = np.tile(cells[chunk], (len(self.nodes), 1))
+            hidden = segments_hit(p, q, self._sight_boxes).any(axis=1) | polygons_hit(p, q, self._sight_solid)
+            lengths = np.repeat(self.node_distance, len(chunk)) + np.linalg.norm(q - p, axis=1)
+            best = min(best, float(np.where(hidden, np.inf, lengths).min()))
+        return float(best)
+
+
+def _box_array(boxes: list[Box]) -> np.ndarray:
+    return np.array([[b.x_lo, b.x_hi, b.y_lo, b.y_hi] for b in boxes]) if boxes else np.zeros((0, 4))
+
+
+def _solid(polygons: list[Poly], shrink: float):
+    """The polygons' union (each shrunk by `shrink`), prepared for hit tests; None when there are none."""
+    if not polygons:
+        return None
+    solid = shapely.union_all([(p.inflate(-shrink) if shrink else p).geometry for p in polygons])
+    shapely.prepare(solid)
+    return solid
 
 
 def _window_text(node: Node) -> str:
@@ -470,20 +548,38 @@ def _window_text(node: Node) -> str:
 class _Grid:
     """The map (plus a band around it) in CELL squares: free cells and the start's component."""
 
+    PAD = 1.5
+
+    @classmethod
+    def cells(cls, info: SpecInfo) -> int:
+        b = info.bounds
+        return math.ceil((b.x_hi - b.x_lo + 2 * cls.PAD) / CELL) * math.ceil((b.y_hi - b.y_lo + 2 * cls.PAD) / CELL)
+
     def __init__(self, info: SpecInfo) -> None:
         b = info.bounds
-        pad = 1.5
+        pad = self.PAD
         self.xs = np.arange(b.x_lo - pad + CELL / 2, b.x_hi + pad, CELL)
         self.ys = np.arange(b.y_lo - pad + CELL / 2, b.y_hi + pad, CELL)
         self.gx, self.gy = np.meshgrid(self.xs, self.ys, indexing="ij")
         blocked = np.zeros(self.gx.shape, dtype=bool)
-        for box in info.hard:  # closed boxes: the seam between two touching obstacles is no passage
-            blocked |= (self.gx >= box.x_lo) & (self.gx <= box.x_hi) & (self.gy >= box.y_lo) & (self.gy <= box.y_hi)
+        for box in info.hard:  # closed regions: the seam between two touching obstacles is no passage
+            if isinstance(box, Poly):
+                blocked |= polygon_depth(box, self.gx, self.gy) >= 0
+            else:
+                blocked |= (self.gx >= box.x_lo) & (self.gx <= box.x_hi) & (self.gy >= box.y_lo) & (self.gy <= box.y_hi)
         labels, _ = ndimage.label(~blocked, structure=np.ones((3, 3)))
         i = int(np.clip(np.searchsorted(self.xs, info.start[0]), 0, len(self.xs) - 1))
         j = int(np.clip(np.searchsorted(self.ys, info.start[1]), 0, len(self.ys) - 1))
         start_label = labels[i, j]
         self.component = labels == start_label if start_label else ~blocked
+        self._start_cell = (i, j)
+
+    def _at_start_cell(self, requirement: Node) -> bool:
+        """Whether the requirement holds (within a cell) at the start's own cell: one point, where a rule
+        over every obstacle of a rocky field costs what the whole grid would."""
+        i, j = self._start_cell
+        x, y = self.gx[i : i + 1, j], self.gy[i : i + 1, j]
+        return bool(state_value(requirement, x, y)[0] >= -CELL)
 
     def _cells(self, requirement: Node) -> np.ndarray:
         # a requirement met only on a boundary (rho = 0) still counts: accept cells within a cell of it
@@ -496,7 +592,10 @@ class _Grid:
         return self.gx[mask], self.gy[mask]
 
     def anywhere(self, requirement: Node) -> bool:
-        return bool(self._cells(requirement).any())
+        return self._at_start_cell(requirement) or bool(self._cells(requirement).any())
 
     def reachable(self, requirement: Node) -> bool:
+        i, j = self._start_cell
+        if self.component[i, j] and self._at_start_cell(requirement):
+            return True
         return bool((self._cells(requirement) & self.component).any())

@@ -31,11 +31,12 @@ from dataclasses import dataclass, replace
 
 from app.solver._analysis import SpecInfo, Step, Target
 from app.solver._geometry import PathPlanner
-from app.solver._ir import Box, Node, walk
+from app.solver._ir import Node, Shape, walk
 from app.solver._score import Objective
 from app.stl import Signal
 
-HARD_MARGINS = (0.35, 0.22, 0.12)
+HARD_MARGINS = (0.35, 0.22, 0.12, 0.06, 0.03)  # the last two: doorways narrower than 0.24 m
+CLEARANCE_SHARE = 0.8  # the margin asked of a plan whose legs keep only clearance c: this share of c
 SOFT_EXTRA = 0.1
 TIME_MARGIN = 0.6
 PACES = (0.7, 0.85, 0.95, 1.0)  # tight deadlines need more than the comfortable 70 % of v_max
@@ -71,6 +72,7 @@ class Timeline:
     departures: list[float]
     earliest: list[float]  # arrival time with zero slack
     feasible: bool
+    clearance: float = math.inf  # the least obstacle clearance a leg had to make do with (`HARD_MARGINS`)
 
 
 @dataclass
@@ -159,15 +161,17 @@ class Planner:
         self.period = period
         self._planners: dict[tuple, PathPlanner] = {}
         self._paths: dict[tuple, list | None] = {}
+        self._clearances: dict[tuple, float] = {}
         self._reaches: dict[tuple, tuple[Visit, ...] | None] = {}
         self._evals: dict[tuple, Evaluation] = {}
+        self._opened_by: dict[tuple[int, float], set[int]] = {}
         self.stats = SearchStats()
         self.margin = 0.25
         self.effort = Effort(10**12, math.inf)  # replaced by the search's budget
         self.found: dict[tuple, Evaluation] = {}  # plans with rho >= 0, by timed path: the margin ladder
 
     # --- geometry -------------------------------------------------------------------------------
-    def _planner(self, obstacles: tuple[Box, ...], margin: float) -> PathPlanner:
+    def _planner(self, obstacles: tuple[Shape, ...], margin: float) -> PathPlanner:
         key = (obstacles, margin)
         planner = self._planners.get(key)
         if planner is None:
@@ -175,7 +179,7 @@ class Planner:
             self._planners[key] = planner
         return planner
 
-    def closed_boxes(self, open_gates: frozenset[int]) -> list[Box]:
+    def closed_boxes(self, open_gates: frozenset[int]) -> list[Shape]:
         return [b for i, g in enumerate(self.info.gates) if i not in open_gates for b in g.boxes]
 
     def leg(self, start: tuple[float, float], goal: tuple[float, float], open_gates: frozenset[int]) -> list | None:
@@ -190,7 +194,7 @@ class Planner:
         opened = [b for i, g in enumerate(self.info.gates) if i in open_gates for b in g.boxes]
         ends = [start, goal]
 
-        def free_of_ends(boxes: list[Box], extra: float) -> list[Box]:
+        def free_of_ends(boxes: list[Shape], extra: float) -> list[Shape]:
             return [b for b in boxes if not any(b.contains(x, y, extra) for x, y in ends)]
 
         soft = free_of_ends(self.info.soft + opened, HARD_MARGINS[0] + SOFT_EXTRA)
@@ -205,17 +209,26 @@ class Planner:
             )
             result = self._planner(obstacles, margin).path(start, goal)
             if result is not None:
+                self._clearances[key] = margin
                 break
         self._paths[key] = result
         return result
 
+    def leg_clearance(self, start: tuple[float, float], goal: tuple[float, float], open_gates: frozenset[int]) -> float:
+        """The clearance the (already planned) leg keeps from the obstacles: a narrow passage's."""
+        return self._clearances.get((start, goal, open_gates), math.inf)
+
     def gates_opened_by(self, target: Target, dwell: float) -> set[int]:
-        x, y = target.point
-        return {
-            i
-            for i, g in enumerate(self.info.gates)
-            if dwell >= g.dwell + 0.3 * (g.dwell > 0) and any(k.contains(x, y) for k in g.keys)
-        }
+        key = (target.index, dwell)
+        found = self._opened_by.get(key)
+        if found is None:
+            x, y = target.point
+            found = self._opened_by[key] = {
+                i
+                for i, g in enumerate(self.info.gates)
+                if dwell >= g.dwell + 0.3 * (g.dwell > 0) and any(k.contains(x, y) for k in g.keys)
+            }
+        return found
 
     # --- timelines ------------------------------------------------------------------------------
     def timeline(self, plan: Plan) -> Timeline:
@@ -226,11 +239,14 @@ class Planner:
         open_gates: frozenset[int] = frozenset()
         arrivals, departures, earliest = [], [], []
         heading = self.heading
+        clearance = math.inf
         for visit in plan.visits:
             target = targets[visit.target]
             path = self.leg(pos, target.point, open_gates)
             if path is None:
                 return Timeline(waypoints, arrivals, departures, earliest, False)
+            if not self.timing_only:
+                clearance = min(clearance, self.leg_clearance(pos, target.point, open_gates))
             # each segment: its length at the nominal speed plus the turn onto it at (nearly) w_max
             pieces = []
             for a, b in zip(path, path[1:]):
@@ -265,13 +281,13 @@ class Planner:
         # waypoint but on a trajectory that may not be there yet, so hold past it. (A window that opens
         # after both end is judged on both held at their final state, never met vacuously.)
         if self.timing_only:  # the answer is one time per given waypoint: no hold after the last
-            return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True)
+            return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True, clearance)
         end = t + max(plan.hold, self.period)
         for c in self.info.times:
             if end < c <= end + self.tail_s + 1e-9:
                 end = c + TIME_MARGIN
         waypoints.append((pos[0], pos[1], end))
-        return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True)
+        return Timeline(_dedupe(waypoints), arrivals, departures, earliest, True, clearance)
 
     def signal(self, waypoints: list[tuple[float, float, float]]) -> Signal:
         """The timed path as temporal verification samples and holds it (thin regions are not stepped over,
@@ -291,7 +307,10 @@ class Planner:
         else:
             signal = self.signal(timeline.waypoints)
             self.effort.spend(len(signal) * self.temporal_work // SAMPLE_WORK_PER_UNIT)
-            score = self.objective.shortfall(signal, self.margin)
+            # a plan through a passage narrower than the comfortable clearance cannot be more robust than
+            # the passage allows: ask for that much (as a thin region caps what its requirement asks)
+            margin = min(self.margin, CLEARANCE_SHARE * timeline.clearance)
+            score = self.objective.shortfall(signal, margin)
             rho = self.objective.rho(signal)
             total = timeline.waypoints[-1][2]
             simplicity = 1e-4 * total + 1e-3 * len(plan.visits) + 1e-3 * (plan.turn_share < 1)
