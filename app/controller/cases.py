@@ -1,29 +1,67 @@
-"""The case library for motional verification, read from `scenarios/controller_cases/*.yaml`.
+"""The case library for motional verification: generated for a robot's limits and map, or pinned in a file.
 
-One file per robot model: it names the model (`robot: {kind, dt, v_max, w_max}`) and lists cases.
-A case is a start pose, timed waypoints (after the start), a duration and an STL spec written in x and
-y, or with `in(Name)` over the regions of an optional `scenario`. See unicycle.yaml for the format.
+`app.controller.case_generator.load_case_library(robot, folder, scenario=...)` is what verification
+uses: a case file in `folder` whose robot matches exactly pins the library (the operator's choice);
+otherwise the library is generated for the robot's limits and the scenario's map, so every robot the
+scenario schema admits has one. This module is the format and the files. A case is a start pose, timed waypoints (after the start), a
+duration and an STL spec written in x and y, or with `in(Name)` over the regions the case carries in
+`regions` (a generated map case) or over an optional bundled `scenario`'s (a file case). The bundled
+file `scenarios/controller_cases/unicycle.yaml` (hand-written cases for the built-in robot) shows the
+format; it is loaded only when pinned.
 """
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 from typing import Any, Literal
 
+import shapely
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, FiniteFloat, ValidationError, model_validator
 
 from app.core.paths import SCENARIOS_DIR
 from app.domain import Pose, TimedWaypoint
 from app.robot import RobotKinematics
+from app.scenarios import Box, PolygonShape, signed_distance
+from app.stl import DistancePredicate, Formula, parse
 
-CASES_FOLDER = SCENARIOS_DIR / "controller_cases"
+BUNDLED_CASES_FOLDER = SCENARIOS_DIR / "controller_cases"
 COVERAGE = ("sharp_turn", "reversal", "dwell", "tight_deadline", "long_leg", "facing_away", "obstacle")
 
 
 class CaseLibraryError(ValueError):
-    """A case file is missing or invalid, or no file matches a robot model; the message names which."""
+    """A case file is missing or invalid, or a robot's cases would not fit the library's bounds; the message
+    names which."""
+
+
+class CaseRegion(BaseModel):
+    """A named region a case's spec refers to as `in(Name)`: a box `[x_min, x_max, y_min, y_max]` or a polygon.
+
+    A case carries the geometry itself, so its spec means the same wherever the case is used and the
+    controller cache key (which hashes the cases) changes when the map's geometry does.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    name: str = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$", max_length=64)
+    box: tuple[FiniteFloat, FiniteFloat, FiniteFloat, FiniteFloat] | None = None
+    polygon: tuple[tuple[FiniteFloat, FiniteFloat], ...] | None = None
+
+    @model_validator(mode="after")
+    def _one_shape(self) -> CaseRegion:
+        if (self.box is None) == (self.polygon is None):
+            raise ValueError(f"region {self.name}: give exactly one of `box` and `polygon`")
+        if self.box is not None:
+            Box.model_validate(list(self.box))  # raises unless x_min < x_max and y_min < y_max
+        else:
+            PolygonShape.model_validate([list(vertex) for vertex in self.polygon])  # raises unless simple
+        return self
+
+    def formula(self) -> Formula:
+        """What `in(Name)` stands for: the box's strict inequalities, or the signed distance to the polygon."""
+        if self.box is not None:
+            return parse(Box.model_validate(list(self.box)).inequality_text())
+        return DistancePredicate(self.name, signed_distance(shapely.Polygon(self.polygon)))
 
 
 class ControllerCase(BaseModel):
@@ -35,6 +73,7 @@ class ControllerCase(BaseModel):
     covers: tuple[Literal[COVERAGE], ...] = ()  # type: ignore[valid-type]
     description: str = ""
     scenario: str | None = None
+    regions: tuple[CaseRegion, ...] = ()
     start: tuple[FiniteFloat, FiniteFloat, FiniteFloat]
     waypoints: tuple[tuple[FiniteFloat, FiniteFloat, FiniteFloat], ...] = Field(min_length=1)
     duration: float = Field(gt=0, le=600)
@@ -42,6 +81,8 @@ class ControllerCase(BaseModel):
 
     @model_validator(mode="after")
     def _times_ordered(self) -> ControllerCase:
+        if self.scenario is not None and self.regions:
+            raise ValueError("give `scenario` or `regions` for in(Name), not both")
         times = [t for _, _, t in self.waypoints]
         if any(b < a for a, b in zip(times, times[1:])) or times[0] < 0:
             raise ValueError("waypoint times must be >= 0 and non-decreasing")
@@ -59,13 +100,14 @@ class ControllerCase(BaseModel):
 
 
 class CaseLibrary(BaseModel):
-    """The cases for one robot model, from one file."""
+    """The cases for one robot model: from a file (`path`) or generated (`generated_for` names the map)."""
 
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     robot: RobotKinematics
     cases: tuple[ControllerCase, ...] = Field(min_length=1)
     path: Path | None = None
+    generated_for: str | None = None
 
     @model_validator(mode="after")
     def _unique_names(self) -> CaseLibrary:
@@ -74,6 +116,12 @@ class CaseLibrary(BaseModel):
         if duplicates:
             raise ValueError(f"case names must be unique; repeated: {', '.join(duplicates)}")
         return self
+
+    def origin(self) -> str:
+        """Where the cases come from, for reports: the file, or what they were generated for."""
+        if self.path is not None:
+            return f"pinned cases from {self.path.name}"
+        return f"cases generated for {self.generated_for or 'this robot'}"
 
     def case(self, name: str) -> ControllerCase:
         for case in self.cases:
@@ -101,29 +149,11 @@ def load_case_file(path: Path | str) -> CaseLibrary:
 
 
 def list_case_libraries(folder: Path | str | None = None) -> list[CaseLibrary]:
-    directory = Path(folder) if folder is not None else CASES_FOLDER
+    """Every case file in `folder` (default: the bundled `scenarios/controller_cases/`)."""
+    directory = Path(folder) if folder is not None else BUNDLED_CASES_FOLDER
     if not directory.is_dir():
         raise CaseLibraryError(f"the controller case folder {directory} does not exist")
     return [load_case_file(path) for path in sorted(directory.glob("*.yaml"))]
-
-
-def load_case_library(robot: RobotKinematics, folder: Path | str | None = None) -> CaseLibrary:
-    """The case library for `robot`'s kinematics (exact dt, v_max and w_max); `CaseLibraryError` if none."""
-    kinematics = robot.kinematics()
-    return _library_for(kinematics, str(Path(folder)) if folder is not None else None)
-
-
-@functools.lru_cache(maxsize=32)
-def _library_for(kinematics: RobotKinematics, folder: str | None) -> CaseLibrary:
-    libraries = list_case_libraries(folder)
-    for library in libraries:
-        if library.robot.matches(kinematics):
-            return library
-    known = ", ".join(f"{lib.robot.describe()} in {lib.path.name}" for lib in libraries) or "none"
-    raise CaseLibraryError(
-        f"no controller case library for {kinematics.describe()}; the libraries are: {known}. "
-        f"Add a case file for this robot to {Path(folder) if folder else CASES_FOLDER}."
-    )
 
 
 def _location(data: dict, loc: tuple) -> str:

@@ -20,12 +20,21 @@ def _group() -> None:
 @controller_cli.command("verify")
 def verify(
     file: Optional[Path] = typer.Argument(None, help="Python file defining `class Controller` (see prompts/controller.txt)."),
-    robot: str = typer.Option("household", "--robot", help="Scenario whose robot model (dt, v_max, w_max) to verify for."),
+    robot: str = typer.Option("household", "--robot", help="Scenario whose robot (dt, v_max, w_max) and map to verify for."),
+    scenario_file: Optional[Path] = typer.Option(
+        None, "--scenario-file", help="A scenario file (any map and robot) to verify for, instead of --robot."
+    ),
+    cases: Optional[Path] = typer.Option(
+        None, "--cases", help="Folder of case files: one whose robot matches exactly pins the cases (else they are generated)."
+    ),
     reference: bool = typer.Option(False, "--reference", help="Verify the bundled reference controller instead of FILE."),
     as_json: bool = typer.Option(False, "--json", help="Print the report as JSON."),
     bubblewrap: str = typer.Option("auto", "--bubblewrap", help="auto: use bwrap when it works; require: refuse without it; off."),
 ) -> None:
-    """Run syntax verification and every library case in the sandbox; exit 0 only when all pass."""
+    """Run syntax verification and every case of the robot's library in the sandbox; exit 0 only when all pass.
+
+    The cases are generated for the scenario's robot limits and map, unless --cases pins a file for them.
+    """
     from app.controller import (
         CaseLibraryError,
         SandboxSettings,
@@ -34,7 +43,7 @@ def verify(
         motional_verification,
     )
     from app.robot import reference_code
-    from app.scenarios import ScenarioError, load_scenario
+    from app.scenarios import ScenarioError, load_scenario, load_scenario_file
 
     if reference == (file is not None):
         raise typer.BadParameter("give a controller FILE or --reference (one of them)")
@@ -48,13 +57,14 @@ def verify(
     else:
         code = reference_code()
     try:
-        library = load_case_library(load_scenario(robot).robot)
+        scenario = load_scenario_file(scenario_file) if scenario_file is not None else load_scenario(robot)
+        library = load_case_library(scenario.robot, cases, scenario=scenario)
         report = motional_verification(code, library, SandboxSettings(bubblewrap=bubblewrap))
     except (ScenarioError, CaseLibraryError, SandboxUnavailable) as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(2) from None
     if as_json:
-        json.dump(report.to_json(), sys.stdout, indent=2)
+        json.dump({**report.to_json(), "library": library.origin()}, sys.stdout, indent=2)
         sys.stdout.write("\n")
     else:
         _print(report, library, str(file) if file else "reference controller")
@@ -66,7 +76,7 @@ def _print(report, library, name: str) -> None:
     from rich.table import Table
 
     console = Console()
-    console.print(f"{name} on {library.robot.describe()} ({library.path.name}, sandbox: {report.isolation or 'not run'})")
+    console.print(f"{name}: {library.origin()} (sandbox: {report.isolation or 'not run'})", highlight=False)
     if report.syntax_issues or report.load_error:
         console.print(f"[red]{report.feedback()}[/red]", highlight=False)
     else:

@@ -36,7 +36,8 @@ from typing import Any
 from app.contracts import BudgetExhausted, CachedController, ControllerCache, PlanContext, TrajectoryResult
 from app.contracts.requests import budget_spent, request_within_budget
 from app.controller.cache import FileControllerCache, robot_model_key
-from app.controller.cases import CaseLibrary, CaseLibraryError, load_case_library
+from app.controller.case_generator import load_case_library
+from app.controller.cases import CaseLibrary, CaseLibraryError
 from app.controller.prompting import RefusedController, controller_messages, extract_code
 from app.controller.sandbox import SandboxSettings, SandboxUnavailable
 from app.controller.verification import MotionalReport, drive_plan, motional_verification
@@ -80,7 +81,7 @@ class ControllerStage:
     async def run(self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint]) -> TrajectoryResult:
         robot = context.scenario.robot.kinematics()
         try:
-            library = load_case_library(robot, self.settings.cases_folder)
+            library = load_case_library(robot, self.settings.cases_folder, scenario=context.scenario)
         except CaseLibraryError as exc:
             return TrajectoryResult(passed=False, reason=f"no motional verification possible: {exc}")
         try:

@@ -218,11 +218,13 @@ def drive_plan(
 
 @functools.lru_cache(maxsize=512)
 def case_formula(case: ControllerCase) -> Formula:
-    """The case's spec, with `in(Name)` resolved through its scenario's regions when it names one.
+    """The case's spec, with `in(Name)` resolved through the regions it carries or its scenario's.
 
-    Case scenarios are the bundled reference scenarios (whatever `T3_SCENARIOS_DIR` says). Parsed once
-    per case (cases are frozen), so the STL engine's per-formula compilation is reused too.
+    A file case's scenario is a bundled reference scenario (whatever `T3_SCENARIOS_DIR` says). Parsed
+    once per case (cases are frozen), so the STL engine's per-formula compilation is reused too.
     """
+    if case.regions:
+        return parse(case.spec, {region.name: region.formula() for region in case.regions})
     if case.scenario is None:
         return parse(case.spec)
     return parse(case.spec, load_scenario(case.scenario, SCENARIOS_DIR).regions_table())

@@ -11,7 +11,11 @@ sandbox as any generated controller. Strategy, per step:
 - speed is also kept low enough to turn onto the target: the arc through it at full turn rate has
   radius distance / (2 |sin(heading error)|), and faster than w_max times that the robot would circle
   the target instead of reaching it. Within one full-speed step of the target it moves only once it
-  faces it closely enough to land within REACHED / 2, and otherwise turns in place first;
+  faces it closely enough to land within REACHED / 2, and otherwise turns in place first. It also
+  turns in place while the heading error exceeds w_max * distance / v_max: that arc (2 error / w_max)
+  would take longer than turning first and driving straight (error / w_max + distance / v_max), as
+  for a robot that turns slowly for its speed, and while that arc would bulge more than PASSED off the
+  straight line (by distance / 2 * tan(error / 2)) and one step cannot turn the error away;
 - turn rate = heading error / dt clipped to w_max (dead-beat in one step when within reach);
 - while holding at a waypoint it turns in place toward the next distinct position, so the next leg
   starts aligned (sharp turns, reversals and tight deadlines lose no time to turning).
@@ -64,6 +68,10 @@ class Controller:
         if sideways > 0.0:
             speed = min(speed, self.w_max * distance / (2.0 * sideways))
         if distance < self.v_max * self.dt and distance * sideways > REACHED / 2:
+            speed = 0.0
+        if abs(error) > self.w_max * distance / self.v_max:
+            speed = 0.0
+        if abs(error) > self.w_max * self.dt and distance * math.tan(min(abs(error), 1.5) / 2) / 2 > PASSED:
             speed = 0.0
         speed = speed * math.cos(error) if abs(error) < math.pi / 2 else 0.0
         return speed, self._turn_toward(heading, theta)

@@ -1,11 +1,12 @@
-"""Motional verification of whole controllers against the unicycle case library."""
+"""Motional verification of whole controllers against the hand-written case file (pinned), whose cases
+record the bugs they were written for; the generated library is tested in test_generated_cases.py."""
 
 import math
 
 import pytest
 
 from app.robot import RobotKinematics, reference_code
-from app.controller import list_case_libraries, motional_verification, drive_plan
+from app.controller import drive_plan, list_case_libraries, motional_verification
 from app.domain import Pose, TimedWaypoint
 from app.stl import parse
 
@@ -21,8 +22,8 @@ def test_reference_controller_passes_every_case(library, sandbox_settings):
     assert "seccomp" in report.isolation
 
 
-def test_sign_error_in_w_fails_and_names_case_and_clause(library, controller_code, sandbox_settings):
-    report = motional_verification(controller_code("sign_error_w"), library, sandbox_settings)
+def test_sign_error_in_w_fails_and_names_case_and_clause(file_library, controller_code, sandbox_settings):
+    report = motional_verification(controller_code("sign_error_w"), file_library, sandbox_settings)
     assert report.verdict == "fail"
     verdicts = {case.case: case for case in report.cases}
     assert verdicts["facing_away_start"].verdict == "fail"
@@ -34,8 +35,8 @@ def test_sign_error_in_w_fails_and_names_case_and_clause(library, controller_cod
     assert "robot at (" in feedback
 
 
-def test_ignoring_deadlines_fails_the_dwell_and_deadline_cases(library, controller_code, sandbox_settings):
-    report = motional_verification(controller_code("ignores_deadlines"), library, sandbox_settings)
+def test_ignoring_deadlines_fails_the_dwell_and_deadline_cases(file_library, controller_code, sandbox_settings):
+    report = motional_verification(controller_code("ignores_deadlines"), file_library, sandbox_settings)
     verdicts = {case.case: case for case in report.cases}
     assert report.verdict == "fail"
     for name in ("dwell_at_point", "wait_at_start", "tight_deadline_straight", "long_leg_full_speed"):
@@ -44,8 +45,8 @@ def test_ignoring_deadlines_fails_the_dwell_and_deadline_cases(library, controll
     assert verdicts["right_angle_turn"].verdict == "pass"  # a loose schedule it meets anyway
 
 
-def test_the_basic_controller_without_pre_turning_misses_tight_deadlines(library, controller_code, sandbox_settings):
-    report = motional_verification(controller_code("naive"), library, sandbox_settings)
+def test_the_basic_controller_without_pre_turning_misses_tight_deadlines(file_library, controller_code, sandbox_settings):
+    report = motional_verification(controller_code("naive"), file_library, sandbox_settings)
     failed = {case.case for case in report.cases if case.verdict != "pass"}
     assert failed == {"tight_deadline_after_turn", "reversal_shuttle"}
 
@@ -60,9 +61,9 @@ def _longest_full_turn_near(trajectory, point, w_max, radius=0.15):
     return longest
 
 
-def test_circling_a_corner_waypoint_fails_the_corner_cases(library, controller_code, sandbox_settings):
+def test_circling_a_corner_waypoint_fails_the_corner_cases(file_library, controller_code, sandbox_settings):
     """The reference controller before its corner fix orbited a waypoint it reached at an angle."""
-    circling = motional_verification(controller_code("circles_at_corners"), library, sandbox_settings)
+    circling = motional_verification(controller_code("circles_at_corners"), file_library, sandbox_settings)
     failed = {case.case for case in circling.cases if case.verdict != "pass"}
     assert failed == {"corner_120_at_speed", "chip_door_corner"}  # no other case catches it
     verdicts = {case.case: case for case in circling.cases}
@@ -70,19 +71,19 @@ def test_circling_a_corner_waypoint_fails_the_corner_cases(library, controller_c
     assert corner.rho < -1
     assert "eventually[1.7, 3] (x > 1.75 and x < 2.25 and y > 1.45 and y < 1.95) fails everywhere" in corner.explanation
     assert "eventually[1.2, 2.6] (x > 1.25 and x < 1.75 and y > 2.75 and y < 3.25) fails" in verdicts["chip_door_corner"].explanation
-    w_max = library.robot.w_max
+    w_max = file_library.robot.w_max
     assert _longest_full_turn_near(corner.trajectory, (4.4, 1.7), w_max) >= 0.5  # the orbit itself
     assert _longest_full_turn_near(verdicts["chip_door_corner"].trajectory, (2.8, 0.5), w_max) >= 0.5
 
-    reference = motional_verification(reference_code(), library, sandbox_settings)
+    reference = motional_verification(reference_code(), file_library, sandbox_settings)
     fixed = {case.case: case for case in reference.cases}
     for name, corner_point in (("corner_120_at_speed", (4.4, 1.7)), ("chip_door_corner", (2.8, 0.5))):
         assert fixed[name].verdict == "pass", fixed[name].explanation
         assert _longest_full_turn_near(fixed[name].trajectory, corner_point, w_max) <= 0.2, name
 
 
-def test_division_by_zero_is_an_error_with_the_line_and_time(library, controller_code, sandbox_settings):
-    report = motional_verification(controller_code("divides_by_zero"), library, sandbox_settings)
+def test_division_by_zero_is_an_error_with_the_line_and_time(file_library, controller_code, sandbox_settings):
+    report = motional_verification(controller_code("divides_by_zero"), file_library, sandbox_settings)
     assert report.verdict == "error"
     verdicts = {case.case: case for case in report.cases}
     wait = verdicts["wait_at_start"]
@@ -96,17 +97,17 @@ def test_division_by_zero_is_an_error_with_the_line_and_time(library, controller
     assert "    The same error in 12 more cases: long_diagonal_full_speed, right_angle_turn," in feedback
 
 
-def test_syntax_error_stops_before_the_sandbox(library, controller_code, sandbox_settings):
-    report = motional_verification(controller_code("syntax_error"), library, sandbox_settings)
+def test_syntax_error_stops_before_the_sandbox(file_library, controller_code, sandbox_settings):
+    report = motional_verification(controller_code("syntax_error"), file_library, sandbox_settings)
     assert report.verdict == "error"
     assert report.cases == []
     assert report.isolation == ""
     assert report.feedback() == "Syntax verification failed:\n- line 13, column 25: SyntaxError: expected ':' in `if not waypoints`"
 
 
-def test_a_controller_that_fails_to_load_reports_the_line(library, sandbox_settings):
+def test_a_controller_that_fails_to_load_reports_the_line(file_library, sandbox_settings):
     code = "import math\nLIMIT = math.sqrt(-1)\nclass Controller:\n    def __init__(self, v_max, w_max, dt): pass\n    def control(self, state, t, waypoints): return 0, 0\n"
-    report = motional_verification(code, library, sandbox_settings)
+    report = motional_verification(code, file_library, sandbox_settings)
     assert report.verdict == "error"
     assert report.feedback() == (
         "The controller module failed to load: ValueError at line 2 (`LIMIT = math.sqrt(-1)`): math domain error"
@@ -131,7 +132,7 @@ def test_final_trajectory_checks_the_plan_spec_on_our_simulation(sandbox_setting
     assert "eventually[0, 1]" in check.explanation
 
 
-def test_a_controller_that_hangs_is_killed_and_reported_on_the_case_it_hung(library):
+def test_a_controller_that_hangs_is_killed_and_reported_on_the_case_it_hung(file_library):
     from app.controller import SandboxSettings
 
     code = (
@@ -141,7 +142,7 @@ def test_a_controller_that_hangs_is_killed_and_reported_on_the_case_it_hung(libr
         "        if waypoints[-1][2] > 5.9:\n            while True:\n                pass\n"
         "        return 0.0, 0.0\n"
     )
-    report = motional_verification(code, library, SandboxSettings(wall_s=1.0))
+    report = motional_verification(code, file_library, SandboxSettings(wall_s=1.0))
     assert report.verdict == "error"
     verdicts = {case.case: case for case in report.cases}
     assert verdicts["long_leg_full_speed"].verdict == "fail"  # ran, stood still
