@@ -1,11 +1,14 @@
 """Controller stage benchmark: motional verification of one controller on the whole case library (goal < 1 s)
-and the per-plan final-trajectory simulation, with and without bubblewrap.
+and the per-plan final-trajectory simulation, with and without bubblewrap; then the case libraries
+themselves: generating one (cold, per robot and map) and verifying the reference controller on it,
+next to the hand-written file library of the built-in robot.
 
     .venv/bin/python bench/controller_bench.py [--repeat 7]
 
-Prints a table and writes bench/results/controller_bench.json. Rows: the bundled reference controller
+Prints two tables and writes bench/results/controller_bench.json. Rows: the bundled reference controller
 (passes every case) next to tests' wrong controllers (a sign error in w; one ignoring deadlines), so
-failing verification, which also builds explanations, is measured side by side with passing.
+failing verification, which also builds explanations, is measured side by side with passing. The
+library rows run without bubblewrap (the same sandbox for every library).
 """
 
 from __future__ import annotations
@@ -22,16 +25,21 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from app.controller import (  # noqa: E402
+    BUNDLED_CASES_FOLDER,
+    CaseMap,
     SandboxCase,
     SandboxSettings,
     bubblewrap_available,
     drive_plan,
+    generate_case_library,
+    load_case_file,
     load_case_library,
     motional_verification,
     run_in_sandbox,
     simulate,
 )
-from app.robot import reference_code  # noqa: E402
+from app.controller.case_generator import _generated  # noqa: E402
+from app.robot import RobotKinematics, reference_code  # noqa: E402
 from app.domain import Pose, TimedWaypoint  # noqa: E402
 from app.scenarios import load_scenario  # noqa: E402
 
@@ -61,7 +69,7 @@ def main() -> None:
     args = parser.parse_args()
 
     household = load_scenario("household")
-    library = load_case_library(household.robot)
+    library = load_case_library(household.robot, scenario=household)
     robot = library.robot
     limits = robot
     steps = sum(round(case.duration / robot.dt) for case in library.cases)
@@ -116,13 +124,56 @@ def main() -> None:
         )
     goal = all(row["median_s"] < 1.0 for row in rows if row["what"] == "verify controller on library")
     print(f"\ngoal (verify one controller on the whole library < 1 s): {'met' if goal else 'NOT met'}")
+
+    libraries = library_rows(args.repeat)
+    header = f"{'library':20s} {'robot':38s} {'map':11s} {'cases':>5s} {'steps':>6s} {'generate ms':>11s} {'verify ms':>10s} {'total ms':>9s} {'verdict':7s}"
+    print("\n" + header)
+    print("-" * len(header))
+    for row in libraries:
+        print(
+            f"{row['library']:20s} {row['robot']:38s} {row['map']:11s} {row['cases']:5d} {row['steps']:6d} "
+            f"{row['generate_median_s'] * 1000:11.1f} {row['verify_median_s'] * 1000:10.1f} "
+            f"{(row['generate_median_s'] + row['verify_median_s']) * 1000:9.1f} {row['verdict']:7s}"
+        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({
         "benchmark": "controller", "repeat": args.repeat, "python": platform.python_version(),
         "machine": platform.machine(), "processor_count": __import__("os").cpu_count(),
-        "bubblewrap": bubblewrap_available()[1], "goal_met": goal, "rows": rows,
+        "bubblewrap": bubblewrap_available()[1], "goal_met": goal, "rows": rows, "libraries": libraries,
     }, indent=2))
     print(f"wrote {args.out.relative_to(ROOT)}")
+
+
+def library_rows(repeat: int) -> list[dict]:
+    """Generate (cold: the in-process cache cleared first) and verify the reference controller, per library."""
+    settings = SandboxSettings(bubblewrap="off")
+    code = reference_code()
+    built_in = RobotKinematics(dt=0.1, v_max=3.0, w_max=5.0)
+    invented = [RobotKinematics(dt=0.1, v_max=0.5, w_max=1.0), RobotKinematics(dt=0.1, v_max=1.5, w_max=2.0),
+                RobotKinematics(dt=0.1, v_max=4.0, w_max=6.0), RobotKinematics(dt=0.05, v_max=3.0, w_max=5.0),
+                RobotKinematics(dt=0.2, v_max=3.0, w_max=5.0)]
+    jobs = [("file unicycle.yaml", built_in, None)]
+    jobs += [("generated", built_in, name) for name in (None, "household", "chip", "navigation")]
+    jobs += [("generated", robot, name) for robot in invented for name in (None, "navigation")]
+    rows = []
+    for kind, robot, map_name in jobs:
+        case_map = CaseMap.of(load_scenario(map_name)) if map_name else None
+        if kind == "generated":
+            def generate():
+                _generated.cache_clear()
+                return generate_case_library(robot, case_map)
+        else:
+            def generate():
+                return load_case_file(BUNDLED_CASES_FOLDER / "unicycle.yaml")
+        generate_median, _, library = timed(generate, repeat)
+        motional_verification(code, library, settings)  # warm: the case formulas are parsed once per case
+        verify_median, _, report = timed(lambda: motional_verification(code, library, settings), repeat)
+        rows.append({
+            "library": kind, "robot": robot.describe(), "map": map_name or "-", "cases": len(library.cases),
+            "steps": sum(round(case.duration / robot.dt) for case in library.cases),
+            "generate_median_s": generate_median, "verify_median_s": verify_median, "verdict": report.verdict,
+        })
+    return rows
 
 
 if __name__ == "__main__":

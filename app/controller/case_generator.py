@@ -22,7 +22,7 @@ Where. The general cases are written in x and y and centred in the map's bounds 
 without a map): they judge the controller, not the map, so their specs name no region. The obstacle
 cases are two synthetic ones (boxes beside and inside the path, as inequalities) and, with a map,
 up to two on its own obstacles and walls: a leg along an obstacle's side and a left turn around one
-of its corners, each in free space (clear of every other obstacle by 0.9 lane widths and of the bounds
+of its corners (of its 24 largest obstacles and walls), each in free space (clear of every other obstacle by 0.9 lane widths and of the bounds
 by a reach box), avoiding the nearby regions by `in(Name)`; the regions' geometry travels in the case.
 
 Bounded: at most `MAX_LIBRARY_STEPS` simulated steps and 600 s per case; a robot whose cases would not
@@ -53,6 +53,7 @@ _MIN_LEG_M = 0.6
 _MIN_LEG_STEPS = 4
 _MAP_FREE_FRAME = (0.0, 10.0, 0.0, 10.0)
 _AVOIDED_REGIONS = 6  # the nearest blocked regions a map case's spec names
+_CANDIDATE_REGIONS = 24  # the largest blocked regions a map case may run beside (bounds the search)
 
 
 @dataclass(frozen=True)
@@ -267,18 +268,21 @@ class _Free:
         self.scale = scale
         self.geometries = {region.name: _geometry(region) for region in case_map.blocked}
         x0, x1, y0, y1 = case_map.bounds
-        inside = shapely.box(x0, y0, x1, y1).buffer(-scale.reach, join_style="mitre")
-        keep_out = shapely.unary_union([g.buffer(0.9 * scale.lane) for g in self.geometries.values()])
-        self.space = inside.difference(keep_out)
-        shapely.prepare(self.space)
+        self.inside = shapely.box(x0, y0, x1, y1).buffer(-scale.reach, join_style="mitre")
+        self.keep_out = [g.buffer(0.9 * scale.lane) for g in self.geometries.values()]
+        self.tree = shapely.STRtree(self.keep_out)
 
     def piece(self, a: tuple[float, float], b: tuple[float, float], through: tuple[float, float]) -> tuple[float, float] | None:
         """The free stretch of segment a-b that contains `through`, as distances from a (None if blocked)."""
         line = shapely.LineString([a, b])
         point = shapely.Point(through)
-        if not self.space.covers(point):
+        near = [self.keep_out[index] for index in self.tree.query(line)]
+        if not self.inside.covers(point) or any(area.intersects(point) for area in near):
             return None
-        for part in getattr(line.intersection(self.space), "geoms", [line.intersection(self.space)]):
+        free = line.intersection(self.inside)
+        if near:
+            free = free.difference(shapely.unary_union(near))
+        for part in getattr(free, "geoms", [free]):
             if part.geom_type == "LineString" and part.distance(point) < 1e-9:
                 ends = sorted(line.project(shapely.Point(c)) for c in (part.coords[0], part.coords[-1]))
                 return ends[0], ends[1]
@@ -301,7 +305,8 @@ def _map_layouts(case_map: CaseMap, s: _Scale) -> list[_Layout]:
         return []
     free = _Free(case_map, s)
     passes, corners = [], []
-    for order, region in enumerate(case_map.blocked):
+    largest = sorted(case_map.blocked, key=lambda region: (-free.geometries[region.name].area, region.name))
+    for order, region in enumerate(largest[:_CANDIDATE_REGIONS]):
         geometry = free.geometries[region.name]
         for index, side in enumerate(_sides(geometry.bounds)):
             found = _pass_along(free, side, s)

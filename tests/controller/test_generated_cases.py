@@ -244,3 +244,29 @@ def test_a_matching_case_file_pins_the_library_and_no_match_falls_back_to_genera
     generated = load_case_library(other, BUNDLED_CASES_FOLDER)
     assert generated.path is None
     assert generated.origin() == "cases generated for unicycle(dt=0.1 s, v_max=1.5 m/s, w_max=2 rad/s) on a map-free 10 m frame"
+
+
+@pytest.mark.anyio
+@pytest.mark.parametrize("anyio_backend", ["asyncio"])
+async def test_the_stage_plans_for_a_robot_and_map_no_case_file_was_written_for(warehouse, tmp_path, anyio_backend):
+    """The issue's failure: a scenario whose robot has other limits had no case library, so no plan."""
+    from app.contracts import AttemptRecorder, MemorySink, PlanContext
+    from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
+    from app.domain import Budgets, Pose, TimedWaypoint
+
+    stl = "eventually[0, 12] in(Dock)"
+    memory = MemorySink()
+    context = PlanContext(
+        scenario=warehouse, instruction=None, stl=stl, spec=warehouse.spec(stl), start=Pose(x=1, y=1, theta=0),
+        budgets=Budgets(), sink=AttemptRecorder(memory), backend="solver",
+    )
+    stage = ControllerStage(
+        FileControllerCache(tmp_path / "controllers"),
+        ControllerStageSettings(sandbox=SandboxSettings(wall_s=10), use_llm=False, cases_folder=BUNDLED_CASES_FOLDER),
+    )
+    waypoints = [TimedWaypoint(x=4, y=1.5, t=4), TimedWaypoint(x=12.75, y=1.75, t=11)]
+    result = await stage.run(context, waypoints)
+    assert result.passed, result.reason or result.explanation
+    verification = memory.attempts[0].parsed["verification"]
+    assert verification["robot"] == {"kind": "unicycle", "dt": 0.1, "v_max": 1.5, "w_max": 2.0}
+    assert {"map_obstacle_pass", "map_obstacle_corner"} <= {case["case"] for case in verification["cases"]}
