@@ -21,9 +21,10 @@ the margin its description states (the least time to spare on any leg for such a
 Where. The general cases are written in x and y and centred in the map's bounds (or a 10 m square
 without a map): they judge the controller, not the map, so their specs name no region. The obstacle
 cases are two synthetic ones (boxes beside and inside the path, as inequalities) and, with a map,
-up to two on its own obstacles and walls: a leg along an obstacle's side and a left turn around one
-of its corners (of its 24 largest obstacles and walls), each in free space (clear of every other obstacle by 0.9 lane widths and of the bounds
-by a reach box), avoiding the nearby regions by `in(Name)`; the regions' geometry travels in the case.
+up to two on its own obstacles and walls: a leg along the side of one and a left turn around one of
+its corners (among the 24 largest), each in free space (clear of every other obstacle and wall by 0.9
+lane widths and of the bounds by a reach box), avoiding the nearby regions by `in(Name)`; the
+regions' geometry travels in the case.
 
 Bounded: at most `MAX_LIBRARY_STEPS` simulated steps and 600 s per case; a robot whose cases would not
 fit (a tiny dt, a very slow turn) gets a `CaseLibraryError` saying which bound and by how much.
@@ -79,8 +80,8 @@ class CaseMap:
 
 @dataclass(frozen=True)
 class Pace:
-    """How much time a leg gets beyond what it needs: `factor` of it plus `steps` time steps, counted from
-    the previous waypoint's time (`accumulates`) or from when a robot at full speed throughout is there."""
+    """How much time a leg gets beyond what it needs: `factor` of it plus `steps` time steps after the
+    previous waypoint's time (`accumulates`), or, tight, the timing the module docstring describes."""
 
     name: str
     factor: float
