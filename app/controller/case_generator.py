@@ -15,8 +15,11 @@ time is the previous one's plus that need times 1.3 (1.1) plus 3 (2) steps dt. A
 time is the later of its share by distance of the full-speed time plus 2 dt (the times a time
 planner blind to turns would give) and 2 dt after a controller that waits at each waypoint until its
 time, turning toward the next leg meanwhile, gets there; so a tight case needs that pre-turning (a
-controller that turns only once a waypoint is due is late), but no more. Every case is feasible with
-the margin its description states (the least time to spare on any leg for such a controller).
+controller that turns only once a waypoint is due is late), but no more. The 120 degree corner case
+leaves its first waypoint at once (its time is that controller's arrival plus 1 dt, no share), when
+its short leg spans two full-speed steps: a controller that then races the short leg with its heading
+still off circles its end. Every case is feasible with the margin its description states (the least
+time to spare on any leg for such a controller).
 
 Where. The general cases are written in x and y and centred in the map's bounds (or a 10 m square
 without a map): they judge the controller, not the map, so their specs name no region. The obstacle
@@ -87,11 +90,14 @@ class Pace:
     factor: float
     steps: int
     accumulates: bool = True
+    by_distance: bool = True
+    first_steps: int | None = None  # the first leg's steps, when not `steps`
 
 
 RELAXED = Pace("relaxed", 0.3, 3)
 BRISK = Pace("brisk", 0.1, 2)
 TIGHT = Pace("tight", 0.0, 2, accumulates=False)
+AT_ONCE = Pace("tight", 0.0, 2, accumulates=False, by_distance=False, first_steps=1)
 
 
 @dataclass(frozen=True)
@@ -103,6 +109,7 @@ class _Scale:
     settle: float
     hold: float
     dwell: float
+    step: float  # the distance one full-speed step covers
 
     @classmethod
     def of(cls, robot: RobotKinematics, frame: tuple[float, float, float, float]) -> _Scale:
@@ -112,6 +119,7 @@ class _Scale:
         return cls(
             leg=leg, long_leg=long_leg, reach=_clamp(leg / 12, 0.05, 0.25), lane=_clamp(leg / 10, 0.1, 0.3),
             settle=max(0.3, 3 * robot.dt), hold=max(0.7, 5 * robot.dt), dwell=max(2.0, 5 * robot.dt),
+            step=robot.v_max * robot.dt,
         )
 
 
@@ -140,6 +148,14 @@ class _Layout:
     def points(self) -> list[tuple[float, float]]:
         corners = [(b[0], b[2]) for b in self.avoid_boxes] + [(b[1], b[3]) for b in self.avoid_boxes]
         return [self.start[:2], *((stop.x, stop.y) for stop in self.stops), *corners]
+
+    def rounded(self) -> _Layout:
+        """Positions to the millimetre and the heading to 1e-4 rad, as the case writes them (and is timed on)."""
+        return replace(
+            self,
+            start=(_round(self.start[0]), _round(self.start[1]), round(self.start[2], 4)),
+            stops=tuple(replace(stop, x=_round(stop.x), y=_round(stop.y)) for stop in self.stops),
+        )
 
     def moved(self, dx: float, dy: float) -> _Layout:
         lanes = tuple((axis, low + (dx if axis == "x" else dy), high + (dx if axis == "x" else dy)) for axis, low, high in self.lanes)
@@ -212,6 +228,10 @@ def _general_layouts(s: _Scale) -> list[_Layout]:
     diagonal = long_leg / math.sqrt(2)
     thick = leg / 4
     corner = far
+    short = math.hypot(0.13 * leg, 0.23 * leg)
+    # Leaving the first corner at once (1 dt to spare) is what makes a controller reach the short leg's end
+    # at an angle and at speed; it needs a short leg of two full-speed steps or more to land on.
+    corner_pace = AT_ONCE if short >= 2 * s.step else TIGHT
     return [
         _Layout("long_leg_full_speed", ("long_leg",), f"{long_leg:.3g} m straight at full speed inside a lane",
                 (0, 0, 0), (_Stop(long_leg, 0),), TIGHT, lanes=(("y", -lane, lane),)),
@@ -242,7 +262,7 @@ def _general_layouts(s: _Scale) -> list[_Layout]:
                 (0, 0, 0), (_Stop(leg, 0), _Stop(leg, leg)), TIGHT),
         _Layout("corner_120_at_speed", ("sharp_turn", "tight_deadline"),
                 "a leg at full speed, 60 degrees left onto a short leg, reaching its end at an angle, then a 120 degree corner",
-                (0, 0, 0), (_Stop(leg, 0), _Stop(leg + 0.13 * leg, 0.23 * leg), _Stop(leg / 3, 0.23 * leg)), TIGHT),
+                (0, 0, 0), (_Stop(leg, 0), _Stop(leg + 0.13 * leg, 0.23 * leg), _Stop(leg / 3, 0.23 * leg)), corner_pace),
         _Layout("obstacle_corridor", ("obstacle", "long_leg"), f"a lane {2 * lane:.2g} m wide between two obstacles",
                 (0, 0, 0), (_Stop(long_leg, 0),), BRISK,
                 avoid_boxes=((long_leg / 4, long_leg / 2, lane, lane + thick),
@@ -392,6 +412,7 @@ def _turn_around(free: _Free, side: _Side, next_side: _Side, s: _Scale):
 
 
 def _timed_case(layout: _Layout, robot: RobotKinematics, s: _Scale) -> ControllerCase:
+    layout = layout.rounded()
     times, spare = _waypoint_times(layout, robot)
     x, y = layout.start[:2]
     t = 0.0
@@ -402,7 +423,7 @@ def _timed_case(layout: _Layout, robot: RobotKinematics, s: _Scale) -> Controlle
         else:
             clauses.append(f"eventually[{_num(t)}, {_num(end)}] {_box(stop.x, stop.y, s.reach)}")
             x, y = stop.x, stop.y
-        waypoints.append((_round(x), _round(y), end))
+        waypoints.append((x, y, end))
         t = end
     duration = _time(t + s.settle + s.hold)
     if duration > MAX_CASE_S:
@@ -419,8 +440,7 @@ def _timed_case(layout: _Layout, robot: RobotKinematics, s: _Scale) -> Controlle
     return ControllerCase(
         name=layout.name, covers=layout.covers, description=f"{layout.what} ({margin})",
         regions=layout.avoid_regions,
-        start=(_round(layout.start[0]), _round(layout.start[1]), round(layout.start[2], 4)),
-        waypoints=tuple(waypoints), duration=duration, spec=" and ".join(keep + clauses),
+        start=layout.start, waypoints=tuple(waypoints), duration=duration, spec=" and ".join(keep + clauses),
     )
 
 
@@ -463,7 +483,9 @@ def _waypoint_times(layout: _Layout, robot: RobotKinematics) -> tuple[list[float
         if pace.accumulates:
             end = _time(t + need * (1 + pace.factor) + pace.steps * robot.dt)
         else:
-            end = _time(max(total * so_far / max(travelled, 1e-12), arrival + pace.steps * robot.dt))
+            share = total * so_far / max(travelled, 1e-12) if pace.by_distance else 0.0
+            steps = pace.first_steps if pace.first_steps is not None and not times else pace.steps
+            end = _time(max(share, arrival + steps * robot.dt))
         spare.append(end - arrival)
         times.append(end)
         t = end

@@ -204,6 +204,17 @@ def test_the_basic_law_without_pre_turning_misses_the_tight_shuttle(robot, contr
     assert "fails everywhere in its window" in failed["reversal_shuttle"].reason
 
 
+@pytest.mark.parametrize("robot", [HOUSEHOLD_ROBOT, INVENTED_ROBOTS[1]], ids=_robot_id)
+def test_circling_a_corner_reached_at_speed_fails_the_generated_corner_case(robot, controller_code, sandbox_settings):
+    """The reference before its corner fix orbited the short leg's end; the generated 120 degree corner catches it."""
+    library = generate_case_library(robot)
+    report = motional_verification(controller_code("circles_at_corners"), library, sandbox_settings)
+    failed = {case.case: case for case in report.cases if case.verdict != "pass"}
+    assert "corner_120_at_speed" in failed
+    assert failed["corner_120_at_speed"].rho < -1
+    assert "fails everywhere in its window" in failed["corner_120_at_speed"].reason
+
+
 def test_generation_is_deterministic_and_cached_per_robot_and_map(warehouse):
     from app.controller.case_generator import _generated
 
