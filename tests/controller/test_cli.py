@@ -88,3 +88,12 @@ def test_verify_an_unknown_robot_scenario_says_so():
     assert result.exit_code == 2
     assert "unknown scenario 'houshold'" in result.output
     assert "household" in result.output
+
+
+def test_verify_for_a_robot_past_the_library_bounds_says_which_bound(tmp_path):
+    path = tmp_path / "fine_steps.yaml"
+    path.write_text(yaml.safe_dump({**WAREHOUSE, "name": "fine_steps", "robot": {**WAREHOUSE["robot"], "dt": 0.0005}}))
+    result = runner.invoke(controller_cli, ["verify", "--reference", "--scenario-file", str(path)])
+    assert result.exit_code == 2
+    assert "error: the generated cases for unicycle(dt=0.0005 s, v_max=1.5 m/s, w_max=2 rad/s) would take" in result.output
+    assert "more than the 50,000 a case library may" in result.output
