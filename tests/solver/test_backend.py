@@ -200,8 +200,6 @@ async def test_a_plan_on_a_map_of_the_tests_succeeds_offline(name, stl, controll
     outcome = await run_request(
         request, scenario=scenario, llm_client=None, llm_settings=None, trajectory_stage=controller_stage, sink=sink
     )
-    if outcome.status != "succeeded" and "no controller case library" in (outcome.reason or ""):
-        pytest.skip(f"the controller stage has no case library for this robot yet (app.controller): {outcome.reason}")
     assert outcome.status == "succeeded", outcome.reason
     assert outcome.rho >= 0 and outcome.llm_calls == 0
     assert [(a.stage, a.verdict) for a in sink.attempts][:2] == [("task", "pass"), ("time", "pass")]
