@@ -17,7 +17,7 @@ from ._errors import StlError, StlSignalError, StlSyntaxError
 from ._hold import MAX_HOLD_SAMPLES, held_end, hold, hold_to_horizon, horizon
 from ._parser import parse
 from ._robustness import robustness, robustness_signal
-from ._signal import DEFAULT_MAX_STEP, Signal
+from ._signal import DEFAULT_MAX_STEP, MAX_SAMPLES, Signal
 from ._syntax import (
     Always,
     And,
@@ -43,6 +43,7 @@ from ._untimed import relax_untimed, to_nnf, untimed
 __all__ = [
     "DEFAULT_MAX_STEP",
     "MAX_HOLD_SAMPLES",
+    "MAX_SAMPLES",
     "Always",
     "And",
     "BoolConst",

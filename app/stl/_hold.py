@@ -14,14 +14,14 @@ import math
 import numpy as np
 
 from ._errors import StlSignalError
-from ._signal import Signal
+from ._signal import MAX_SAMPLES, Signal
 from ._syntax import Always, Eventually, Formula, LinearPredicate, Next, Until
 
 __all__ = ["MAX_HOLD_SAMPLES", "held_end", "hold", "hold_to_horizon", "horizon"]
 
 # A held trace longer than this is refused: a window such as [99990, 100000] at 0.05 s steps would
-# need two million samples of a robot standing still.
-MAX_HOLD_SAMPLES = 2_000_000
+# need two million samples of a robot standing still. The same cap as every other trace.
+MAX_HOLD_SAMPLES = MAX_SAMPLES
 _TIME_NAMES = ("t", "time")
 _GRID_TOLERANCE = 1e-9
 

@@ -15,10 +15,13 @@ import numpy as np
 
 from ._errors import StlSignalError
 
-__all__ = ["DEFAULT_MAX_STEP", "Signal"]
+__all__ = ["DEFAULT_MAX_STEP", "MAX_SAMPLES", "Signal"]
 
 # A quarter of the thinnest region in the reference scenarios (walls and doors are 0.2 m thick).
 DEFAULT_MAX_STEP = 0.05
+# The most samples a constructor builds (16 MB a column): counted before anything is allocated, so a
+# waypoint at 1e12 m or two waypoints a nanosecond apart are an StlSignalError, not a MemoryError.
+MAX_SAMPLES = 2_000_000
 _UNIFORM_TOLERANCE = 1e-6  # relative deviation of a time step still counted as uniform
 
 
@@ -130,8 +133,16 @@ class Signal:
             return signal
         if not max_step > 0:
             raise StlSignalError(f"max_step must be a positive distance, not {max_step}")
-        jump = float(np.max(np.hypot(np.diff(signal.x), np.diff(signal.y))))
-        parts = max(1, math.ceil(jump / max_step - 1e-9))
+        with np.errstate(over="ignore"):  # a jump or part count past float range is inf, refused below
+            jumps = np.hypot(np.diff(signal.x), np.diff(signal.y))
+            widest = int(np.argmax(jumps))
+            parts_needed = max(1.0, float(np.ceil(jumps[widest] / max_step - 1e-9)))
+        _check_count(
+            (len(signal) - 1) * parts_needed + 1,
+            f"the trajectory resampled so that samples are at most {max_step:g} m apart (its widest step, "
+            f"from sample {widest} to {widest + 1}, is {jumps[widest]:.3g} m)",
+        )
+        parts = int(parts_needed)
         if parts == 1:
             return signal
         step = signal.period / parts
@@ -170,7 +181,9 @@ class Signal:
             return cls(times[0] + step * np.arange(len(times)), columns, step)
         if uniform and abs(step - period) <= _UNIFORM_TOLERANCE * period:
             return cls(times[0] + period * np.arange(len(times)), columns, period)
-        count = int(math.floor((times[-1] - times[0]) / period + 1e-9)) + 1
+        span = float(times[-1] - times[0])
+        _check_count(span / period + 1, f"the trajectory resampled every {period:g} s over its {span:g} s")
+        count = int(math.floor(span / period + 1e-9)) + 1
         grid = times[0] + period * np.arange(count)
         return cls(grid, {name: np.interp(grid, times, column) for name, column in columns.items()}, period)
 
@@ -185,8 +198,18 @@ class Signal:
         if max_step is None or not (max_step > 0):
             raise StlSignalError(f"max_step must be a positive distance, not {max_step}")
         starts, ends = xy[:-1], xy[1:]
-        lengths = np.hypot(*(ends - starts).T)
-        pieces = np.where(lengths > 0, np.maximum(1, np.ceil(lengths / max_step - 1e-9)), 0).astype(int)
+        with np.errstate(over="ignore"):  # a length or piece count past float range is inf, refused below
+            lengths = np.hypot(*(ends - starts).T)
+            pieces = np.where(lengths > 0, np.maximum(1, np.ceil(lengths / max_step - 1e-9)), 0)
+        if len(lengths):
+            longest = int(np.argmax(lengths))
+            _check_count(
+                float(pieces.sum()) + 1,
+                f"the path with samples at most {max_step:g} m apart (its longest segment, from point {longest} "
+                f"({_xy_text(starts[longest])}) to point {longest + 1} ({_xy_text(ends[longest])}), is "
+                f"{lengths[longest]:.3g} m long)",
+            )
+        pieces = pieces.astype(int)
         owner = np.repeat(np.arange(len(lengths)), pieces)
         first = np.cumsum(pieces) - pieces
         fraction = (np.arange(int(pieces.sum())) - first[owner]) / np.maximum(pieces[owner], 1)
@@ -212,7 +235,8 @@ class Signal:
         if times[0] < 0:
             raise StlSignalError(f"waypoint 0 has a negative time ({times[0]:g} s)")
         gaps = np.diff(times)
-        distances = np.hypot(*np.diff(xy, axis=0).T) if len(xy) > 1 else np.zeros(0)
+        with np.errstate(over="ignore"):  # a distance or speed past float range is inf, refused below
+            distances = np.hypot(*np.diff(xy, axis=0).T) if len(xy) > 1 else np.zeros(0)
         for index in np.flatnonzero(gaps < 0):
             raise StlSignalError(
                 f"waypoint times must not decrease: waypoint {index + 1} at {times[index + 1]:g} s comes after "
@@ -223,16 +247,38 @@ class Signal:
                 f"waypoints {index} and {index + 1} share time {times[index]:g} s but are "
                 f"{distances[index]:.3g} m apart (an instant jump)"
             )
-        keep = np.concatenate([[True], gaps > 0])
-        times, xy = times[keep], xy[keep]
-        step = period
+        kept = np.flatnonzero(np.concatenate([[True], gaps > 0]))
+        times, xy = times[kept], xy[kept]
+        parts, why = 1.0, ""
         if max_step is not None and len(times) > 1:
-            speed = float(np.max(np.hypot(*np.diff(xy, axis=0).T) / np.diff(times)))
-            step = period / max(1, math.ceil(speed * period / max_step - 1e-9))
+            with np.errstate(over="ignore"):
+                speeds = np.hypot(*np.diff(xy, axis=0).T) / np.diff(times)
+            fastest = int(np.argmax(speeds))
+            parts = max(1.0, float(speeds[fastest]) * period / max_step)
+            why = (
+                f", divided so that samples are at most {max_step:g} m apart at its fastest segment (from "
+                f"waypoint {kept[fastest]} to {kept[fastest + 1]}, {speeds[fastest]:.3g} m/s)"
+            )
+        parts = float(np.ceil(parts - 1e-9))  # a float: it is inf for two waypoints a few picoseconds apart
+        _check_count(
+            float(times[-1]) / period * parts + 1, f"the timed path to t = {times[-1]:g} s on a {period:g} s grid{why}"
+        )
+        step = period / int(parts)
         count = int(math.ceil(times[-1] / step - 1e-9)) + 1
         grid = step * np.arange(count)
         columns = {"x": np.interp(grid, times, xy[:, 0]), "y": np.interp(grid, times, xy[:, 1])}
         return cls(grid, columns, step, base_period=period)
+
+
+def _check_count(count: float, what: str) -> None:
+    """Refuse a trace of more than `MAX_SAMPLES` samples before it is allocated; `what` says which and why."""
+    if not count <= MAX_SAMPLES:  # also a count that overflowed to inf
+        shown = f"{count:,.0f}" if count < 1e15 else f"{count:.3g}"
+        raise StlSignalError(f"{what} needs {shown} samples, more than the {MAX_SAMPLES:,} a trace may have")
+
+
+def _xy_text(point) -> str:
+    return f"{point[0]:g}, {point[1]:g}"
 
 
 def _points(points, what: str) -> np.ndarray:

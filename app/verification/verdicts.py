@@ -27,7 +27,7 @@ from typing import Literal
 
 from app.domain import Pose, TimedWaypoint, TrajectorySample, Waypoint
 from app.scenarios import Scenario
-from app.stl import Explanation, Formula, Signal, StlError, explain, hold_to_horizon, robustness
+from app.stl import Explanation, Formula, Signal, StlError, StlSignalError, explain, hold_to_horizon, robustness
 from app.verification.signals import (
     Check,
     checked_formula,
@@ -68,7 +68,10 @@ def logical_verification(
 ) -> Verdict:
     """rho of the untimed `formula` on the densified waypoint path (index time) and, if it fails, why."""
     points = path_points(start, waypoints)
-    signal = path_signal(scenario, points)
+    try:
+        signal = path_signal(scenario, points)
+    except StlSignalError as exc:  # a path too long to sample on this map (the sample cap)
+        return Verdict(False, -math.inf, f"The waypoint path cannot be checked: {exc}.", check)
     return _judge(formula, signal, check, waypoint_times=path_point_samples(signal, points))
 
 
@@ -103,9 +106,12 @@ def temporal_verification(
     if broken:
         return Verdict(False, max(-v_max, speed_margin), "Impossible times: " + "; ".join(problems) + ".", "temporal")
 
-    spec_verdict = _judge(
-        formula, timed_path_signal(scenario, points), "temporal", waypoint_times=[t for t, _, _ in points]
-    )
+    try:
+        signal = timed_path_signal(scenario, points)
+    except StlSignalError as exc:  # legs so fast (or a plan so long) that its samples pass the cap
+        problems.append(f"the timed path cannot be checked: {exc}")
+        return Verdict(False, min(-v_max, speed_margin), "Impossible times: " + "; ".join(problems) + ".", "temporal")
+    spec_verdict = _judge(formula, signal, "temporal", waypoint_times=[t for t, _, _ in points])
     rho = min(spec_verdict.rho, speed_margin)
     parts = [spec_verdict.explanation] if spec_verdict.explanation else []
     if problems:

@@ -1,9 +1,11 @@
 """Signals from paths, timed waypoints and trajectories; densification catches thin regions."""
 
+import tracemalloc
+
 import numpy as np
 import pytest
 
-from app.stl import InRegion, Signal, StlSignalError, parse, robustness
+from app.stl import MAX_SAMPLES, InRegion, Signal, StlSignalError, parse, robustness
 
 # chip door2 (x 5.9..6.1, y 5..6) and key2 (1.1 m square centred at (3, 3)), built here from
 # ../shared/scenarios.md so that this test does not depend on app.scenarios
@@ -91,3 +93,41 @@ def test_region_names_are_kept_but_robustness_is_the_body():
     region = InRegion("door2", DOOR2)
     signal = Signal.from_samples([0, 1], [6.0, 7.0], [5.5, 5.5])
     assert robustness(region, signal) == robustness(DOOR2, signal)
+
+
+@pytest.mark.parametrize(
+    "build, named",
+    [
+        (lambda: Signal.from_path([(0, 0), (1, 0), (1e12, 5)], max_step=0.1),
+         "its longest segment, from point 1 (1, 0) to point 2 (1e+12, 5), is 1e+12 m long) needs 10,000,000,000,001 samples"),
+        (lambda: Signal.from_path([(0, 0), (31e68, 5)], max_step=0.1), "needs 3.1e+70 samples"),
+        (lambda: Signal.from_path([(1.7e308, 0), (-1.7e308, 0)], max_step=0.1), "is inf m long) needs inf samples"),
+        (lambda: Signal.from_timed_waypoints([(0, 0, 0), (1e-300, 1, 0), (7, 2, 0)], period=0.1),
+         "at its fastest segment (from waypoint 0 to 1, 1e+300 m/s) needs"),
+        (lambda: Signal.from_timed_waypoints([(0, 0, 0), (1e9, 1, 0)], period=0.1, max_step=None),
+         "the timed path to t = 1e+09 s on a 0.1 s grid needs 10,000,000,001 samples"),
+        (lambda: Signal.from_samples([0, 1, 2], [0, 1, 1e7], [0, 0, 0], max_step=0.05),
+         "its widest step, from sample 1 to 2, is 1e+07 m) needs 399,999,961 samples"),
+        (lambda: Signal.from_samples([0, 1, 3], [0, 1, 2], [0, 0, 0], period=1e-9),
+         "the trajectory resampled every 1e-09 s over its 3 s needs 3,000,000,001 samples"),
+    ],
+    ids=["path-1e12", "path-31e68", "path-past-float-range", "timed-picoseconds-apart", "timed-a-billion-seconds",
+         "trajectory-jump", "trajectory-resampled-finely"],
+)
+def test_every_constructor_refuses_a_trace_past_the_sample_cap_before_allocating(build, named):
+    tracemalloc.start()
+    try:
+        with pytest.raises(StlSignalError, match="more than the 2,000,000 a trace may have") as refused:
+            build()
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert named in str(refused.value)
+    assert peak < 1_000_000  # counted, never allocated (numpy's buffers are traced too)
+
+
+def test_a_trace_just_under_the_cap_is_built():
+    signal = Signal.from_path([(0, 0), (MAX_SAMPLES - 1, 0)], max_step=1.0)
+    assert len(signal) == MAX_SAMPLES
+    with pytest.raises(StlSignalError, match="needs 2,000,001 samples"):
+        Signal.from_path([(0, 0), (MAX_SAMPLES, 0)], max_step=1.0)
