@@ -5,48 +5,102 @@ so far, with a pydantic answer type whose first property is the model's reasonin
 text mode the client asks for the reasoning first (in the object, or as text before a final JSON block).
 The reasoning goes to the attempt with whatever the endpoint sent as reasoning. A provider that stays
 down ends the stage (`give_up`), with the failed calls kept on the attempt so the call count stays exact.
+
+A reply is untrusted input: an answer whose waypoints lie off the map, or whose times are outside 0 to
+the longest plan, is refused before anything is built from it, the refusal naming each culprit and the
+limit (it goes back to the model as feedback). The endpoint is sent the answer types' wire schemas
+(`app.llm` keeps them apart from these models, which hold the limits).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
-from pydantic import BaseModel, Field, FiniteFloat
+from pydantic import BaseModel, Field, FiniteFloat, field_validator
 
 from app.cascade import _prompts
 from app.contracts import Feedback, PlanContext, Proposal
 from app.contracts.requests import request_within_budget
 from app.domain import TimedWaypoint, Waypoint
 from app.llm import locate_answer
+from app.scenarios import Scenario
+from app.verification import MAX_PLAN_S
 
 _MAX_POINTS = 200
 _MAX_REASONING_CHARS = 40_000
-_REASONING = Field(
-    "", max_length=_MAX_REASONING_CHARS,
-    description="Step by step: what each clause of the specification demands, and the check of the answer against it",
-)
+_MAX_ERRORS_NAMED = 3
 
 
-class StlAnswer(BaseModel):
+class _Reasoned(BaseModel):
+    """An answer whose first field is the model's reasoning: a longer one is cut, not refused (the answer
+    after it may well be right), and the cut is said at its end, which the attempt's reasoning shows."""
+
+    reasoning: str = Field(
+        "", description="Step by step: what each clause of the specification demands, and the check of the answer against it",
+    )
+
+    @field_validator("reasoning")
+    @classmethod
+    def _truncated(cls, text: str) -> str:
+        if len(text) <= _MAX_REASONING_CHARS:
+            return text
+        return f"{text[:_MAX_REASONING_CHARS]}\n[reasoning truncated: {len(text):,} characters, the first {_MAX_REASONING_CHARS:,} kept]"
+
+
+class StlAnswer(_Reasoned):
     """The translation stage's reply."""
 
-    reasoning: str = _REASONING
     stl: str = Field(min_length=1, max_length=8000)
 
 
-class WaypointsAnswer(BaseModel):
+class WaypointsAnswer(_Reasoned):
     """The task planner's reply: subgoals after the start, in visiting order."""
 
-    reasoning: str = _REASONING
     waypoints: list[tuple[FiniteFloat, FiniteFloat]] = Field(min_length=1, max_length=_MAX_POINTS)
 
 
-class TimesAnswer(BaseModel):
+class TimesAnswer(_Reasoned):
     """The time planner's reply: one time (s from the start) per waypoint."""
 
-    reasoning: str = _REASONING
     times: list[FiniteFloat] = Field(min_length=1, max_length=_MAX_POINTS)
+
+
+def off_the_map(scenario: Scenario, points: Sequence[tuple[float, float]]) -> str | None:
+    """Why waypoints the model answered cannot be planned with, naming each one off the map and the map's
+    extent; None when all lie on it. Checked before any signal is built: a waypoint at 1e12 would need
+    that many samples."""
+    bounds = scenario.bounds
+    off = [
+        f"waypoint {number} [{x:g}, {y:g}]" for number, (x, y) in enumerate(points, start=1)
+        if not (bounds.x_min <= x <= bounds.x_max and bounds.y_min <= y <= bounds.y_max)
+    ]
+    if not off:
+        return None
+    more = f" and {len(off) - _MAX_ERRORS_NAMED} more" if len(off) > _MAX_ERRORS_NAMED else ""
+    return (
+        f"{', '.join(off[:_MAX_ERRORS_NAMED])}{more} of your answer {'lies' if len(off) == 1 else 'lie'} off the map: "
+        f"it spans x from {bounds.x_min:g} to {bounds.x_max:g} m and y from {bounds.y_min:g} to {bounds.y_max:g} m. "
+        "Every waypoint must lie on the map, inside the regions the specification names."
+    )
+
+
+def times_out_of_range(times: Sequence[float]) -> str | None:
+    """Why times the model answered cannot be planned with (each one not finite or outside 0 to the
+    longest plan, `MAX_PLAN_S`); None when all are in range."""
+    bad = [
+        f"time {number} ({t:g} s)" for number, t in enumerate(times, start=1)
+        if not (math.isfinite(t) and 0.0 <= t <= MAX_PLAN_S)
+    ]
+    if not bad:
+        return None
+    more = f" and {len(bad) - _MAX_ERRORS_NAMED} more" if len(bad) > _MAX_ERRORS_NAMED else ""
+    return (
+        f"{', '.join(bad[:_MAX_ERRORS_NAMED])}{more} of your answer {'is' if len(bad) == 1 else 'are'} outside "
+        f"0 to {MAX_PLAN_S:g} s, the longest plan this service makes: give each waypoint's arrival time in "
+        "seconds from the start."
+    )
 
 
 async def _ask(
@@ -100,8 +154,9 @@ class LlmTaskPlanner:
     async def plan_waypoints(self, context: PlanContext, feedback: Sequence[Feedback]) -> Proposal[list[Waypoint]]:
         proposal, parsed = await _ask(context, "task", _prompts.task_messages(context, feedback), WaypointsAnswer)
         if parsed is not None:
-            proposal.output = [Waypoint(x=x, y=y) for x, y in parsed.waypoints]
-            proposal.parse_error = None
+            proposal.parse_error = off_the_map(context.scenario, parsed.waypoints)
+            if proposal.parse_error is None:
+                proposal.output = [Waypoint(x=x, y=y) for x, y in parsed.waypoints]
         return proposal
 
 
@@ -122,6 +177,9 @@ class LlmTimePlanner:
                 f"expected {len(waypoints)} times, one per waypoint, but the answer has {len(times)}"
             )
             return proposal
+        if (out_of_range := times_out_of_range(times)) is not None:
+            proposal.parse_error = out_of_range
+            return proposal
         proposal.output = [TimedWaypoint(x=p.x, y=p.y, t=t) for p, t in zip(waypoints, times)]
         proposal.parse_error = None
         return proposal
@@ -137,9 +195,17 @@ def _times_of_triples(content: str | None) -> list[float] | None:
         isinstance(value, list) and value
         and all(isinstance(p, list) and len(p) == 3 and all(_is_number(n) for n in p) for p in value)
     ):
-        return [float(p[2]) for p in value]
+        return [_as_float(p[2]) for p in value]
     return None
 
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _as_float(number: int | float) -> float:
+    """A JSON number as a float; an integer too large for one is infinite (refused as out of range)."""
+    try:
+        return float(number)
+    except OverflowError:
+        return math.inf

@@ -1,5 +1,8 @@
 """Structured output without a second LLM call: request formats, reasoning split, local JSON parsing.
 
+What goes on the wire (`wire_schema`, `response_format`) is apart from what validates the reply: the
+wire schema is the part every engine constrains decoding with (reasoning first and required, no
+limits a grammar cannot hold); the caller's pydantic model keeps the limits and checks them locally.
 Replies are parsed locally. A reply may reason first; its answer is the JSON it ends with (the last
 fenced ```json block or top-level JSON value), validated with the caller's pydantic model. A broken
 answer is reported with its JSON error and position, never replaced by a value found inside it.
@@ -28,25 +31,81 @@ _TRAILING_COMMA = re.compile(r",\s*([}\]])")
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
 
+# The wire schema leaves these to local validation. Grammar engines and OpenAI's strict mode choke on them:
+# outlines-core builds no index in minutes for maxLength 40000, xgrammar's bounded strings refuse every
+# escape (no line break in a reasoning), OpenAI's strict subset refuses default and the string limits.
+_LOCAL_ONLY_KEYWORDS = frozenset(
+    {"default", "title", "examples", "maxLength", "minLength", "pattern", "format", "uniqueItems"}
+)
+# A larger maxItems unrolls into that many optional repetitions in a grammar; the limit stays local.
+_WIRE_MAX_ITEMS = 8
+_SCHEMA_MAPS = ("properties", "$defs", "definitions")
+_SCHEMA_LISTS = ("anyOf", "oneOf", "allOf")
+_SCHEMA_VALUES = ("items", "additionalProperties", "not")
+
+
 @functools.cache
-def json_schema(output_type: type[BaseModel]) -> dict[str, Any]:
-    """`output_type.model_json_schema()`, built once per type (pydantic rebuilds it on every call, ~0.4 ms).
+def wire_schema(answer_type: type[BaseModel]) -> dict[str, Any]:
+    """The JSON Schema sent to the endpoint for `answer_type`, apart from the model that validates the reply.
 
-    Shared between requests: read it, never change it.
+    Every object lists all its properties as required, `reasoning` first (llama.cpp and Ollama write
+    required properties first, in order, so the model reasons before it answers), with
+    `additionalProperties: false`; a point (a fixed-length tuple) is `{"type": "array", "items": ...,
+    "minItems": n, "maxItems": n}` (no prefixItems); no `default`, no string limits, no large
+    `maxItems`: OpenAI's strict subset, and what xgrammar, llguidance and llama.cpp compile quickly.
+    Built once per type and shared between requests: read it, never change it.
     """
-    return output_type.model_json_schema()
+    return _wire(answer_type.model_json_schema())
 
 
-def response_format(mode: StructuredOutputMode, output_type: type[BaseModel]) -> dict[str, Any] | None:
-    """The `response_format` body field for a mode (None for plain text)."""
+def _wire(node: dict[str, Any]) -> dict[str, Any]:
+    wire: dict[str, Any] = {}
+    for key, value in node.items():
+        if key in _LOCAL_ONLY_KEYWORDS:
+            continue
+        if key in _SCHEMA_MAPS:
+            wire[key] = {name: _wire(schema) for name, schema in value.items()}
+        elif key in _SCHEMA_LISTS:
+            wire[key] = [_wire(schema) for schema in value]
+        elif key in _SCHEMA_VALUES and isinstance(value, dict):
+            wire[key] = _wire(value)
+        else:
+            wire[key] = value
+    if "prefixItems" in wire:
+        wire.update(_fixed_length_items(wire.pop("prefixItems")))
+    if wire.get("maxItems", 0) > _WIRE_MAX_ITEMS:
+        del wire["maxItems"]
+    if "properties" in wire:
+        properties = wire["properties"]
+        order = sorted(properties, key=lambda name: name != "reasoning")  # stable: the others keep their order
+        wire["properties"] = {name: properties[name] for name in order}
+        wire["required"] = order
+        wire["additionalProperties"] = False
+    return wire
+
+
+def _fixed_length_items(prefix_items: list[dict[str, Any]]) -> dict[str, Any]:
+    """A tuple of one item type: one `items` schema and its length (prefixItems is outside OpenAI's subset
+    and llama.cpp's converter)."""
+    items = [_wire(item) for item in prefix_items]
+    if any(item != items[0] for item in items):
+        raise TypeError(f"a tuple of mixed item types has no wire schema without prefixItems: {items}")
+    return {"items": items[0], "minItems": len(items), "maxItems": len(items)}
+
+
+def response_format(
+    mode: StructuredOutputMode, answer_type: type[BaseModel], strict: bool = True
+) -> dict[str, Any] | None:
+    """The `response_format` body field for a mode (None for plain text): in json_schema mode the wire
+    schema of `answer_type`, `strict` where the endpoint takes it (OpenAI then decodes with the schema)."""
     if mode == "json_schema":
         return {
             "type": "json_schema",
             "json_schema": {
                 # OpenAI accepts names matching [A-Za-z0-9_-]{1,64}; generic models are named "Plan[int]".
-                "name": re.sub(r"[^A-Za-z0-9_-]", "_", output_type.__name__)[:64],
-                "schema": json_schema(output_type),
-                "strict": False,
+                "name": re.sub(r"[^A-Za-z0-9_-]", "_", answer_type.__name__)[:64],
+                "schema": wire_schema(answer_type),
+                "strict": strict,
             },
         }
     if mode == "json_object":
@@ -58,11 +117,12 @@ def response_format(mode: StructuredOutputMode, output_type: type[BaseModel]) ->
 def schema_instruction(output_type: type[BaseModel], mode: StructuredOutputMode = "json_object") -> str:
     """The instruction added to the system message when the endpoint cannot take the schema itself.
 
-    A schema with a `reasoning` property asks for reasoning, then the answer: inside the JSON object in
-    json_object mode, as plain text before a final ```json block in text mode. It also satisfies
-    OpenAI's rule that json_object requests mention JSON in the messages.
+    It quotes the wire schema. A schema with a `reasoning` property asks for reasoning first, then the
+    answer: as the object's first field in json_object mode, as plain text before a final ```json
+    block in text mode. It also satisfies OpenAI's rule that json_object requests mention JSON in the
+    messages.
     """
-    schema = json.dumps(json_schema(output_type), separators=(",", ":"))
+    schema = json.dumps(wire_schema(output_type), separators=(",", ":"))
     if "reasoning" not in output_type.model_fields:
         return f"Answer with one JSON value only, matching this JSON Schema: {schema}"
     if mode == "text":
@@ -70,7 +130,10 @@ def schema_instruction(output_type: type[BaseModel], mode: StructuredOutputMode 
             "Reason step by step in plain text first, then end your reply with the answer as one ```json block "
             f"matching this JSON Schema (its reasoning field may then be left out): {schema}"
         )
-    return f"Answer with one JSON object matching this JSON Schema, its reasoning field first: {schema}"
+    return (
+        "Answer with one JSON object matching this JSON Schema, its reasoning field first: write your "
+        f"reasoning, then the answer fields. {schema}"
+    )
 
 
 def with_schema_instruction(
@@ -181,11 +244,13 @@ def _decode(text: str, offset: int, whole: str) -> tuple[Any, str | None]:
         return json.loads(text), None
     except json.JSONDecodeError as exc:
         error = exc
+    except ValueError as exc:  # Python refuses integers of more than 4,300 digits
+        return None, f"a number in it is far too long ({exc.args[0].split(':')[0]}); write plain decimal numbers"
     repaired = _TRAILING_COMMA.sub(r"\1", text)
     if repaired != text:
         try:
             return json.loads(repaired), None
-        except json.JSONDecodeError:
+        except ValueError:
             pass
     try:
         value = ast.literal_eval(text)  # a Python literal ({'waypoints': [(1, 2)]}): the meaning is clear

@@ -28,6 +28,7 @@ from app.verification.signals import (
     trajectory_step,
 )
 from app.verification.verdicts import (
+    MAX_PLAN_S,
     LogicalMode,
     Verdict,
     judged_robustness,
@@ -42,6 +43,7 @@ from app.verification.verdicts import (
 )
 
 __all__ = [
+    "MAX_PLAN_S",
     "TRAJECTORY_TAIL_S",
     "Check",
     "LogicalMode",

@@ -7,6 +7,7 @@ import pytest
 from pydantic import BaseModel
 
 from app.llm import LlmClient, LlmRequestError, LlmUnavailable
+from app.llm._structured import wire_schema
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from tests.utils.scripted_llm import fast_settings
 
@@ -30,7 +31,7 @@ async def test_request_json_schema_accepted_sends_schema_and_sampling():
     assert reply.model_dump(mode="json")["parsed"] == {"waypoints": [[1.0, 2.0], [3.5, 4.0]]}
     body = server.requests[0]
     assert body["response_format"]["type"] == "json_schema"
-    assert body["response_format"]["json_schema"]["schema"] == TaskPlan.model_json_schema()
+    assert body["response_format"]["json_schema"]["schema"] == wire_schema(TaskPlan)
     assert (body["temperature"], body["top_p"], body["model"]) == (0.3, 0.9, "scripted-model")
     assert body["messages"] == MESSAGES
     assert len(reply.calls) == 1

@@ -4,19 +4,14 @@ import asyncio
 import time
 
 import pytest
-from pydantic import BaseModel, ValidationError
+from pydantic import ValidationError
 
 from app.llm import LlmClient, LlmConfigError, LlmSettings
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
 from app.llm._pools import POOL_CONNECTIONS, ConnectionPools
-from app.llm._structured import json_schema, response_format, schema_instruction
 from tests.utils.scripted_llm import fast_settings
 
 MESSAGES = [{"role": "user", "content": "Go to A."}]
-
-
-class Plan(BaseModel):
-    waypoints: list[tuple[float, float]]
 
 
 def stamping(delay_s: float, stamps: list[float]):
@@ -85,9 +80,3 @@ async def test_one_request_at_a_time_keeps_to_one_connection():
             await llm.request(MESSAGES, fast_settings(server))
     assert len(set(server.peers)) == 1
 
-
-def test_schema_is_built_once_per_output_type_and_matches_pydantic():
-    assert json_schema(Plan) == Plan.model_json_schema()
-    assert json_schema(Plan) is json_schema(Plan)
-    assert response_format("json_schema", Plan)["json_schema"]["schema"] is json_schema(Plan)
-    assert '"waypoints"' in schema_instruction(Plan)
