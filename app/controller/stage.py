@@ -191,10 +191,11 @@ class ControllerStage:
                     Attempt(**attempt, verdict="error", parse_error=asked.error, latency_s=time.perf_counter() - started)
                 )
                 return None, asked.error
-            code = extract_code(reply.content)
+            cut_off = reply.finish_reason == "length"
+            code = extract_code(reply.content, cut_off=cut_off)
             if code is None:
                 last = "the reply contained no ```python code block with a Controller class"
-                if reply.finish_reason == "length":
+                if cut_off:
                     last += (
                         f" (it was cut off at the token limit, max_tokens = {settings.max_tokens}: reason more "
                         "briefly and give the whole code block)"
