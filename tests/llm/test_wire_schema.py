@@ -17,10 +17,16 @@ from pydantic import BaseModel
 from app.cascade._llm_planners import StlAnswer, TimesAnswer, WaypointsAnswer
 from app.llm import parse_structured
 from app.llm._structured import response_format, schema_instruction, wire_schema
-from app.llm.cli import _CheckReply
+
+
+class Probe(BaseModel):
+    """An answer without reasoning, as a connectivity check asks for."""
+
+    ok: bool
+
 
 REASONED = [StlAnswer, WaypointsAnswer, TimesAnswer]
-ON_THE_WIRE = [*REASONED, _CheckReply]  # `t3 llm check` asks for its reply with a schema too
+ON_THE_WIRE = [*REASONED, Probe]
 
 GOOD = {
     StlAnswer: {"reasoning": 'Line one,\nthen "quoted" \\ text.', "stl": "eventually[0,10](in(Kitchen))"},
