@@ -60,22 +60,12 @@ def _feedback(item: RefusedController) -> str:
     return prompt_template("controller_feedback").substitute(code=code, explanation=item.explanation.strip())
 
 
-def extract_code(reply: str, cut_off: bool = False) -> str | None:
+def extract_code(reply: str) -> str | None:
     """The controller source in a reply: the last fenced block defining a class (a reply reasons, perhaps with
-    drafts, before its answer), a JSON {"code": ...}, or bare code.
-
-    `cut_off`: the reply ended at the token limit. Its last code block, if unclosed, or its bare code is
-    then cut short, not an answer (None), so the model is told that it was cut off rather than given the
-    SyntaxError of half a controller.
-    """
-    fenced, unclosed = _fenced_blocks(reply)
-    if cut_off and unclosed:
-        return None
-    blocks = [block for language, block in fenced if language in _PYTHON and "class " in block]
+    drafts, before its answer), a JSON {"code": ...}, or bare code."""
+    blocks = [block for language, block in _fenced_blocks(reply) if language in _PYTHON and "class " in block]
     if blocks:
         return blocks[-1].strip() + "\n"
-    if cut_off:
-        return None
     text = reply.strip()
     if text.startswith("{"):
         try:
@@ -89,9 +79,8 @@ def extract_code(reply: str, cut_off: bool = False) -> str | None:
     return None
 
 
-def _fenced_blocks(text: str) -> tuple[list[tuple[str, str]], bool]:
-    """(language, body) of each ``` fenced block, in order, and whether the last one is unclosed (it counts
-    too)."""
+def _fenced_blocks(text: str) -> list[tuple[str, str]]:
+    """(language, body) of each ``` fenced block, in order; an unclosed last block counts too."""
     blocks, language, body = [], None, []
     for line in text.splitlines():
         if line.lstrip().startswith("```"):
@@ -104,4 +93,4 @@ def _fenced_blocks(text: str) -> tuple[list[tuple[str, str]], bool]:
             body.append(line)
     if language is not None:
         blocks.append((language, "\n".join(body)))
-    return blocks, language is not None
+    return blocks

@@ -191,11 +191,10 @@ class ControllerStage:
                     Attempt(**attempt, verdict="error", parse_error=asked.error, latency_s=time.perf_counter() - started)
                 )
                 return None, asked.error
-            cut_off = reply.finish_reason == "length"
-            code = extract_code(reply.content, cut_off=cut_off)
+            code = extract_code(reply.content)
             if code is None:
                 last = "the reply contained no ```python code block with a Controller class"
-                if cut_off:
+                if reply.finish_reason == "length":
                     last += (
                         f" (it was cut off at the token limit, max_tokens = {settings.max_tokens}: reason more "
                         "briefly and give the whole code block)"

@@ -14,15 +14,6 @@ def test_extract_code_from_a_fenced_block_json_or_bare_code():
     assert extract_code("I would use a PID controller.") is None
 
 
-def test_a_reply_cut_off_at_the_token_limit_gives_no_half_controller():
-    half = CODE[: len(CODE) // 2]
-    assert extract_code("```python\n" + half, cut_off=True) is None
-    assert extract_code(f"```python\n{CODE}```\n```python\n{half}", cut_off=True) is None  # not the draft either
-    assert extract_code(half.replace("import", "class Controller: # import"), cut_off=True) is None  # bare code
-    # Cut in the prose after a whole block: the block is the answer.
-    assert extract_code(f"```python\n{CODE}```\nThis controller turns fir", cut_off=True) == CODE
-
-
 def test_the_prompt_states_the_contract_limits_and_cases(library):
     system, user = controller_messages(library)
     assert "You write Python controllers" in system["content"]

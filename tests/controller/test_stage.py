@@ -10,7 +10,7 @@ from app.controller import ControllerStage, ControllerStageSettings, FileControl
 from app.robot import reference_code
 from app.domain import Budgets, Pose, TimedWaypoint
 from app.llm import LlmClient, LlmSettings
-from app.llm.testing import ScriptedLlmServer, ScriptedReply
+from app.llm.testing import ScriptedLlmServer
 from app.scenarios import load_scenario
 from tests.utils.planning import run_request
 
@@ -318,17 +318,3 @@ async def test_a_plan_whose_trajectory_needed_clipped_controls_succeeds_and_says
     assert (final.stage, final.verdict, outcome.best_attempt) == ("trajectory", "pass", len(sink.attempts) - 1)
     assert final.kinematic_flags.any and outcome.rho == final.rho >= 0
     assert outcome.explanation == final.explanation == f"kinematic flags: {final.kinematic_flags.describe()}"
-
-
-async def test_a_controller_cut_off_at_the_token_limit_is_reported_as_cut_off_not_as_a_syntax_error(tmp_path):
-    code = reference_code()
-    cut = ScriptedReply(content=f"Here is the controller.\n\n```python\n{code[: len(code) // 2]}", finish_reason="length")
-    with ScriptedLlmServer([cut, fenced(code)]) as server:
-        async with LlmClient() as client:
-            ctx, memory = context(client, server)
-            result = await stage(tmp_path).run(ctx, WAYPOINTS)
-        feedback = server.requests[1]["messages"][-1]["content"]
-    assert result.passed, result.explanation or result.reason
-    assert attempts(memory)[0] == ("controller", "llm", "error")
-    assert "it was cut off at the token limit, max_tokens =" in memory.attempts[0].parse_error
-    assert "cut off at the token limit" in feedback and "SyntaxError" not in feedback
