@@ -25,13 +25,13 @@ HOUSEHOLD_EXTENT = "it spans x from 0 to 10 m and y from 0 to 10 m"
 PEAK_BYTES = 4_000_000  # a whole plan, scripted server included; one path at 1e7 m would need gigabytes
 
 
-async def plan(scenario, llm_client, script, stl=SPEC, **request):
+async def plan(scenario, llm_client, script, stl=SPEC, settings=None, **request):
     sink = MemorySink()
     with ScriptedLlmServer(responder=script) as server:
         outcome = await run_request(
             PlanRequest(scenario=scenario.name, backend="llm", stl=stl, **request), scenario=scenario,
-            llm_client=llm_client, llm_settings=FastStageSettings(server), trajectory_stage=LinearTrajectoryStage(),
-            sink=sink,
+            llm_client=llm_client, llm_settings=FastStageSettings(server, **(settings or {})),
+            trajectory_stage=LinearTrajectoryStage(), sink=sink,
         )
     return outcome, sink.attempts
 
@@ -143,7 +143,7 @@ async def test_a_path_on_the_map_too_long_to_sample_is_refused_by_logical_verifi
 async def test_a_right_answer_after_a_very_long_reasoning_plans_with_the_reasoning_cut_and_noted(household, llm_client):
     long = json.dumps({"reasoning": "Checking the clauses again. " * 2_000, "waypoints": [[3.5, 4.5], [0.5, 1.0]]})
     script = StageScript(task=[long], time=[RIGHT_TIMES])
-    outcome, attempts = await plan(household, llm_client, script)
+    outcome, attempts = await plan(household, llm_client, script, settings={"max_tokens": 32_768})  # room for it
 
     assert outcome.status == "succeeded", outcome.reason
     assert attempts[0].verdict == "pass" and attempts[0].parsed == [[3.5, 4.5], [0.5, 1.0]]
