@@ -82,7 +82,7 @@ def off_the_map(scenario: Scenario, points: Sequence[tuple[float, float]]) -> st
     return (
         f"{', '.join(off[:_MAX_ERRORS_NAMED])}{more} of your answer {'lies' if len(off) == 1 else 'lie'} off the map: "
         f"it spans x from {bounds.x_min:g} to {bounds.x_max:g} m and y from {bounds.y_min:g} to {bounds.y_max:g} m. "
-        "Every waypoint must lie on the map, inside the regions the specification names."
+        "Every waypoint must lie on the map."
     )
 
 

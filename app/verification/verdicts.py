@@ -110,7 +110,7 @@ def temporal_verification(
         signal = timed_path_signal(scenario, points)
     except StlSignalError as exc:  # legs so fast (or a plan so long) that its samples pass the cap
         problems.append(f"the timed path cannot be checked: {exc}")
-        return Verdict(False, min(-v_max, speed_margin), "Impossible times: " + "; ".join(problems) + ".", "temporal")
+        return Verdict(False, max(-v_max, speed_margin), "Impossible times: " + "; ".join(problems) + ".", "temporal")
     spec_verdict = _judge(formula, signal, "temporal", waypoint_times=[t for t, _, _ in points])
     rho = min(spec_verdict.rho, speed_margin)
     parts = [spec_verdict.explanation] if spec_verdict.explanation else []
