@@ -7,7 +7,7 @@ import httpx2
 import pytest
 
 from app.core.config import SQLITE_FILE_NAME
-from app.storage.migrate import upgrade
+from tests.utils.migrated import migrated_sqlite_copy
 from tests.storage.databases import database_url, db  # noqa: F401  (fixtures: SQLite and PostgreSQL)
 from tests.utils.api_server import CONFIGURED_LLM, LiveServer, fresh_settings, live_server
 
@@ -16,7 +16,7 @@ from tests.utils.api_server import CONFIGURED_LLM, LiveServer, fresh_settings, l
 def migrated_sqlite(tmp_path_factory) -> Path:
     """An empty database at the newest schema, migrated once and copied into each test's data folder."""
     path = tmp_path_factory.mktemp("template") / SQLITE_FILE_NAME
-    upgrade(f"sqlite:///{path}")
+    migrated_sqlite_copy(path)
     return path
 
 

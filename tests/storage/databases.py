@@ -8,12 +8,14 @@ import os
 import uuid
 from collections.abc import Iterator
 from datetime import datetime, timedelta, timezone
+from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
 
 from app.domain import PlanRequest
 from app.storage import Database, Plan, upgrade
+from tests.utils.migrated import migrated_sqlite_copy
 
 POSTGRES_URL = os.environ.get("T3_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
 _postgres_problem: list[str] = []
@@ -56,8 +58,11 @@ def database_url(request: pytest.FixtureRequest, tmp_path) -> Iterator[str]:
 
 @pytest.fixture
 def db(database_url: str) -> Iterator[Database]:
-    """A migrated database (Alembic upgrade head, as `t3 migrate` does)."""
-    upgrade(database_url)
+    """A migrated database (Alembic upgrade head, as `t3 migrate` does; SQLite copies a migrated template)."""
+    if database_url.startswith("sqlite:///"):
+        migrated_sqlite_copy(Path(database_url.removeprefix("sqlite:///")))
+    else:
+        upgrade(database_url)
     database = Database.from_url(database_url)
     yield database
     database.dispose()

@@ -12,7 +12,8 @@ from sqlalchemy import select
 
 from tests.utils.paths import REPO_ROOT
 from app.domain import PlanRequest
-from app.storage import FINAL_STATUSES, Database, Plan, upgrade
+from app.storage import FINAL_STATUSES, Database, Plan
+from tests.utils.migrated import migrated_sqlite_copy
 from tests.storage.databases import add_plans
 from workers import Worker
 
@@ -53,8 +54,7 @@ def run_worker_without_bubblewrap(tmp_path) -> Plan:
     """A household solver plan run by a real `t3 worker` process with T3_SANDBOX_BUBBLEWRAP=require and no
     `bwrap` on PATH (SQLite only: the database plays no part in this)."""
     tmp_path.mkdir(parents=True, exist_ok=True)
-    database_url = f"sqlite:///{tmp_path / 't3.sqlite'}"
-    upgrade(database_url)
+    database_url = migrated_sqlite_copy(tmp_path / "t3.sqlite")
     db = Database.from_url(database_url)
     (plan_id,) = add_plans(db, [PlanRequest(scenario="household", stl=KITCHEN, backend="solver")])
     env = without_bubblewrap(tmp_path, T3_DATABASE_URL=database_url, T3_IDLE_POLL_MAX_SECONDS="0.1")

@@ -6,7 +6,8 @@ from collections.abc import Iterator
 
 import pytest
 
-from app.storage import Database, upgrade
+from app.storage import Database
+from tests.utils.migrated import migrated_sqlite_copy
 from app.viewer import DatabasePlanSource, ViewerServer
 from tests.viewer.plans import older, store_chip_plan, store_household_plan
 from tests.utils.viewer_tab import ProtocolTab
@@ -14,8 +15,7 @@ from tests.utils.viewer_tab import ProtocolTab
 
 @pytest.fixture
 def db(tmp_path) -> Iterator[Database]:
-    url = f"sqlite:///{tmp_path / 't3.sqlite'}"
-    upgrade(url)
+    url = migrated_sqlite_copy(tmp_path / "t3.sqlite")
     database = Database.from_url(url)
     yield database
     database.dispose()
