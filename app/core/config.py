@@ -64,6 +64,17 @@ class Settings(BaseSettings):
         description="largest trajectory a plan may store; a longer one ends the plan as failed, naming this setting",
     )
 
+    # Operator caps on a scenario a user sends (POST/PUT /scenarios, `t3 scenarios validate`, `t3 plan
+    # --scenario-file`): a document over one is refused with a 422 naming the setting.
+    max_scenario_bytes: int = Field(32_768, ge=256, description="largest scenario document, in bytes")
+    max_scenario_regions: int = Field(64, ge=1, le=10_000, description="most regions a scenario may have")
+    max_scenario_rules: int = Field(32, ge=0, le=1000, description="most standing rules a scenario may have")
+    max_polygon_vertices: int = Field(128, ge=3, le=100_000, description="most vertices one polygon region may have")
+    max_map_size_m: float = Field(200.0, gt=0, le=100_000, description="longest side of a scenario's map bounds, in metres")
+    max_robot_v_max: float = Field(10.0, gt=0, le=1000, description="largest robot speed limit (v_max, m/s) a scenario may give")
+    max_robot_w_max: float = Field(20.0, gt=0, le=1000, description="largest robot turn-rate limit (w_max, rad/s) a scenario may give")
+    min_robot_dt: float = Field(0.01, gt=0, le=1, description="smallest robot time step (dt, s) a scenario may give")
+
     # Per-key quotas (anonymous callers share one): answered with 429 and Retry-After.
     max_plans_in_flight_per_key: int = Field(20, ge=1, description="queued plus running plans one key may have")
     max_plans_per_minute_per_key: int = Field(60, ge=1, description="plans one key may submit per minute")

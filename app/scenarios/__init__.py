@@ -10,6 +10,14 @@ from app.scenarios._loader import list_scenarios, load_scenario, load_scenario_f
 from app.scenarios._predicates import signed_distance
 from app.scenarios._scenario import Scenario
 from app.scenarios._schema import Box, PolygonShape, Region, RegionKind, RobotModel, Rule
+from app.scenarios._validation import (
+    ScenarioInvalid,
+    ScenarioLimits,
+    canonical_document,
+    content_hash,
+    read_document,
+    validate_document,
+)
 
 __all__ = [
     "Box",
@@ -22,12 +30,18 @@ __all__ = [
     "Rule",
     "Scenario",
     "ScenarioError",
+    "ScenarioInvalid",
+    "ScenarioLimits",
     "UnknownScenario",
+    "canonical_document",
+    "content_hash",
     "list_scenarios",
     "load_instructions",
     "load_scenario",
     "load_scenario_file",
+    "read_document",
     "scenario_names",
     "scenarios_dir",
     "signed_distance",
+    "validate_document",
 ]

@@ -104,7 +104,7 @@ def _explain(exc: ValidationError, raw: dict[str, Any], path: Path) -> ScenarioE
     """The first validation error as a ScenarioError naming the region or rule and the field."""
     error = exc.errors()[0]
     problem = error.get("ctx", {}).get("error")
-    if isinstance(problem, RegionProblem):
+    if isinstance(problem, RegionProblem) and (problem.region or problem.rule or problem.field):
         return ScenarioError(problem.message, file=path, region=problem.region, rule=problem.rule, field=problem.field)
     loc = list(error["loc"])
     message = error["msg"].removeprefix("Value error, ")

@@ -22,14 +22,19 @@ RegionKind = Literal["room", "wall", "door", "key", "goal", "obstacle", "charger
 
 
 class RegionProblem(ValueError):
-    """A validation failure that knows which region (or rule) and which field it concerns."""
+    """A validation failure that knows which region (or rule) and which field it concerns, and its kind
+    (`code`, the problem type the API answers with)."""
 
-    def __init__(self, message: str, *, region: str | None = None, rule: str | None = None, field: str):
+    def __init__(
+        self, message: str, *, region: str | None = None, rule: str | None = None, field: str | None = None,
+        code: str = "scenario-invalid",
+    ):
         super().__init__(message)
         self.message = message
         self.region = region
         self.rule = rule
         self.field = field
+        self.code = code
 
 
 def format_number(value: float) -> str:
@@ -109,7 +114,9 @@ class PolygonShape(BaseModel):
             raise ValueError(f"a polygon needs at least 3 vertices, got {len(self.vertices)}")
         polygon = shapely.Polygon(self.vertices)
         if not polygon.is_valid or polygon.area <= 0:
-            raise ValueError(f"the polygon is not simple ({shapely.is_valid_reason(polygon)})")
+            raise RegionProblem(
+                f"the polygon is not simple ({shapely.is_valid_reason(polygon)})", code="polygon-not-simple"
+            )
         return self
 
     def to_text(self) -> str:
@@ -200,7 +207,10 @@ class ScenarioData(BaseModel):
         seen: set[str] = set()
         for region in regions:
             if region.name in seen:
-                raise RegionProblem("duplicate region name (region names must be unique)", region=region.name, field="name")
+                raise RegionProblem(
+                    "duplicate region name (region names must be unique)", region=region.name,
+                    field="name", code="duplicate-name",
+                )
             seen.add(region.name)
         return regions
 
@@ -210,7 +220,10 @@ class ScenarioData(BaseModel):
         seen: set[str] = set()
         for rule in rules:
             if rule.name in seen:
-                raise RegionProblem("duplicate rule name (rule names must be unique)", rule=rule.name, field="name")
+                raise RegionProblem(
+                    "duplicate rule name (rule names must be unique)", rule=rule.name, field="name",
+                    code="duplicate-name",
+                )
             seen.add(rule.name)
         return rules
 
@@ -223,6 +236,7 @@ class ScenarioData(BaseModel):
                     f"the region {region.shape.to_text()} reaches outside the map bounds {self.bounds.to_text()}",
                     region=region.name,
                     field="box" if region.box is not None else "polygon",
+                    code="region-outside-bounds",
                 )
         start = self.robot.start
         if not area.covers(shapely.Point(start.x, start.y)):
@@ -230,6 +244,7 @@ class ScenarioData(BaseModel):
                 f"the start ({format_number(start.x)}, {format_number(start.y)}) lies outside the map bounds "
                 f"{self.bounds.to_text()}",
                 field="robot.start",
+                code="start-outside-bounds",
             )
         self._by_name = {region.name: region for region in self.regions}
         return self
