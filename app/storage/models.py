@@ -138,6 +138,44 @@ class Plan(Base):
     started_at: Mapped[datetime | None]
     finished_at: Mapped[datetime | None]
 
+    # The scenario version planned on (a user's map); null for a built-in, which `scenario_hash` still pins.
+    scenario_version_id: Mapped[int | None] = mapped_column(ForeignKey("scenario_versions.id"))
+    scenario_version: Mapped[int | None] = mapped_column(comment="the version number of a user's scenario")
+    scenario_hash: Mapped[str | None] = mapped_column(String(64), comment="sha256 of the canonical scenario document")
+
+
+class UserScenario(Base):
+    """A map a user made through the API, owned by its API key (null: made while no key existed).
+
+    Its name is unique per owner and never a built-in's; its versions are `ScenarioVersion` rows, never
+    changed once written. Archiving hides it from listings and new plans; its plans keep their version.
+    """
+
+    __tablename__ = "scenarios"
+    __table_args__ = (UniqueConstraint("owner_key_id", "name"),)
+
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    owner_key_id: Mapped[str | None] = mapped_column(String(32), ForeignKey("api_keys.id"))
+    name: Mapped[str] = mapped_column(String(64))
+    latest_version: Mapped[int] = mapped_column(comment="the newest version's number")
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow, onupdate=utcnow)
+    archived_at: Mapped[datetime | None]
+
+
+class ScenarioVersion(Base):
+    """One immutable version of a user's scenario: its canonical document and that document's sha256."""
+
+    __tablename__ = "scenario_versions"
+    __table_args__ = (UniqueConstraint("scenario_id", "version"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True, autoincrement=True)
+    scenario_id: Mapped[str] = mapped_column(String(32), ForeignKey("scenarios.id"))
+    version: Mapped[int] = mapped_column(comment="1, 2, ... per scenario")
+    document: Mapped[dict[str, Any]] = mapped_column(JSON, comment="app.scenarios.canonical_document")
+    content_hash: Mapped[str] = mapped_column(String(64), comment="sha256 of the canonical document JSON")
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
 
 class PlanAttempt(Base):
     """One stage try (app.domain.Attempt), numbered across every run of the plan."""

@@ -57,7 +57,7 @@ EXPECTED = {"api_keys": 1, "plans": 2, "attempts": 6, "llm_calls": 6, "plan_even
 
 def test_upgrade_head_builds_exactly_the_models_schema(database_url):
     upgrade(database_url)
-    assert current_revision(database_url) == head_revision() == "0003"
+    assert current_revision(database_url) == head_revision() == "0004"
     engine = create_database_engine(database_url)
     with engine.connect() as connection:
         differences = compare_metadata(MigrationContext.configure(connection), Base.metadata)
@@ -73,7 +73,7 @@ def test_plans_rebuild_keeps_every_child_row_on_a_populated_database(database_ur
 
     upgrade(database_url)
 
-    assert current_revision(database_url) == "0003"
+    assert current_revision(database_url) == "0004"
     assert _counts(engine) == EXPECTED
     with engine.connect() as connection:
         if engine.dialect.name == "sqlite":
@@ -140,14 +140,14 @@ def _t3(*args: str, data_dir) -> subprocess.CompletedProcess:
 def test_t3_migrate_creates_the_database_once_and_workers_refuse_an_old_schema(tmp_path):
     refused = _t3("worker", data_dir=tmp_path)
     assert refused.returncode == 2
-    assert "is at schema empty, `t3 worker` needs 0003: run `t3 migrate` first" in " ".join(refused.stderr.split())
+    assert "is at schema empty, `t3 worker` needs 0004: run `t3 migrate` first" in " ".join(refused.stderr.split())
 
     first = _t3("migrate", data_dir=tmp_path)
     assert first.returncode == 0, first.stderr
-    assert f"database sqlite:///{tmp_path / 't3.sqlite'}: schema empty -> 0003" in first.stdout
+    assert f"database sqlite:///{tmp_path / 't3.sqlite'}: schema empty -> 0004" in first.stdout
     second = _t3("migrate", data_dir=tmp_path)
     assert second.returncode == 0, second.stderr
-    assert "schema 0003 -> 0003" in second.stdout
+    assert "schema 0004 -> 0004" in second.stdout
 
 
 
@@ -169,9 +169,9 @@ def test_concurrent_t3_migrate_processes_serialise_instead_of_racing(database_ur
                 process.send_signal(6)
         raise AssertionError("\n".join(process.communicate()[1][-5000:] for process in processes))
     assert [process.returncode for process in processes] == [0, 0, 0], [err[-2000:] for _, err in outputs]
-    assert current_revision(database_url) == "0003"
+    assert current_revision(database_url) == "0004"
     reports = sorted(out.strip().rsplit(": ", 1)[-1] for out, _ in outputs)
-    assert reports[0] == "schema 0003 -> 0003" or reports.count("schema empty -> 0003") >= 1
+    assert reports[0] == "schema 0004 -> 0004" or reports.count("schema empty -> 0004") >= 1
 
 
 def test_t3_migrate_and_worker_name_an_unreachable_database_without_its_password(tmp_path):
