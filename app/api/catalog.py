@@ -1,36 +1,38 @@
-"""Scenarios as the API reads them: each file is parsed once per process (parsing takes ~10 ms).
+"""Scenarios as the API reads them: the built-ins of the scenarios folder (visible to every caller) and
+each caller's own maps in the database, both through `app.storage.scenarios.resolve_scenario`, the one
+resolution the workers and the replay page use too.
 
-An edited scenario file is picked up by restarting the service; a new file is found at once (a name
-not in the cache is always looked up on disk).
+A built-in file is parsed again only when it changed; a stored version is parsed once per process.
 """
 
-import threading
 from pathlib import Path
 
-from app.scenarios import Scenario, list_scenarios, load_scenario
+from app.core.config import Settings
+from app.scenarios import Scenario, ScenarioLimits, scenario_names
+from app.storage.db import Database
+from app.storage.scenarios import ResolvedScenario, builtin_scenario, resolve_scenario
 
 
 class ScenarioCatalog:
-    """The scenarios in `folder` (None: `app.scenarios`' default, the repository's scenarios/)."""
+    """The scenarios of `folder` (None: the package's built-ins) and, in `database`, the callers' own."""
 
-    def __init__(self, folder: Path | None = None) -> None:
-        self._folder = folder
-        self._loaded: dict[str, Scenario] = {}
-        self._lock = threading.Lock()
+    def __init__(self, database: Database, settings: Settings) -> None:
+        self._database = database
+        self._folder: Path | None = settings.scenarios_dir
+        self.limits = ScenarioLimits.from_settings(settings)
 
-    def get(self, name: str) -> Scenario:
-        """The scenario `name`; raises `app.scenarios.UnknownScenario` (with "Did you mean ...?")."""
-        with self._lock:
-            cached = self._loaded.get(name)
-        if cached is not None:
-            return cached
-        scenario = load_scenario(name, self._folder)
-        with self._lock:
-            return self._loaded.setdefault(name, scenario)
+    @property
+    def folder(self) -> Path | None:
+        return self._folder
 
-    def all(self) -> list[Scenario]:
-        scenarios = list_scenarios(self._folder)
-        with self._lock:
-            for scenario in scenarios:
-                self._loaded.setdefault(scenario.name, scenario)
-        return scenarios
+    def resolve(self, name: str, *, owner_key_id: str | None, version: int | None = None) -> ResolvedScenario:
+        """The scenario `name` as this caller sees it; raises `app.scenarios.UnknownScenario`."""
+        with self._database.read() as session:
+            return resolve_scenario(session, name, owner_key_id=owner_key_id, version=version, folder=self._folder)
+
+    def builtin_names(self) -> list[str]:
+        """The built-ins' names: a user's scenario may not take one."""
+        return scenario_names(self._folder)
+
+    def builtins(self) -> list[Scenario]:
+        return [builtin_scenario(name, self._folder) for name in self.builtin_names()]

@@ -65,7 +65,7 @@ def create_app(
     app.state.choose_backend = choose_backend
     app.state.sandbox_isolation = sandbox_isolation
     app.state.migration_head = head_revision()
-    app.state.scenarios = ScenarioCatalog(settings.scenarios_dir)
+    app.state.scenarios = ScenarioCatalog(database, settings)
     app.state.quotas = PlanQuotas(settings)
     app.state.event_hub = event_hub
     install_problem_handlers(app)

@@ -1,6 +1,6 @@
 """Rows to response bodies: a stored plan or attempt as the API shows it."""
 
-from app.api.schemas import AttemptPublic, PlanLinks, PlanPublic
+from app.api.schemas import AttemptPublic, PlanLinksPublic, PlanPublic
 from app.core.config import Settings
 from app.domain import Attempt, PlanOutcome, PlanRequest
 from app.resources import PlanState, plan_resource
@@ -51,11 +51,20 @@ def plan_public(plan: Plan, settings: Settings, *, root_path: str = "", geometry
         started_at=plan.started_at,
         finished_at=plan.finished_at,
         viewer_url=viewer_url(settings, plan.id, plan.owner_key_id),
-        links=PlanLinks(self=path, attempts=f"{path}/attempts", events=f"{path}/events", cancel=f"{path}/cancel"),
+        links=PlanLinksPublic(
+            self=path, attempts=f"{path}/attempts", events=f"{path}/events", cancel=f"{path}/cancel",
+            scenario=scenario_path(plan.scenario, plan.scenario_version, root_path),
+        ),
     )
-    return plan_resource(
+    resource = plan_resource(
         PlanRequest.model_validate(plan.request), outcome, state, geometry=geometry, resource_type=PlanPublic
     )
+    return resource.model_copy(update={"scenario_version": plan.scenario_version, "scenario_hash": plan.scenario_hash})
+
+
+def scenario_path(name: str, version: int | None, root_path: str = "") -> str:
+    """A scenario's path; with a version, that version's (a user's scenario)."""
+    return f"{root_path}/scenarios/{name}" + (f"?version={version}" if version is not None else "")
 
 
 def _best_attempt_seq(plan: Plan, outcome: PlanOutcome | None) -> int | None:

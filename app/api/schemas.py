@@ -1,5 +1,6 @@
 """The API's request and response bodies (`*Create` in, `*Public` out, `*sPublic` for pages)."""
 
+from datetime import datetime
 from typing import Any, Generic, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -55,11 +56,21 @@ class PlanCreate(PlanRequest):
     )
 
 
+class PlanLinksPublic(PlanLinks):
+    scenario: str = Field(description="the scenario at the version the plan was planned on")
+
+
 class PlanPublic(PlanResource):
     """A plan as clients see it. The verified geometry is filled in by GET /plans/{id} only."""
 
     id: str
-    links: PlanLinks
+    links: PlanLinksPublic
+    scenario_version: int | None = Field(
+        None, description="the version of the user's scenario the plan was planned on (null: a built-in)"
+    )
+    scenario_hash: str | None = Field(
+        None, description="sha256 of the canonical scenario document the plan was planned on"
+    )
 
 
 class Page(BaseModel, Generic[Item]):
@@ -97,6 +108,12 @@ class ScenarioPublic(BaseModel):
     regions: list[Region]
     rules: list[Rule]
     environment: str = Field(description="the scenario as the planner prompts describe it")
+    builtin: bool = Field(description="a built-in scenario (visible to every caller, not versioned)")
+    version: int | None = Field(description="this version's number (null: a built-in)")
+    latest_version: int | None = Field(description="the newest version's number (null: a built-in)")
+    content_hash: str = Field(description="sha256 of the canonical scenario document; a plan records it")
+    created_at: datetime | None = Field(description="when this version was made (null: a built-in)")
+    archived: bool = Field(False, description="deleted by its owner: only its plans still read it, by version")
 
 
 class ScenariosPublic(BaseModel):

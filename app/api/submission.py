@@ -16,12 +16,15 @@ from app.core.config import Settings
 from app.domain import Backend, PlanRequest
 from app.scenarios import UnknownScenario
 from app.stl import StlSyntaxError
+from app.storage.scenarios import ResolvedScenario
 
 
-def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog, settings: Settings) -> None:
-    """Raise a 422 `Problem` naming what is wrong with the request (scenario, STL, start, budgets, a formula
-    that does not depend on the robot, nothing to plan): `app.contracts.admission`'s checks, which `t3 plan`
-    runs too."""
+def check_plan_request(
+    request: PlanRequest, scenarios: ScenarioCatalog, settings: Settings, *, owner_key_id: str | None = None
+) -> ResolvedScenario:
+    """The scenario the request plans on (a built-in, or the caller's own at its newest version), or a 422
+    `Problem` naming what is wrong with the request (scenario, STL, start, budgets, a formula that does not
+    depend on the robot, nothing to plan): `app.contracts.admission`'s checks, which `t3 plan` runs too."""
 
     if not (request.instruction or "").strip() and not (request.stl or "").strip():
         raise Problem(
@@ -31,11 +34,11 @@ def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog, setting
             title="Nothing to plan",
         )
     try:
-        scenario = scenarios.get(request.scenario)
+        resolved = scenarios.resolve(request.scenario, owner_key_id=owner_key_id)
     except UnknownScenario as exc:
         raise Problem(422, "unknown-scenario", exc.message, title="Unknown scenario", field="scenario") from None
     try:
-        admit(request, scenario, settings)
+        admit(request, resolved.scenario, settings)
     except StlSyntaxError as exc:
         raise Problem(
             422,
@@ -53,6 +56,7 @@ def check_plan_request(request: PlanRequest, scenarios: ScenarioCatalog, setting
             refused.status, refused.code, refused.message, title=refused.title, field=refused.field,
             **refused.extensions, **caret,
         ) from None
+    return resolved
 
 
 def caret_text(text: str, column: int) -> str:

@@ -9,7 +9,8 @@ import asyncio
 import json
 import sys
 from datetime import datetime, timezone
-from typing import Any, Optional
+from pathlib import Path
+from typing import Any, NoReturn, Optional
 
 import typer
 from pydantic import ValidationError
@@ -26,12 +27,17 @@ from app.contracts.admission import admit, within_trajectory_cap
 from app.domain import Attempt, Budgets, PlanOutcome, PlanRequest, Stage
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
-from app.scenarios import ScenarioError, load_scenario
+from app.core.config import Settings
+from app.scenarios import Scenario, ScenarioError, ScenarioInvalid, ScenarioLimits, load_scenario, read_document_file
 from app.stl import StlSyntaxError
 
 
 def plan(
-    scenario: str = typer.Option(..., "--scenario", help="scenario name (see `t3 scenarios`)"),
+    scenario: Optional[str] = typer.Option(None, "--scenario", help="scenario name (see `t3 scenarios`)"),
+    scenario_file: Optional[Path] = typer.Option(
+        None, "--scenario-file", help="plan on this scenario file instead (YAML, or JSON ending in .json), checked as "
+        "`t3 scenarios validate` checks it",
+    ),
     stl: Optional[str] = typer.Option(None, "--stl", help="timed STL over the scenario's regions"),
     instruction: Optional[str] = typer.Option(None, "--instruction", help="natural-language instruction"),
     backend: Optional[str] = typer.Option(
@@ -50,24 +56,23 @@ def plan(
     """Plan one instruction or STL formula in-process and print the outcome and every attempt."""
     if stl is None and instruction is None:
         _fail("give --stl FORMULA or --instruction TEXT (or both)")
+    if (scenario is None) == (scenario_file is None):
+        _fail("give --scenario NAME or --scenario-file FILE (one of them)")
     if logical_mode not in ("relaxed", "untimed"):
         _fail(f"--logical-mode must be relaxed or untimed, not {logical_mode!r}")
     if backend is not None and backend not in BACKENDS:
         _fail(f"--backend must be one of {', '.join(BACKENDS)}, not {backend!r}")
     if fallback not in (None, *FALLBACKS):
         _fail(f"--fallback can only be {' or '.join(FALLBACKS)}, not {fallback!r}")
+    configuration = load_configuration()
+    loaded = _scenario(scenario, scenario_file, configuration.service)
     try:
         request = PlanRequest(
-            scenario=scenario, stl=stl, instruction=instruction, backend=backend, fallback=fallback, model=model,
+            scenario=loaded.name, stl=stl, instruction=instruction, backend=backend, fallback=fallback, model=model,
             budgets=Budgets(solver_effort=solver_effort),
         )
     except ValidationError as exc:
         _fail("; ".join(f"--{'.'.join(map(str, error['loc'])).replace('_', '-')}: {error['msg']}" for error in exc.errors()))
-    configuration = load_configuration()
-    try:
-        loaded = load_scenario(scenario, configuration.service.scenarios_dir)
-    except ScenarioError as exc:
-        _fail(str(exc))
     try:
         admit(request, loaded, configuration.service)
         planners = planners_for(request, configuration.llm)
@@ -99,6 +104,20 @@ def plan(
     else:
         _print(document)
     raise typer.Exit(0 if outcome.status == "succeeded" else 1)
+
+
+def _scenario(name: str | None, file: Path | None, settings: Settings) -> Scenario:
+    """The named scenario of the scenarios folder, or the file's, checked as the API checks a user's map
+    (a file may take a built-in's name here: nothing else in this process could mean it)."""
+    try:
+        if file is not None:
+            return read_document_file(file, limits=ScenarioLimits.from_settings(settings))
+        assert name is not None
+        return load_scenario(name, settings.scenarios_dir)
+    except ScenarioInvalid as invalid:
+        _fail(f"{file}: {invalid}")
+    except ScenarioError as exc:
+        _fail(str(exc))
 
 
 class _ProgressSink(MemorySink):
@@ -177,6 +196,6 @@ def _number(value: Any) -> str:
     return "" if value is None else (value if isinstance(value, str) else f"{value:.3g}")
 
 
-def _fail(message: str) -> None:
+def _fail(message: str) -> NoReturn:
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(2)

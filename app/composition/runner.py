@@ -1,6 +1,7 @@
 """The cascade as the worker's `PlanRunner`, and the trajectory stage every entry point runs with.
 
-Scenarios come from `T3_SCENARIOS_DIR`, LLM endpoints from `T3_LLM_*`, the controller sandbox's
+Scenarios are the version each plan was admitted on (`app.storage.scenarios.plan_scenario`: a user's from
+the database, a built-in from `T3_SCENARIOS_DIR`), LLM endpoints from `T3_LLM_*`, the controller sandbox's
 bubblewrap mode from `T3_SANDBOX_BUBBLEWRAP`: all through one `Configuration`. Verified controllers are
 cached in the database when there is one (so every worker process reuses them), else in files under
 `T3_DATA_DIR` (`file_controller_cache`).
@@ -19,8 +20,9 @@ from app.contracts import ControllerCache, PlanRefused
 from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache
 from app.domain import AttemptSink, PlanOutcome
 from app.llm import LlmClient
-from app.scenarios import ScenarioError, load_scenario
-from app.storage import ClaimedPlan, Database, DatabaseControllerCache
+from app.scenarios import Scenario, ScenarioError
+from app.storage import ClaimedPlan, Database, DatabaseControllerCache, Plan
+from app.storage.scenarios import plan_scenario
 from workers import PlanRunner
 
 
@@ -39,13 +41,21 @@ class CascadeRunner:
 
     def __init__(self, configuration: Configuration, db: Database) -> None:
         self._configuration = configuration
+        self._db = db
         self._trajectory_stage = trajectory_stage(configuration, DatabaseControllerCache(db))
+
+    def _scenario_of(self, plan: ClaimedPlan) -> Scenario:
+        """The scenario version the plan was admitted on: a user's from the database, a built-in from the folder."""
+        with self._db.read() as session:
+            row = session.get(Plan, plan.lease.plan_id)
+            assert row is not None  # claimed, so it exists
+            return plan_scenario(session, row, folder=self._configuration.service.scenarios_dir).scenario
 
     async def __call__(self, plan: ClaimedPlan, *, sink: AttemptSink, cancel_event: asyncio.Event) -> PlanOutcome:
         request = plan.request
         llm = self._configuration.llm
         try:
-            scenario = await asyncio.to_thread(load_scenario, request.scenario, self._configuration.service.scenarios_dir)
+            scenario = await asyncio.to_thread(self._scenario_of, plan)
             planners = planners_for(request, llm)
         except (ScenarioError, PlanRefused) as exc:
             return PlanOutcome(status="failed", reason=str(exc))

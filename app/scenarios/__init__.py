@@ -16,6 +16,7 @@ from app.scenarios._validation import (
     canonical_document,
     content_hash,
     read_document,
+    read_document_file,
     validate_document,
 )
 
@@ -40,6 +41,7 @@ __all__ = [
     "load_scenario",
     "load_scenario_file",
     "read_document",
+    "read_document_file",
     "scenario_names",
     "scenarios_dir",
     "signed_distance",

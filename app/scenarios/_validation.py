@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Iterable, Literal, get_args
 
 import shapely
@@ -81,16 +83,40 @@ def read_document(
 ) -> Scenario:
     """The scenario `data` (YAML or JSON text) describes, checked; `ScenarioInvalid` says what is wrong."""
     if len(data) > limits.max_document_bytes:
-        raise ScenarioInvalid(
-            f"the document is {len(data)} bytes, more than this service accepts ({limits.max_document_bytes}, "
-            "set by the operator as T3_MAX_SCENARIO_BYTES)",
-            path=None, code="scenario-over-limit", setting="T3_MAX_SCENARIO_BYTES",
-        )
+        raise _too_large(len(data), limits)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ScenarioInvalid(f"the document is not UTF-8 text (byte {exc.start})", path=None, code="not-a-document") from None
     return validate_document(_parse(text, media), limits=limits, reserved=reserved)
+
+
+def _too_large(size: int, limits: ScenarioLimits) -> ScenarioInvalid:
+    return ScenarioInvalid(
+        f"the document is {size} bytes, more than this service accepts ({limits.max_document_bytes}, "
+        "set by the operator as T3_MAX_SCENARIO_BYTES)",
+        path=None, code="scenario-over-limit", setting="T3_MAX_SCENARIO_BYTES",
+    )
+
+
+def read_document_file(
+    path: Path, *, limits: ScenarioLimits, reserved: Iterable[str] = ()
+) -> Scenario:
+    """`read_document` on a file: JSON for a `.json` file, YAML otherwise; reads no more than the size cap
+    allows, so a huge file is refused without being read whole."""
+    try:
+        with open(path, "rb") as file:
+            data = file.read(limits.max_document_bytes + 1)
+            if len(data) > limits.max_document_bytes:
+                raise _too_large(os.fstat(file.fileno()).st_size, limits)
+    except OSError as exc:
+        raise ScenarioInvalid(f"cannot read the file ({exc.strerror or exc})", path=None, code="not-a-document") from None
+    return read_document(data, media=media_of(path), limits=limits, reserved=reserved)
+
+
+def media_of(path: Path) -> Media:
+    """How a scenario file is written, by its suffix: `.json` is JSON, anything else YAML."""
+    return "json" if path.suffix.lower() == ".json" else "yaml"
 
 
 def validate_document(raw: Any, *, limits: ScenarioLimits, reserved: Iterable[str] = ()) -> Scenario:

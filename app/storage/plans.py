@@ -66,11 +66,15 @@ def create_plan(
     stored_request: PlanRequest | None = None,
     owner_key_id: str | None = None,
     idempotency_key: str | None = None,
+    scenario_version_id: int | None = None,
+    scenario_version: int | None = None,
+    scenario_hash: str | None = None,
 ) -> CreatedPlan:
     """Queue a plan (and announce it), or return the one this owner made with this Idempotency-Key.
 
     `request` is what the client sent (its hash decides replays); `stored_request` is what the worker
-    will run (e.g. with the backend resolved), `request` itself when None. Raises `IdempotencyConflict`.
+    will run (e.g. with the backend resolved), `request` itself when None. `scenario_*` pin the scenario
+    version it plans on (`app.storage.scenarios.resolve_scenario`'s). Raises `IdempotencyConflict`.
     """
     fingerprint = request_hash(request)
     if idempotency_key is not None:
@@ -87,6 +91,9 @@ def create_plan(
         instruction=to_run.instruction,
         stl=to_run.stl,
         request=json.loads(to_run.model_dump_json()),
+        scenario_version_id=scenario_version_id,
+        scenario_version=scenario_version,
+        scenario_hash=scenario_hash,
     )
     try:
         with session.begin_nested():

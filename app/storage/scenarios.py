@@ -125,9 +125,10 @@ def add_version(session: Session, scenario: Scenario, *, owner_key_id: str | Non
 def get_scenario(
     session: Session, name: str, *, owner_key_id: str | None, version: int | None = None
 ) -> StoredScenario | None:
-    """The owner's live scenario `name` at `version` (None: the newest); None when there is no such one."""
+    """The owner's scenario `name` at `version`, or at its newest while it is live (None: no such one).
+    An archived scenario's versions stay readable by number: plans made on them name them."""
     record = _record(session, name, owner_key_id)
-    if record is None or record.archived_at is not None:
+    if record is None or (record.archived_at is not None and version is None):
         return None
     row = session.scalars(
         select(ScenarioVersion).where(
@@ -190,7 +191,7 @@ def resolve_scenario(
             raise UnknownScenario(f"scenario '{name}' has no version {version}", file=scenarios_dir(folder))
         known = sorted({*builtins, *(item.record.name for item in list_scenarios(session, owner_key_id=owner_key_id))})
         raise UnknownScenario(unknown_name_message("scenario", name, known), file=scenarios_dir(folder))
-    return _resolved(stored.version, archived=False)
+    return _resolved(stored.version, archived=stored.record.archived_at is not None)
 
 
 def plan_scenario(session: Session, plan: Plan, *, folder: Path | str | None = None) -> ResolvedScenario:

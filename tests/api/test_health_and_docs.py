@@ -67,6 +67,9 @@ def test_openapi_documents_every_route_and_problem_bodies(client):
         ("POST", "/plans/{plan_id}/cancel"),
         ("GET", "/scenarios"),
         ("GET", "/scenarios/{name}"),
+        ("POST", "/scenarios"),
+        ("PUT", "/scenarios/{name}"),
+        ("DELETE", "/scenarios/{name}"),
         ("GET", "/healthz"),
         ("GET", "/readyz"),
     }
@@ -76,5 +79,6 @@ def test_openapi_documents_every_route_and_problem_bodies(client):
     assert PROBLEM in create["responses"]["422"]["content"]
     assert PROBLEM in create["responses"]["413"]["content"]
     assert "text/event-stream" in operations[("GET", "/plans/{plan_id}/events")]["responses"]["200"]["content"]
+    assert {"application/json", "application/yaml"} <= set(operations[("POST", "/scenarios")]["requestBody"]["content"])
     schemes = spec["components"]["securitySchemes"]
     assert {scheme["type"] for scheme in schemes.values()} >= {"http", "apiKey"}

@@ -75,7 +75,7 @@ def create_plan(
 ) -> PlanPublic:
     """Submit a plan; it is validated now and queued for a worker (202, Location: the plan)."""
     plan_request = PlanRequest.model_validate(body.model_dump())
-    check_plan_request(plan_request, scenarios, settings)
+    scenario = check_plan_request(plan_request, scenarios, settings, owner_key_id=caller.key_id)
     with database.write() as session:
         try:
             created = None
@@ -90,6 +90,9 @@ def create_plan(
                     stored_request=plan_request.model_copy(update={"backend": backend}),
                     owner_key_id=caller.key_id,
                     idempotency_key=idempotency_key,
+                    scenario_version_id=scenario.version_id,
+                    scenario_version=scenario.version,
+                    scenario_hash=scenario.content_hash,
                 )
         except store.IdempotencyConflict as exc:
             raise Problem(
