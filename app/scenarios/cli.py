@@ -181,7 +181,8 @@ def create(
         )
         return
     detail = body.get("detail") if isinstance(body, dict) else None
-    typer.echo(f"error: {file}: {detail or response.text[:500]} (HTTP {response.status_code})", err=True)
+    hint = " Set T3_API_KEY to your key." if response.status_code == 401 else ""
+    typer.echo(f"error: {file}: {detail or response.text[:500]} (HTTP {response.status_code}){hint}", err=True)
     raise typer.Exit(2 if response.status_code in (404, 409, 413, 415, 422) else 1)
 
 
