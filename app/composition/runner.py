@@ -21,7 +21,7 @@ from app.controller import ControllerStage, ControllerStageSettings, FileControl
 from app.domain import AttemptSink, PlanOutcome
 from app.llm import LlmClient
 from app.scenarios import Scenario, ScenarioError
-from app.storage import ClaimedPlan, Database, DatabaseControllerCache, Plan
+from app.storage import ClaimedPlan, Database, DatabaseControllerCache
 from app.storage.scenarios import plan_scenario
 from workers import PlanRunner
 
@@ -47,9 +47,9 @@ class CascadeRunner:
     def _scenario_of(self, plan: ClaimedPlan) -> Scenario:
         """The scenario version the plan was admitted on: a user's from the database, a built-in from the folder."""
         with self._db.read() as session:
-            row = session.get(Plan, plan.lease.plan_id)
-            assert row is not None  # claimed, so it exists
-            return plan_scenario(session, row, folder=self._configuration.service.scenarios_dir).scenario
+            resolved = plan_scenario(session, plan.lease.plan_id, folder=self._configuration.service.scenarios_dir)
+        assert resolved is not None  # claimed, so it exists
+        return resolved.scenario
 
     async def __call__(self, plan: ClaimedPlan, *, sink: AttemptSink, cancel_event: asyncio.Event) -> PlanOutcome:
         request = plan.request

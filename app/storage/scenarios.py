@@ -194,10 +194,15 @@ def resolve_scenario(
     return _resolved(stored.version, archived=stored.record.archived_at is not None)
 
 
-def plan_scenario(session: Session, plan: Plan, *, folder: Path | str | None = None) -> ResolvedScenario:
-    """The scenario `plan` was planned on: its recorded version of a user's scenario (archived or not,
-    whatever was added since), or the built-in of its name. The worker, the replay page and any
-    re-verification read a plan's map through this."""
+def plan_scenario(session: Session, plan: Plan | str, *, folder: Path | str | None = None) -> ResolvedScenario | None:
+    """The scenario `plan` (a row or an id; None: no such plan) was planned on: its recorded version of a
+    user's scenario (archived or not, whatever was added since), or the built-in of its name. The worker,
+    the replay page and any re-verification read a plan's map through this."""
+    if isinstance(plan, str):
+        found = session.get(Plan, plan)
+        if found is None:
+            return None
+        plan = found
     if plan.scenario_version_id is not None:
         row = session.get(ScenarioVersion, plan.scenario_version_id)
         assert row is not None  # a foreign key

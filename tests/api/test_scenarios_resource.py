@@ -6,6 +6,7 @@ import json
 import pytest
 
 from app.storage.plans import create_api_key
+from app.storage.scenarios import plan_scenario
 from tests.utils.problems import assert_problem
 from tests.utils.user_maps import OFFICE, REFUSALS, as_yaml, office
 
@@ -141,6 +142,11 @@ def test_a_plan_keeps_the_version_it_was_planned_on_after_an_edit(server):
         assert http.put("/scenarios/office", json=without_kitchenette).json()["version"] == 2
         refused = http.post("/plans", json={"scenario": "office", "stl": "eventually[0,30](in(Kitchenette))"})
         assert "unknown region 'Kitchenette'" in assert_problem(refused, 422, "stl-syntax-error")["detail"]
+
+        with server.database.read() as session:  # what the worker and the replay page read for this plan
+            planned = plan_scenario(session, plan_id, folder=server.settings.scenarios_dir)
+        assert (planned.version, planned.content_hash) == (1, first["content_hash"])
+        assert "Kitchenette" in [region.name for region in planned.scenario.regions]
 
         shown = http.get(f"/plans/{plan_id}").json()
         assert (shown["scenario"], shown["scenario_version"], shown["scenario_hash"]) == ("office", 1, first["content_hash"])

@@ -78,7 +78,9 @@ def test_a_plan_resolves_the_version_it_was_planned_on_after_an_edit_and_an_arch
         record = store.archive_scenario(session, "office", owner_key_id=alice)
         assert store.count_plans_on(session, record) == 1
     with db.read() as session:
-        planned = store.plan_scenario(session, session.get(Plan, plan_id))
+        planned = store.plan_scenario(session, plan_id)
+        assert store.plan_scenario(session, "0" * 32) is None
+        assert store.plan_scenario(session, session.get(Plan, plan_id)) == planned
         assert (planned.version, planned.archived, planned.content_hash) == (1, True, stored.version.content_hash)
         assert planned.scenario.region("MeetingRoom").polygon.vertices[0] == (7.0, 5.0)
         assert store.list_scenarios(session, owner_key_id=alice) == []
