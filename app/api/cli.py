@@ -72,13 +72,19 @@ def assign_unowned(
 ) -> None:
     """Give the plans made before the first API key (they have no owner) to one key, which reads them again."""
     from app.storage.plans import assign_unowned_plans
+    from app.storage.scenarios import assign_unowned_scenarios
 
     with _database(data_dir) as database, database.write() as session:
         assigned = assign_unowned_plans(session, to)
+        scenarios, clashing = assign_unowned_scenarios(session, to) if assigned is not None else (0, [])
     if assigned is None:
         typer.echo(f"no active API key {to!r}: pass the id of one from `t3 api-key list`", err=True)
         raise typer.Exit(1)
     typer.echo(f"gave {assigned} plan{'' if assigned == 1 else 's'} without an owner to API key {to}")
+    if scenarios or clashing:
+        typer.echo(f"gave {scenarios} scenario{'' if scenarios == 1 else 's'} without an owner to API key {to}")
+    if clashing:
+        typer.echo(f"kept without an owner (the key has scenarios of these names): {', '.join(clashing)}", err=True)
 
 
 def register(cli: typer.Typer) -> None:

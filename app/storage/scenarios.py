@@ -161,6 +161,20 @@ def archive_scenario(session: Session, name: str, *, owner_key_id: str | None) -
     return record
 
 
+def assign_unowned_scenarios(session: Session, key_id: str) -> tuple[int, list[str]]:
+    """Give the scenarios made while no key existed to the key `key_id` (as `assign_unowned_plans` does
+    with plans): how many it was given, and the names it kept apart because the key has one of that name."""
+    taken = set(session.scalars(select(UserScenario.name).where(UserScenario.owner_key_id == key_id)))
+    given, clashing = 0, []
+    for record in session.scalars(select(UserScenario).where(UserScenario.owner_key_id.is_(None)).order_by(UserScenario.name)):
+        if record.name in taken:
+            clashing.append(record.name)
+            continue
+        record.owner_key_id = key_id
+        given += 1
+    return given, clashing
+
+
 def count_plans_on(session: Session, record: UserScenario) -> int:
     """How many plans ran (or will run) on some version of this scenario."""
     versions = select(ScenarioVersion.id).where(ScenarioVersion.scenario_id == record.id)

@@ -98,3 +98,15 @@ def test_anonymous_scenarios_are_kept_apart_from_keyed_ones(db):
     with db.read() as session:
         assert [item.record.name for item in store.list_scenarios(session, owner_key_id=None)] == ["office"]
         assert store.list_scenarios(session, owner_key_id=alice) == []
+
+
+def test_scenarios_made_before_the_first_key_can_be_given_to_a_key(db):
+    alice, _ = _two_keys(db)
+    with db.write() as session:
+        store.create_scenario(session, _office(), owner_key_id=None)
+        store.create_scenario(session, _office(name="warehouse"), owner_key_id=None)
+        store.create_scenario(session, _office(), owner_key_id=alice)
+        assert store.assign_unowned_scenarios(session, alice) == (1, ["office"])
+    with db.read() as session:
+        assert [item.record.name for item in store.list_scenarios(session, owner_key_id=alice)] == ["office", "warehouse"]
+        assert [item.record.name for item in store.list_scenarios(session, owner_key_id=None)] == ["office"]
