@@ -197,8 +197,7 @@ def resolve_scenario(
     built-in has no versions, so a `version` with a built-in's name is unknown too."""
     builtins = scenario_names(folder)
     if name in builtins and version is None:
-        scenario = builtin_scenario(name, folder)
-        return ResolvedScenario(scenario, content_hash(canonical_document(scenario)))
+        return _builtin(name, folder)
     stored = get_scenario(session, name, owner_key_id=owner_key_id, version=version) if name not in builtins else None
     if stored is None:
         if version is not None and (name in builtins or _record(session, name, owner_key_id) is not None):
@@ -222,8 +221,7 @@ def plan_scenario(session: Session, plan: Plan | str, *, folder: Path | str | No
         assert row is not None  # a foreign key
         record = session.get(UserScenario, row.scenario_id)
         return _resolved(row, archived=record is not None and record.archived_at is not None)
-    scenario = builtin_scenario(plan.scenario, folder)
-    return ResolvedScenario(scenario, content_hash(canonical_document(scenario)))
+    return _builtin(plan.scenario, folder)
 
 
 def _resolved(row: ScenarioVersion, *, archived: bool) -> ResolvedScenario:
@@ -255,11 +253,15 @@ def _compiled(digest: str, document: dict) -> Scenario:
 
 
 _builtin_lock = threading.Lock()
-_builtin_cache: dict[tuple[str, str], tuple[tuple[tuple[int, int], ...], Scenario]] = {}
+_builtin_cache: dict[tuple[str, str], tuple[tuple[tuple[int, int], ...], ResolvedScenario]] = {}
 
 
 def builtin_scenario(name: str, folder: Path | str | None = None) -> Scenario:
     """The built-in scenario `name` of the folder, parsed again only when its file changed."""
+    return _builtin(name, folder).scenario
+
+
+def _builtin(name: str, folder: Path | str | None) -> ResolvedScenario:
     directory = scenarios_dir(folder)
     files = [path for path in directory.glob(f"{name}.*") if path.stem == name]
     stamp = tuple((path.stat().st_mtime_ns, path.stat().st_size) for path in files)
@@ -269,6 +271,7 @@ def builtin_scenario(name: str, folder: Path | str | None = None) -> Scenario:
     if cached is not None and cached[0] == stamp:
         return cached[1]
     scenario = load_scenario(name, folder)
+    resolved = ResolvedScenario(scenario, content_hash(canonical_document(scenario)))
     with _builtin_lock:
-        _builtin_cache[key] = (stamp, scenario)
-    return scenario
+        _builtin_cache[key] = (stamp, resolved)
+    return resolved

@@ -3,7 +3,7 @@ import json
 import pytest
 
 from app.core.config import Settings
-from app.scenarios import ScenarioInvalid, ScenarioLimits, canonical_document, content_hash, read_document
+from app.scenarios import ScenarioInvalid, ScenarioLimits, canonical_document, content_hash, read_document, validate_document
 from tests.utils.user_maps import OFFICE, REFUSALS, as_yaml, office
 
 LIMITS = ScenarioLimits.from_settings(Settings())
@@ -67,3 +67,11 @@ def test_what_is_not_a_scenario_document_says_so(data, media, words):
     with pytest.raises(ScenarioInvalid) as refused:
         read_document(data, media=media, limits=LIMITS)
     assert words in refused.value.message
+
+
+def test_the_built_in_scenarios_pass_the_checks_a_user_map_must_pass():
+    from app.scenarios import list_scenarios
+
+    for builtin in list_scenarios():
+        checked = validate_document(canonical_document(builtin), limits=LIMITS)
+        assert content_hash(canonical_document(checked)) == content_hash(canonical_document(builtin))
