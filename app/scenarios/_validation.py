@@ -172,6 +172,15 @@ class _NoAliasLoader(yaml.SafeLoader):
 
 
 def _parse(text: str, media: Media) -> Any:
+    try:
+        return _parse_text(text, media)
+    except RecursionError:  # both parsers recurse per level of nesting; a scenario is a few levels deep
+        raise ScenarioInvalid(
+            f"not valid {media.upper()}: nested too deeply for a scenario", path=None, code="not-a-document"
+        ) from None
+
+
+def _parse_text(text: str, media: Media) -> Any:
     if media == "json":
         try:
             return json.loads(text, parse_constant=_refuse_constant)
