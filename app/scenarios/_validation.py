@@ -160,15 +160,18 @@ def content_hash(document: dict[str, Any]) -> str:
 # --- reading -----------------------------------------------------------------------------------------
 
 
-class _NoAliasLoader(yaml.SafeLoader):
-    """Safe YAML without anchors and aliases: an alias repeats a subtree without its bytes, so a small
-    document could expand past every cap (the "billion laughs")."""
+# libyaml's loader when PyYAML has it (about 20 times faster than the pure-Python one).
+_SafeLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
-    def compose_node(self, parent, index):  # type: ignore[no-untyped-def]
-        if self.check_event(yaml.AliasEvent):
-            mark = self.peek_event().start_mark
-            raise yaml.MarkedYAMLError(problem="aliases (*name) are not accepted in a scenario", problem_mark=mark)
-        return super().compose_node(parent, index)
+
+def _refuse_aliases(text: str) -> None:
+    """Safe YAML without aliases: an alias repeats a subtree without its bytes, so a small document could
+    expand past every cap (the "billion laughs"). Its events are read first, before anything is built."""
+    for event in yaml.parse(text, Loader=_SafeLoader):
+        if isinstance(event, yaml.AliasEvent):
+            raise yaml.MarkedYAMLError(
+                problem="aliases (*name) are not accepted in a scenario", problem_mark=event.start_mark
+            )
 
 
 def _parse(text: str, media: Media) -> Any:
@@ -191,7 +194,8 @@ def _parse_text(text: str, media: Media) -> Any:
         except ValueError as exc:
             raise ScenarioInvalid(f"not valid JSON: {exc}", path=None, code="not-a-document") from None
     try:
-        return yaml.load(text, Loader=_NoAliasLoader)  # noqa: S506 (a SafeLoader without aliases)
+        _refuse_aliases(text)
+        return yaml.load(text, Loader=_SafeLoader)  # noqa: S506 (a SafeLoader, aliases refused above)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         problem = getattr(exc, "problem", None) or str(exc)
