@@ -96,7 +96,7 @@ def test_the_document_size_cap_names_its_setting(server):
     document = office(description="a long walk " * 3000)
     with server.client() as http:
         body = assert_problem(http.post("/scenarios", content=as_yaml(document), headers=YAML), 422, "scenario-over-limit")
-    assert body["setting"] == "T3_MAX_SCENARIO_BYTES"
+    assert body["setting"] == "T3_MAX_SCENARIO_BYTES" and "field" not in body  # the whole document
     assert "more than this service accepts (32768, set by the operator as T3_MAX_SCENARIO_BYTES)" in body["detail"]
 
 

@@ -107,12 +107,11 @@ async def _document(request: Request, scenarios, *, path_name: str | None = None
 
 def _invalid(invalid: ScenarioInvalid) -> Problem:
     extensions = {
-        key: value for key, value in (("setting", invalid.setting), ("column", invalid.column)) if value is not None
+        key: value
+        for key, value in (("field", invalid.path), ("setting", invalid.setting), ("column", invalid.column))
+        if value is not None
     }
-    return Problem(
-        422, invalid.code, f"{invalid.path}: {invalid.message}" if invalid.path else invalid.message,
-        title="Scenario refused", field=invalid.path, **extensions,
-    )
+    return Problem(422, invalid.code, str(invalid), title="Scenario refused", **extensions)
 
 
 @router.get("", responses=problem_responses(401))
