@@ -26,7 +26,7 @@ from app.core.config import Settings
 from app.scenarios._errors import ScenarioError
 from app.scenarios._scenario import Scenario
 from app.scenarios._schema import RegionKind, RegionProblem, format_number
-from app.stl import InRegion, StlSyntaxError
+from app.stl import InRegion, StlSyntaxError, horizon
 
 BLOCKING_KINDS = ("obstacle", "wall")  # a start inside one of these can never satisfy a plan
 
@@ -60,6 +60,7 @@ class ScenarioLimits:
     max_robot_v_max: float
     max_robot_w_max: float
     min_robot_dt: float
+    max_horizon_s: float
 
     @classmethod
     def from_settings(cls, settings: Settings) -> ScenarioLimits:
@@ -72,6 +73,7 @@ class ScenarioLimits:
             max_robot_v_max=settings.max_robot_v_max,
             max_robot_w_max=settings.max_robot_w_max,
             min_robot_dt=settings.min_robot_dt,
+            max_horizon_s=settings.max_horizon_s,
         )
 
 
@@ -140,7 +142,7 @@ def validate_document(raw: Any, *, limits: ScenarioLimits, reserved: Iterable[st
         )
     _check_map_size(scenario, limits)
     _check_robot(scenario, limits)
-    mentioned = _check_rules(scenario)
+    mentioned = _check_rules(scenario, limits)
     _check_start(scenario)
     _check_doors(scenario, mentioned)
     return scenario
@@ -261,8 +263,9 @@ def _check_robot(scenario: Scenario, limits: ScenarioLimits) -> None:
             )
 
 
-def _check_rules(scenario: Scenario) -> dict[str, set[str]]:
-    """Parse every standing rule over the regions; the region names each one mentions, by rule name."""
+def _check_rules(scenario: Scenario, limits: ScenarioLimits) -> dict[str, set[str]]:
+    """Parse every standing rule over the regions; the region names each one mentions, by rule name. A rule
+    looking further ahead than plans may (`T3_MAX_HORIZON_S`) would have every plan on the map refused."""
     mentioned: dict[str, set[str]] = {}
     for index, rule in enumerate(scenario.rules):
         try:
@@ -274,6 +277,14 @@ def _check_rules(scenario: Scenario) -> dict[str, set[str]]:
                 path=f"rules[{index}].stl", code="rule-unknown-region" if unknown else "rule-syntax-error",
                 column=exc.column,
             ) from None
+        looks = horizon(formula)
+        if looks > limits.max_horizon_s:
+            raise ScenarioInvalid(
+                f"the rule '{rule.name}' looks {format_number(looks)} s ahead, more than this service plans for "
+                f"({format_number(limits.max_horizon_s)} s, set by the operator as T3_MAX_HORIZON_S): every plan "
+                "on this map would be refused",
+                path=f"rules[{index}].stl", code="scenario-over-limit", setting="T3_MAX_HORIZON_S",
+            )
         mentioned[rule.name] = set(_region_names(formula))
     return mentioned
 
