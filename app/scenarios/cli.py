@@ -139,8 +139,8 @@ def validate(
         typer.echo(json.dumps(document, indent=2))
         return
     typer.echo(
-        f"{file}: scenario '{scenario.name}' is valid: {len(scenario.regions)} regions, {len(scenario.rules)} "
-        f"rules; content hash {content_hash(document)}"
+        f"{file}: scenario '{scenario.name}' is valid: {_count(len(scenario.regions), 'region')}, "
+        f"{_count(len(scenario.rules), 'rule')}; content hash {content_hash(document)}"
     )
 
 
@@ -184,6 +184,10 @@ def create(
     hint = " Set T3_API_KEY to your key." if response.status_code == 401 else ""
     typer.echo(f"error: {file}: {detail or response.text[:500]} (HTTP {response.status_code}){hint}", err=True)
     raise typer.Exit(2 if response.status_code in (404, 409, 413, 415, 422) else 1)
+
+
+def _count(number: int, thing: str) -> str:
+    return f"{number} {thing}{'' if number == 1 else 's'}"
 
 
 def read_name(data: bytes, file: Path) -> str:

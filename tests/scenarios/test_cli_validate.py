@@ -1,6 +1,7 @@
 """`t3 scenarios validate FILE`: the API's checks and words on a file, exit 2 when it is refused."""
 
 import json
+import re
 import os
 import subprocess
 import sys
@@ -49,3 +50,14 @@ def test_the_operator_caps_are_read_from_the_environment_and_named(tmp_path):
            "T3_MAX_POLYGON_VERTICES)" in done.stderr
     missing = _t3("validate", str(tmp_path / "nowhere.yaml"))
     assert missing.returncode == 2 and "cannot read the file (No such file or directory)" in missing.stderr
+
+
+def test_the_readme_map_passes_and_its_plans_name_its_regions():
+    readme = (REPO_ROOT / "README.md").read_text()
+    section = readme[readme.index("### Your own map"):readme.index("### Point it at an LLM")]
+    text = section.split("```yaml\n", 1)[1].split("```", 1)[0]
+    scenario = read_document(text.encode(), media="yaml", limits=ScenarioLimits.from_settings(Settings()),
+                             reserved=("chip", "household", "navigation"))
+    assert any(region.polygon is not None for region in scenario.regions)
+    for formula in re.findall(r"eventually\[0,30\]\(in\(\w+\)\)", section):
+        scenario.parse(formula)
