@@ -1,17 +1,19 @@
 """Scenarios: the maps plans run in. The built-ins are everyone's; a user's own are owned by the API key
 that made them, versioned (`PUT` adds a version, a version never changes) and archived by `DELETE`."""
 
+from datetime import datetime
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
+from app.api.catalog import ScenarioCatalog
 from app.api.deps import ApiKeyDep, DatabaseDep, ScenariosDep
 from app.api.problems import Problem, problem_responses
 from app.api.schemas import ScenarioPublic, ScenariosPublic
 from app.scenarios import Scenario, ScenarioInvalid, UnknownScenario, canonical_document, content_hash, read_document
 from app.storage import scenarios as store
-from app.storage.scenarios import ResolvedScenario, StoredScenario
+from app.storage.scenarios import StoredScenario
 
 router = APIRouter(prefix="/scenarios", tags=["scenarios"])
 
@@ -31,8 +33,8 @@ VersionQuery = Annotated[int | None, Query(ge=1, le=1_000_000, description="a ve
 
 
 def _public(
-    scenario: Scenario, *, digest: str, version: int | None = None, latest: int | None = None, created_at=None,
-    archived: bool = False,
+    scenario: Scenario, *, digest: str, version: int | None = None, latest: int | None = None,
+    created_at: datetime | None = None, archived: bool = False,
 ) -> ScenarioPublic:
     return ScenarioPublic(
         name=scenario.name,
@@ -74,7 +76,7 @@ def _unknown(name: str, message: str | None = None) -> Problem:
     )
 
 
-async def _document(request: Request, scenarios, *, path_name: str | None = None) -> Scenario:
+async def _document(request: Request, scenarios: ScenarioCatalog, *, path_name: str | None = None) -> Scenario:
     """The request body as a checked scenario (the same checks and words as `t3 scenarios validate`)."""
     media_type = request.headers.get("content-type", "application/json").split(";")[0].strip().lower()
     if media_type in YAML_TYPES:
@@ -174,7 +176,7 @@ def get_scenario(
 ) -> ScenarioPublic:
     """A scenario: bounds, robot, regions and standing rules; `?version=N` for an earlier version of your own."""
     try:
-        resolved: ResolvedScenario = scenarios.resolve(name, owner_key_id=caller.key_id, version=version)
+        resolved = scenarios.resolve(name, owner_key_id=caller.key_id, version=version)
     except UnknownScenario as exc:
         raise _unknown(name, exc.message) from None
     if resolved.builtin:
