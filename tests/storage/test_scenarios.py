@@ -110,3 +110,26 @@ def test_scenarios_made_before_the_first_key_can_be_given_to_a_key(db):
     with db.read() as session:
         assert [item.record.name for item in store.list_scenarios(session, owner_key_id=alice)] == ["office", "warehouse"]
         assert [item.record.name for item in store.list_scenarios(session, owner_key_id=None)] == ["office"]
+
+
+def test_concurrent_new_versions_get_distinct_numbers(db):
+    import threading
+
+    alice, _ = _two_keys(db)
+    with db.write() as session:
+        store.create_scenario(session, _office(), owner_key_id=alice)
+    made, failed = [], []
+
+    def put(title: str) -> None:
+        try:
+            with db.write() as session:
+                made.append(store.add_version(session, _office(title=title), owner_key_id=alice).version.version)
+        except Exception as exc:  # an integrity error would be a lost version
+            failed.append(exc)
+
+    threads = [threading.Thread(target=put, args=(f"edit {i}",)) for i in range(4)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=30)
+    assert failed == [] and sorted(made) == [2, 3, 4, 5]
