@@ -175,12 +175,6 @@ def assign_unowned_scenarios(session: Session, key_id: str) -> tuple[int, list[s
     return given, clashing
 
 
-def count_plans_on(session: Session, record: UserScenario) -> int:
-    """How many plans ran (or will run) on some version of this scenario."""
-    versions = select(ScenarioVersion.id).where(ScenarioVersion.scenario_id == record.id)
-    return session.scalar(select(func.count()).select_from(Plan).where(Plan.scenario_version_id.in_(versions))) or 0
-
-
 # --- resolution ---------------------------------------------------------------------------------------
 
 
