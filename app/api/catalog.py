@@ -21,10 +21,6 @@ class ScenarioCatalog:
         self._folder: Path | None = settings.scenarios_dir
         self.limits = ScenarioLimits.from_settings(settings)
 
-    @property
-    def folder(self) -> Path | None:
-        return self._folder
-
     def resolve(self, name: str, *, owner_key_id: str | None, version: int | None = None) -> ResolvedScenario:
         """The scenario `name` as this caller sees it; raises `app.scenarios.UnknownScenario`."""
         with self._database.read() as session:

@@ -9,6 +9,7 @@ from typing import Annotated, Any, Optional
 
 import httpx2
 import typer
+import yaml
 from rich.console import Console
 from rich.table import Table
 from typer.core import TyperGroup
@@ -192,8 +193,6 @@ def _count(number: int, thing: str) -> str:
 
 def read_name(data: bytes, file: Path) -> str:
     """The `name` a scenario file gives (for the PUT path); exit 2 when there is none to read."""
-    import yaml
-
     try:
         raw = json.loads(data) if media_of(file) == "json" else yaml.safe_load(data)
     except (ValueError, yaml.YAMLError):
