@@ -9,7 +9,8 @@ import asyncio
 import json
 import sys
 from datetime import datetime, timezone
-from typing import Any, Optional
+from pathlib import Path
+from typing import Any, NoReturn, Optional
 
 import shapely
 import typer
@@ -27,12 +28,17 @@ from app.contracts.admission import SOLID_KINDS, admit, with_operator_defaults, 
 from app.domain import FALLBACKS, Attempt, Backend, Budgets, PlanOutcome, PlanRequest, Stage
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
-from app.scenarios import Scenario, ScenarioError, load_scenario
+from app.core.config import Settings
+from app.scenarios import Scenario, ScenarioError, ScenarioInvalid, ScenarioLimits, load_scenario, read_document_file
 from app.stl import StlSyntaxError
 
 
 def plan(
-    scenario: str = typer.Option(..., "--scenario", help="scenario name (see `t3 scenarios`)"),
+    scenario: Optional[str] = typer.Option(None, "--scenario", help="scenario name (see `t3 scenarios`)"),
+    scenario_file: Optional[Path] = typer.Option(
+        None, "--scenario-file", help="plan on this scenario file instead (YAML, or JSON ending in .json), checked as "
+        "`t3 scenarios validate` checks it",
+    ),
     stl: Optional[str] = typer.Option(None, "--stl", help="timed STL over the scenario's regions"),
     instruction: Optional[str] = typer.Option(None, "--instruction", help="natural-language instruction"),
     backend: Optional[str] = typer.Option(
@@ -53,24 +59,23 @@ def plan(
         if stl is not None:  # `--stl ''`: a formula was meant, not an instruction for an LLM
             _fail(f"--stl is empty: give a formula over the scenario's regions (`t3 scenarios {scenario}` lists them)")
         _fail("give --stl FORMULA or --instruction TEXT (or both)")
+    if (scenario is None) == (scenario_file is None):
+        _fail("give --scenario NAME or --scenario-file FILE (one of them)")
     if logical_mode not in ("relaxed", "untimed"):
         _fail(f"--logical-mode must be relaxed or untimed, not {logical_mode!r}")
     if backend is not None and backend not in list(Backend):
         _fail(f"--backend must be one of {', '.join(Backend)}, not {backend!r}")
     if fallback not in (None, *FALLBACKS):
         _fail(f"--fallback can only be {' or '.join(FALLBACKS)}, not {fallback!r}")
+    configuration = load_configuration()
+    loaded = _scenario(scenario, scenario_file, configuration.service)
     try:
         request = PlanRequest(
-            scenario=scenario, stl=stl, instruction=instruction, backend=backend, fallback=fallback, model=model,
+            scenario=loaded.name, stl=stl, instruction=instruction, backend=backend, fallback=fallback, model=model,
             budgets=Budgets(solver_effort=solver_effort),
         )
     except ValidationError as exc:
         _fail("; ".join(f"--{'.'.join(map(str, error['loc'])).replace('_', '-')}: {error['msg']}" for error in exc.errors()))
-    configuration = load_configuration()
-    try:
-        loaded = load_scenario(scenario, configuration.service.scenarios_dir)
-    except ScenarioError as exc:
-        _fail(str(exc))
     request = with_operator_defaults(request, configuration.service)
     try:
         admit(request, loaded, configuration.service)
@@ -125,6 +130,20 @@ def _nearest_region(scenario: Scenario) -> str:
     start = shapely.Point(scenario.robot.start.x, scenario.robot.start.y)
     away = [r for r in scenario.regions if r.kind not in SOLID_KINDS and not r.geometry.covers(start)]
     return min(away or scenario.regions, key=lambda region: region.geometry.distance(start)).name
+
+
+def _scenario(name: str | None, file: Path | None, settings: Settings) -> Scenario:
+    """The named scenario of the scenarios folder, or the file's, checked as the API checks a user's map
+    (a file may take a built-in's name here: nothing else in this process could mean it)."""
+    try:
+        if file is not None:
+            return read_document_file(file, limits=ScenarioLimits.from_settings(settings))
+        assert name is not None
+        return load_scenario(name, settings.scenarios_dir)
+    except ScenarioInvalid as invalid:
+        _fail(f"{file}: {invalid}")
+    except ScenarioError as exc:
+        _fail(str(exc))
 
 
 class _ProgressSink(MemorySink):
@@ -203,6 +222,6 @@ def _number(value: Any) -> str:
     return "" if value is None else (value if isinstance(value, str) else f"{value:.3g}")
 
 
-def _fail(message: str) -> None:
+def _fail(message: str) -> NoReturn:
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(2)
