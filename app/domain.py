@@ -163,7 +163,8 @@ class AttemptSink(Protocol):
 
         `data["phase"]` says what the stage is doing: `search` or `tracking` (the solver: `effort_used`,
         `effort_budget`, `best_rho` so far; `tracking` while the reference controller follows a candidate)
-        or `waiting` (an LLM request: `try`, the stage's attempt it will be, and `waiting_s`).
+        or `waiting` (an LLM request: `try`, the stage's attempt it will be, `waiting_s`, and `tokens`, those of
+        the reply streamed so far).
         """
 
 

@@ -127,6 +127,8 @@ class Worker:
                 for task in background:
                     task.cancel()
                 await asyncio.gather(*background, return_exceptions=True)
+                if (close := getattr(self.runner, "aclose", None)) is not None:
+                    await close()  # the runner's shared resources (the cascade's LLM client)
         finally:
             _RUNNING_HERE.discard(self.worker_id)
             self._db_threads.shutdown(wait=False)

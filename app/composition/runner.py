@@ -1,7 +1,8 @@
 """The cascade as the worker's `PlanRunner`, and the trajectory stage every entry point runs with.
 
 Scenarios come from `T3_SCENARIOS_DIR`, LLM endpoints from `T3_LLM_*`, the controller sandbox's
-bubblewrap mode from `T3_SANDBOX_BUBBLEWRAP`: all through one `Configuration`. Verified controllers are
+bubblewrap mode from `T3_SANDBOX_BUBBLEWRAP`: all through one `Configuration`. Every plan a runner runs on
+one event loop shares one `LlmClient` (its connections and what it learned about each endpoint). Verified controllers are
 cached in the database when there is one (so every worker process reuses them), else in files under
 `T3_DATA_DIR` (`file_controller_cache`).
 """
@@ -35,11 +36,31 @@ def file_controller_cache(configuration: Configuration) -> FileControllerCache:
 
 
 class CascadeRunner:
-    """Runs a claimed plan through the cascade on the planners its request's backend names."""
+    """Runs a claimed plan through the cascade on the planners its request's backend names.
+
+    Its plans share one LLM client per event loop (a worker process has one), made at the first plan:
+    the structured-output mode, parameters and token limits learned on an endpoint serve every later
+    plan, and its connections stay open between them. The worker closes it (`aclose`) when it stops.
+    """
 
     def __init__(self, configuration: Configuration, db: Database) -> None:
         self._configuration = configuration
         self._trajectory_stage = trajectory_stage(configuration, DatabaseControllerCache(db))
+        self._llm_client: LlmClient | None = None
+        self._llm_loop: asyncio.AbstractEventLoop | None = None
+
+    def llm_client(self) -> LlmClient:
+        """The LLM client of the running event loop's plans (a new one on another loop, or once closed)."""
+        loop = asyncio.get_running_loop()
+        if self._llm_client is None or self._llm_loop is not loop or self._llm_client.closed:
+            self._llm_client, self._llm_loop = LlmClient.from_settings(self._configuration.llm), loop
+        return self._llm_client
+
+    async def aclose(self) -> None:
+        """Close the LLM client's connections (the worker calls this when it stops)."""
+        if self._llm_client is not None and self._llm_loop is asyncio.get_running_loop():
+            await self._llm_client.aclose()
+        self._llm_client = self._llm_loop = None
 
     async def __call__(self, plan: ClaimedPlan, *, sink: AttemptSink, cancel_event: asyncio.Event) -> PlanOutcome:
         request = plan.request
@@ -49,11 +70,10 @@ class CascadeRunner:
             planners = planners_for(request, llm)
         except (ScenarioError, PlanRefused) as exc:
             return PlanOutcome(status="failed", reason=str(exc))
-        async with LlmClient.from_settings(llm) as llm_client:
-            return await run_plan(
-                request, scenario=scenario, planners=planners, trajectory_stage=self._trajectory_stage, sink=sink,
-                llm_client=llm_client, llm_settings=llm, cancel_event=cancel_event,
-            )
+        return await run_plan(
+            request, scenario=scenario, planners=planners, trajectory_stage=self._trajectory_stage, sink=sink,
+            llm_client=self.llm_client(), llm_settings=llm, cancel_event=cancel_event,
+        )
 
 
 def cascade_runner(configuration: Configuration, db: Database) -> CascadeRunner:

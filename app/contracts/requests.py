@@ -4,7 +4,7 @@ The plan's LLM call budget is checked before a request, bounds the request's HTT
 structured-output fallbacks included), and a provider failure becomes the same attempt fields
 everywhere, with the failed calls kept so the plan's call count stays exact. While the model is asked,
 the plan's sink hears every `WAITING_REPORT_S` that the stage is still waiting (a `waiting` progress
-report), so a slow model is not silence.
+report, with the tokens the reply has streamed so far), so a slow model is not silence.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pydantic import BaseModel
 
 from app.contracts.stages import BudgetExhausted, PlanContext
 from app.domain import LlmCallRecord, Stage
-from app.llm import LlmError, LlmReply
+from app.llm import LlmError, LlmReply, ReplyProgress
 
 WAITING_REPORT_S = 2.0
 
@@ -61,9 +61,11 @@ async def request_within_budget(
     if calls_left <= 0:
         raise budget_spent(context)
     settings = context.llm_settings.for_stage(stage, context.model)
+    progress = ReplyProgress()
     try:
         reply = await _reporting_the_wait(
-            context, stage, context.llm_client.request(messages, settings, output_type, max_calls=calls_left)
+            context, stage, progress,
+            context.llm_client.request(messages, settings, output_type, max_calls=calls_left, progress=progress),
         )
     except LlmError as exc:
         calls = list(getattr(exc, "calls", []))
@@ -74,8 +76,11 @@ async def request_within_budget(
     return StageReply(model=reply.model, messages=messages, reply=reply)
 
 
-async def _reporting_the_wait(context: PlanContext, stage: Stage, request: Awaitable[LlmReply]) -> LlmReply:
-    """`await request`, telling the plan's sink every `WAITING_REPORT_S` that the stage still waits for it."""
+async def _reporting_the_wait(
+    context: PlanContext, stage: Stage, progress: ReplyProgress, request: Awaitable[LlmReply]
+) -> LlmReply:
+    """`await request`, telling the plan's sink every `WAITING_REPORT_S` that the stage still waits for it
+    and how many tokens of the reply have come (`progress`, which the request updates)."""
     pending = asyncio.ensure_future(request)
     loop = asyncio.get_running_loop()
     started = loop.time()
@@ -83,7 +88,8 @@ async def _reporting_the_wait(context: PlanContext, stage: Stage, request: Await
     try:
         while not (await asyncio.wait({pending}, timeout=WAITING_REPORT_S))[0]:
             waited = round(loop.time() - started, 1)
-            await context.sink.progress(stage, {"phase": "waiting", "try": attempt, "waiting_s": waited})
+            report = {"phase": "waiting", "try": attempt, "waiting_s": waited, "tokens": progress.tokens}
+            await context.sink.progress(stage, report)
         return pending.result()
     finally:
         if not pending.done():  # the stage was cancelled (or its report failed): the request goes too

@@ -5,6 +5,10 @@
         reply = await llm.request(messages, settings, output_type=TaskPlan)
         reply.parsed or reply.parse_error   # validated instance, or a message to send back
 
+Replies stream; `request(..., progress=ReplyProgress())` counts their tokens as they come. The client
+learns per endpoint and model what it refuses (parameters, token limits, formats) and adjusts; keep one
+client per process (per event loop) so that every plan there shares what it learned.
+
 Errors (see `app.llm._errors`): `LlmError` > `LlmConfigError`, `LlmUnavailable`, `LlmRequestError`.
 Model doubles for tests and benchmarks are in `app.llm.testing` (imported explicitly: it loads a web server).
 """
@@ -12,6 +16,7 @@ Model doubles for tests and benchmarks are in `app.llm.testing` (imported explic
 from app.llm._client import LlmClient, LlmReply
 from app.llm._errors import LlmConfigError, LlmError, LlmRequestError, LlmUnavailable, redact
 from app.llm._settings import LlmSettings, LlmStage, ModelSettings, StageOverrides, StructuredOutputMode
+from app.llm._stream import ReplyProgress
 from app.llm._structured import extract_points, locate_answer, parse_structured, split_reasoning
 
 __all__ = [
@@ -24,6 +29,7 @@ __all__ = [
     "LlmStage",
     "LlmUnavailable",
     "ModelSettings",
+    "ReplyProgress",
     "StageOverrides",
     "StructuredOutputMode",
     "extract_points",

@@ -7,8 +7,10 @@ of 512 that scan was about a third of the client's CPU (bench/cascade_bench.py).
 flight, so one plan at a time keeps reusing one keep-alive connection.
 """
 
+import contextlib
 import functools
 import ssl
+from collections.abc import AsyncIterator
 
 import httpx2
 
@@ -19,7 +21,7 @@ POOL_CONNECTIONS = 32
 
 @functools.cache
 def _ssl_context() -> ssl.SSLContext:
-    """The CA bundle loaded once per process (about 20 ms), not once per client: workers make a client per plan."""
+    """The CA bundle loaded once per process (about 20 ms), shared by every client made in it."""
     return httpx2.create_ssl_context()
 
 
@@ -46,12 +48,14 @@ class ConnectionPools:
         self._in_flight = [0] * count
         self.sizes = tuple(sizes)  # the connection limit of each pool; they sum to max_connections
 
-    async def post(self, url: str, **kwargs: object) -> httpx2.Response:
-        """`httpx2.AsyncClient.post` on the least busy pool; the body is read before the pool is released."""
+    @contextlib.asynccontextmanager
+    async def stream(self, method: str, url: str, **kwargs: object) -> AsyncIterator[httpx2.Response]:
+        """`httpx2.AsyncClient.stream` on the least busy pool, counted in flight until the body is closed."""
         index = min(range(len(self._clients)), key=self._in_flight.__getitem__)
         self._in_flight[index] += 1
         try:
-            return await self._clients[index].post(url, **kwargs)  # type: ignore[arg-type]
+            async with self._clients[index].stream(method, url, **kwargs) as response:  # type: ignore[arg-type]
+                yield response
         finally:
             self._in_flight[index] -= 1
 

@@ -15,12 +15,15 @@ from app.llm._errors import LlmConfigError
 
 LlmStage = Literal["translation", "task", "time", "controller"]
 StructuredOutputMode = Literal["json_schema", "json_object", "text"]
+TokenLimitParameter = Literal["auto", "max_tokens", "max_completion_tokens"]
+SamplingParameters = Literal["auto", "send", "omit"]
 STAGES: tuple[str, ...] = get_args(LlmStage)
 DEFAULT_MAX_CONNECTIONS = 512
 # Reasoning models count their thinking against max_tokens: a task plan or a controller can take several
-# thousand tokens of thought before the answer. Used where neither T3_LLM_MAX_TOKENS nor the stage's
-# own T3_LLM_<STAGE>_MAX_TOKENS is set.
-STAGE_MAX_TOKENS: dict[str, int] = {"translation": 8192, "task": 16384, "time": 8192, "controller": 16384}
+# thousand tokens of thought before the answer. 8192 is the most DeepSeek's API takes (it refuses more), and
+# leaves room for the prompt in a 16k context. Used where neither T3_LLM_MAX_TOKENS nor the stage's own
+# T3_LLM_<STAGE>_MAX_TOKENS is set.
+STAGE_MAX_TOKENS: dict[str, int] = {"translation": 8192, "task": 8192, "time": 8192, "controller": 8192}
 
 _PLACEHOLDER_KEYS = {
     "changeme", "change-me", "change_me", "sk-...", "sk-xxx", "sk-xxxx", "xxx", "todo", "replaceme",
@@ -65,6 +68,10 @@ class CallKnobs(BaseModel):
     top_p: float = Field(1.0, gt=0.0, le=1.0)
     max_tokens: int = Field(4096, ge=1)
     timeout_s: float = Field(120.0, gt=0)
+    idle_timeout_s: float = Field(60.0, gt=0)
+    stream: bool = True
+    token_limit_parameter: TokenLimitParameter = "auto"
+    sampling_parameters: SamplingParameters = "auto"
     max_retries: int = Field(3, ge=0, le=20)
     backoff_s: float = Field(0.5, ge=0)
     backoff_max_s: float = Field(20.0, ge=0)
@@ -75,10 +82,19 @@ class CallKnobs(BaseModel):
 class ModelSettings(CallKnobs):
     """Everything one chat-completion call needs: endpoint, model and sampling, timeouts and retries.
 
-    `temperature` and `top_p` are always sent (Ollama's OpenAI endpoint defaults both to 1.0 otherwise).
-    `structured_output` is the strongest mode to try first; the client falls back from it on a 400.
-    Backoff before retry n (0-based) is `backoff_s * 2**n` (jittered, at most `backoff_max_s`);
-    a Retry-After header is honoured up to `retry_after_max_s`.
+    `temperature` and `top_p` are sent (Ollama's OpenAI endpoint defaults both to 1.0 otherwise) unless
+    the endpoint refuses them (OpenAI's reasoning models) and `sampling_parameters` is `auto`; `omit`
+    never sends them, `send` always does. `max_tokens` goes as `max_tokens` until the endpoint asks for
+    `max_completion_tokens` (`token_limit_parameter` `auto`), or as the one `token_limit_parameter` names.
+    `structured_output` is the strongest mode to try first; the client falls back from it when the
+    endpoint refuses the format.
+
+    Replies stream (`stream`): `timeout_s` bounds the wait for the reply to begin (its first chunk, or
+    the whole reply from an endpoint that does not stream), `idle_timeout_s` each wait between chunks,
+    so a long generation at a steady pace is never cut by a total timeout. Backoff before retry n
+    (0-based) is `backoff_s * 2**n` (jittered, at most `backoff_max_s`); a Retry-After header is
+    honoured up to `retry_after_max_s`. `stage` names the stage these settings are for, so an error can
+    name the stage's own variable (`T3_LLM_TASK_MAX_TOKENS`).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid", hide_input_in_errors=True)
@@ -86,8 +102,14 @@ class ModelSettings(CallKnobs):
     base_url: str
     model: str = Field(min_length=1)
     api_key: SecretStr | None = None
+    stage: LlmStage | None = None
 
     _check_key = field_validator("api_key")(_refuse_placeholder)
+
+    def variable(self, field: str) -> str:
+        """The environment variable that sets `field` for these settings' stage (`T3_LLM_TASK_MAX_TOKENS`)."""
+        stage = f"{self.stage.upper()}_" if self.stage else ""
+        return f"T3_LLM_{stage}{field.upper()}"
 
     @field_validator("base_url")
     @classmethod
@@ -114,6 +136,10 @@ class StageOverrides(BaseModel):
     top_p: float | None = None
     max_tokens: int | None = None
     timeout_s: float | None = None
+    idle_timeout_s: float | None = None
+    stream: bool | None = None
+    token_limit_parameter: TokenLimitParameter | None = None
+    sampling_parameters: SamplingParameters | None = None
     max_retries: int | None = None
     structured_output: StructuredOutputMode | None = None
 
@@ -172,7 +198,7 @@ class LlmSettings(CallKnobs, BaseSettings):
 
     def for_stage(self, stage: LlmStage, model_override: str | None = None) -> ModelSettings:
         """The settings one stage calls with; `model_override` is a plan request's choice of model."""
-        fields = self._resolved(stage)
+        fields = {**self._resolved(stage), "stage": stage}
         if model_override:
             fields["model"] = model_override
         missing = [name for name in ("base_url", "model") if not fields.get(name)]

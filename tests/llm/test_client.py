@@ -184,7 +184,7 @@ async def test_request_timeout_then_success():
 
     assert reply.parsed is not None
     assert reply.calls[0].status_code is None
-    assert reply.calls[0].error == "timed out after 0.3 s (ReadTimeout)"
+    assert reply.calls[0].error == "timed out after 0.3 s waiting for the reply to begin"
     assert 0.3 <= reply.calls[0].latency_s < 1.5
     assert reply.calls[1].status_code == 200
 

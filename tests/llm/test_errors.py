@@ -116,7 +116,7 @@ async def test_api_key_never_leaks(caplog):
 def test_public_names_are_stable():
     assert sorted(app.llm.__all__) == [
         "LlmClient", "LlmConfigError", "LlmError", "LlmReply", "LlmRequestError", "LlmSettings", "LlmStage",
-        "LlmUnavailable", "ModelSettings",
+        "LlmUnavailable", "ModelSettings", "ReplyProgress",
         "StageOverrides", "StructuredOutputMode", "extract_points", "locate_answer", "parse_structured", "redact",
         "split_reasoning",
     ]

@@ -141,9 +141,9 @@ def test_settings_never_show_the_key(clean_env):
     assert key not in str(caught.value)
 
 
-def test_stage_max_tokens_defaults_leave_room_for_reasoning_unless_set(clean_env):
+def test_stage_max_tokens_defaults_fit_deepseeks_limit_unless_set(clean_env):
     settings = LlmSettings(base_url="http://localhost:8000/v1", model="m", controller={"max_tokens": 3000})
     assert {stage: settings.for_stage(stage).max_tokens for stage in ("translation", "task", "time", "controller")} == {
-        "translation": 8192, "task": 16384, "time": 8192, "controller": 3000,
+        "translation": 8192, "task": 8192, "time": 8192, "controller": 3000,
     }
     assert LlmSettings(base_url="http://localhost:8000/v1", model="m", max_tokens=1024).for_stage("task").max_tokens == 1024
