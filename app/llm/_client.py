@@ -27,7 +27,7 @@ from app.llm._errors import LlmConfigError, LlmError, LlmRequestError, LlmUnavai
 from app.llm._pools import ConnectionPools
 from app.llm._refusals import Refusal, classify, error_fields
 from app.llm._settings import DEFAULT_MAX_CONNECTIONS, LlmSettings, ModelSettings, StructuredOutputMode
-from app.llm._stream import ReplyAssembler, ReplyProgress, ReplyTooLong, StreamError, decode_text
+from app.llm._stream import ReplyIncomplete, ReplyProgress, ReplyTimeout, StreamError, read_reply
 from app.llm._structured import (
     FALLBACK_ORDER,
     parse_structured,
@@ -43,10 +43,6 @@ _REFUSAL_STATUSES = frozenset({400, 422})
 # Everything httpx2 raises (HTTPError covers RequestError and HTTPStatusError; the rest stand alone).
 HTTPX_ERRORS = (httpx2.HTTPError, httpx2.InvalidURL, httpx2.StreamError, httpx2.CookieConflict)
 _ERROR_BODY_CHARS = 300
-_MAX_ERROR_BODY_BYTES = 65_536
-# A whole (non-streamed) reply: far beyond any reply of max_tokens tokens.
-_MIN_BODY_BYTES = 1 << 20
-_BODY_BYTES_PER_TOKEN = 64
 # Adjustments one request may make (renamed or dropped parameters, a clamp, format fallbacks): each is
 # learned once per endpoint, so a request needing more is talking to something that refuses everything.
 _MAX_ADJUSTMENTS = 8
@@ -438,7 +434,26 @@ class LlmClient:
                 except TimeoutError:
                     raise _Retryable(self._waited(settings), timeout=True) from None
                 status = response.status_code
-                data, raw = await self._read(response, body, settings, state, started)
+                max_tokens = body.get(endpoint.token_limit_parameter(settings), settings.max_tokens)
+                read = await read_reply(
+                    response, max_tokens, first_byte_s=settings.timeout_s - (time.perf_counter() - started),
+                    idle_s=settings.idle_timeout_s, progress=state.progress,
+                )
+                data, raw = read.data, read.raw
+                state.notes += read.notes
+                state.utf8_replaced += read.utf8_replaced
+        except ReplyTimeout as failure:
+            message = self._waited(settings) if failure.first_byte else (
+                f"timed out: the reply stalled, no data for {settings.idle_timeout_s:g} s"
+                + (f" after {failure.tokens} tokens" if failure.tokens else "")
+            )
+            state.calls.append(LlmCallRecord(model=settings.model, latency_s=time.perf_counter() - started, error=message))
+            raise _Retryable(message, timeout=True) from None
+        except ReplyIncomplete as failure:
+            state.calls.append(
+                LlmCallRecord(model=settings.model, latency_s=time.perf_counter() - started, error=str(failure))
+            )
+            raise _Retryable(str(failure)) from None
         except _Retryable as failure:
             state.calls.append(
                 LlmCallRecord(model=settings.model, latency_s=time.perf_counter() - started, error=redact(failure.message, secrets))
@@ -483,85 +498,9 @@ class LlmClient:
             calls=state.calls,
         )
 
-    async def _read(
-        self, response: httpx2.Response, body: dict[str, Any], settings: ModelSettings, state: _Request, started: float
-    ) -> tuple[dict[str, Any] | None, bytes]:
-        """(the reply as a chat-completion body or None, the raw bytes kept for an error message).
-
-        The first bytes must come within `timeout_s` of the request, each later chunk within
-        `idle_timeout_s` of the one before; a streamed reply is assembled, a whole one decoded.
-        """
-        max_tokens = int(body.get("max_tokens") or body.get("max_completion_tokens") or settings.max_tokens)
-        streamed = response.status_code == 200 and "text/event-stream" in response.headers.get("content-type", "")
-        limit = _MAX_ERROR_BODY_BYTES if response.status_code != 200 else _MIN_BODY_BYTES + max_tokens * _BODY_BYTES_PER_TOKEN
-        assembler = ReplyAssembler(max_tokens, state.progress) if streamed else None
-        chunks = response.aiter_bytes().__aiter__()
-        kept = bytearray()
-        pending = b""
-        first = True
-        try:
-            while True:
-                wait = settings.timeout_s - (time.perf_counter() - started) if first else settings.idle_timeout_s
-                try:
-                    async with asyncio.timeout(max(wait, 0.001)):
-                        chunk = await chunks.__anext__()
-                except StopAsyncIteration:
-                    break
-                except TimeoutError:
-                    tokens = state.progress.tokens if state.progress and assembler else None
-                    stalled = (
-                        f"timed out: the reply stalled, no data for {settings.idle_timeout_s:g} s"
-                        + (f" after {tokens} tokens" if tokens else "")
-                    )
-                    raise _Retryable(self._waited(settings) if first else stalled, timeout=True) from None
-                first = False
-                if assembler is None:
-                    if len(kept) + len(chunk) > limit:
-                        if response.status_code != 200:
-                            break  # an error body: its start says enough
-                        raise _Retryable(f"the reply is larger than {limit} bytes")
-                    kept += chunk
-                    continue
-                lines = (pending + chunk).split(b"\n")
-                pending = lines.pop()
-                for line in lines:
-                    self._feed(assembler, line, state)
-            if assembler is not None:
-                if pending:
-                    self._feed(assembler, pending, state)
-                assembler.finish()
-        except ReplyTooLong as exc:
-            assert assembler is not None
-            state.notes.append(f"the reply was cut after {exc}: the endpoint ignored max_tokens = {max_tokens}")
-            assembler.finish_reason = "length"
-        if assembler is not None:
-            if not assembler.started:
-                raise _Retryable("the stream ended before any reply came")
-            return assembler.body(), b""
-        raw = bytes(kept)
-        if response.status_code == 200 and raw.lstrip().startswith(b"data:"):
-            assembler = ReplyAssembler(max_tokens, state.progress)  # an event stream without its content type
-            for line in raw.split(b"\n"):
-                self._feed(assembler, line, state)
-            assembler.finish()
-            return (assembler.body() if assembler.started else None), raw
-        text, replaced = decode_text(raw)
-        state.utf8_replaced += replaced if response.status_code == 200 else 0
-        try:
-            data = json.loads(text) if text.strip() else None
-        except ValueError:
-            data = None
-        return (data if isinstance(data, dict) else None), raw
-
     @staticmethod
     def _waited(settings: ModelSettings) -> str:
         return f"timed out after {settings.timeout_s:g} s waiting for the reply to begin"
-
-    @staticmethod
-    def _feed(assembler: ReplyAssembler, line: bytes, state: _Request) -> None:
-        text, replaced = decode_text(line.rstrip(b"\r"))
-        state.utf8_replaced += replaced
-        assembler.feed_line(text)
 
     @staticmethod
     def _error_text(status: int, data: dict[str, Any] | None, raw: bytes, secrets: list[str | None]) -> str:

@@ -1,6 +1,7 @@
 """Reading a chat completion off the wire: server-sent events assembled into one reply, bounded.
 
-`ReplyAssembler` takes the `data:` events of a streamed chat completion (`stream: true`) and builds the
+`read_reply(response, ...)` reads a response body under two clocks (the first byte, then each gap
+between chunks) and returns it as a chat-completion body, streamed or not. `ReplyAssembler` takes the `data:` events of a streamed chat completion (`stream: true`) and builds the
 body a non-streamed request would have returned: content, reasoning (`reasoning_content` or `reasoning`
 deltas), tool calls (their `arguments` deltas joined per index), finish_reason, usage and model. Model
 output is untrusted: the text it keeps and the events it reads are capped (`ReplyTooLong`), and bytes
@@ -9,19 +10,39 @@ that are not UTF-8 are replaced (U+FFFD) and counted rather than failing the rep
 
 from __future__ import annotations
 
+import asyncio
 import json
 from dataclasses import dataclass, field
 from typing import Any
+
+import httpx2
 
 MAX_TOOL_CALLS = 8
 # A token is rarely more than a dozen characters; anything far beyond is a server that ignores max_tokens.
 _CHARS_PER_TOKEN_CAP = 32
 _MIN_TEXT_CAP = 65_536
 _EXTRA_EVENTS = 1024
+_MAX_ERROR_BODY_BYTES = 65_536
+# A whole (non-streamed) reply: far beyond any reply of max_tokens tokens.
+_MIN_BODY_BYTES = 1 << 20
+_BODY_BYTES_PER_TOKEN = 64
 
 
 class ReplyTooLong(Exception):
     """The reply went past the bound its max_tokens allows."""
+
+
+class ReplyTimeout(Exception):
+    """No data within the wait: for the first byte (`first_byte`), or between two chunks after `tokens`."""
+
+    def __init__(self, first_byte: bool, tokens: int) -> None:
+        super().__init__("first byte" if first_byte else f"stalled after {tokens} tokens")
+        self.first_byte = first_byte
+        self.tokens = tokens
+
+
+class ReplyIncomplete(Exception):
+    """The body cannot be a reply: too large, or a stream that ended before any reply came."""
 
 
 class StreamError(Exception):
@@ -187,3 +208,87 @@ class ReplyAssembler:
         if self.usage is not None:
             body["usage"] = self.usage
         return body
+
+
+@dataclass
+class ReadReply:
+    """A response body read: `data` the chat completion (None when the body is none), `raw` the bytes of a
+    body that was not streamed (for an error message), and what the reading noted."""
+
+    data: dict[str, Any] | None
+    raw: bytes = b""
+    utf8_replaced: int = 0
+    notes: list[str] = field(default_factory=list)
+
+
+async def read_reply(
+    response: httpx2.Response, max_tokens: int, *, first_byte_s: float, idle_s: float, progress: ReplyProgress | None
+) -> ReadReply:
+    """Read `response`'s body: its first bytes within `first_byte_s`, each later chunk within `idle_s`.
+
+    An event stream (by its content type, or a body that starts with `data:`) is assembled into the body
+    a non-streamed request returns; any other body is decoded as JSON. Bytes that are not UTF-8 are
+    replaced and counted. Raises `ReplyTimeout`, `ReplyIncomplete`, or `StreamError` for an error event.
+    """
+    ok = response.status_code == 200
+    streamed = ok and "text/event-stream" in response.headers.get("content-type", "")
+    limit = _MIN_BODY_BYTES + max_tokens * _BODY_BYTES_PER_TOKEN if ok else _MAX_ERROR_BODY_BYTES
+    result = ReadReply(None)
+    assembler = ReplyAssembler(max_tokens, progress) if streamed else None
+    chunks = response.aiter_bytes().__aiter__()
+    kept = bytearray()
+    pending = b""
+    first = True
+    try:
+        while True:
+            try:
+                async with asyncio.timeout(max(first_byte_s if first else idle_s, 0.001)):
+                    chunk = await chunks.__anext__()
+            except StopAsyncIteration:
+                break
+            except TimeoutError:
+                raise ReplyTimeout(first, progress.tokens if progress and assembler else 0) from None
+            first = False
+            if assembler is None:
+                if len(kept) + len(chunk) > limit:
+                    if not ok:
+                        break  # an error body: its start says enough
+                    raise ReplyIncomplete(f"the reply is larger than {limit} bytes")
+                kept += chunk
+                continue
+            lines = (pending + chunk).split(b"\n")
+            pending = lines.pop()
+            for line in lines:
+                _feed(assembler, line, result)
+        if assembler is not None:
+            _feed(assembler, pending, result)
+            assembler.finish()
+    except ReplyTooLong as exc:
+        assert assembler is not None
+        result.notes.append(f"the reply was cut after {exc}: the endpoint ignored max_tokens = {max_tokens}")
+        assembler.finish_reason = "length"
+    raw = bytes(kept)
+    if assembler is None and ok and raw.lstrip().startswith(b"data:"):
+        assembler = ReplyAssembler(max_tokens, progress)  # an event stream without its content type
+        for line in raw.split(b"\n"):
+            _feed(assembler, line, result)
+        assembler.finish()
+    if assembler is not None:
+        if not assembler.started:
+            raise ReplyIncomplete("the stream ended before any reply came")
+        result.data = assembler.body()
+        return result
+    text, replaced = decode_text(raw)
+    result.raw, result.utf8_replaced = raw, replaced if ok else 0
+    try:
+        data = json.loads(text) if text.strip() else None
+    except ValueError:
+        data = None
+    result.data = data if isinstance(data, dict) else None
+    return result
+
+
+def _feed(assembler: ReplyAssembler, line: bytes, result: ReadReply) -> None:
+    text, replaced = decode_text(line.rstrip(b"\r"))
+    result.utf8_replaced += replaced
+    assembler.feed_line(text)
