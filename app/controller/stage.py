@@ -192,12 +192,14 @@ class ControllerStage:
                 )
                 return None, asked.error
             code = extract_code(reply.content)
-            if code is None:
+            # A reply cut off inside its code block holds half a controller: say so, not "SyntaxError".
+            cut_inside = reply.cut_off is not None and _ends_inside_a_fence(reply.content)
+            if code is None or cut_inside:
                 last = "the reply contained no ```python code block with a Controller class"
-                if reply.finish_reason == "length":
-                    last += (
-                        f" (it was cut off at the token limit, max_tokens = {settings.max_tokens}: reason more "
-                        "briefly and give the whole code block)"
+                if reply.cut_off is not None:
+                    last = (
+                        f"the reply was {reply.cut_off} before its code block was complete: reason more briefly "
+                        "and give the whole code block"
                     )
                 await context.sink.record(
                     Attempt(**attempt, verdict="error", parse_error=last, latency_s=time.perf_counter() - started)
@@ -269,3 +271,8 @@ def _controller_json(code: str, report: MotionalReport) -> dict[str, Any]:
 def _finite(value: float | None) -> float | None:
     """The cache keeps rho as a plain JSON number; an infinite one is not worth keeping."""
     return value if value is None or math.isfinite(value) else None
+
+
+def _ends_inside_a_fence(text: str) -> bool:
+    """Whether `text` ends inside an unclosed ``` block (an odd number of fence lines)."""
+    return sum(line.lstrip().startswith("```") for line in text.splitlines()) % 2 == 1
