@@ -14,8 +14,11 @@ from dataclasses import dataclass
 
 from app.core.prompts import prompt_template
 
-# History beyond this estimate (characters / 4) is summarised: small local models have short contexts.
+# History beyond this estimate is summarised: small local models have short contexts.
 HISTORY_TOKENS = 6000
+# Characters per token where the endpoint's own count is not known. Four undercounted Qwen's tokens on our
+# prompts by 15-47 % (English, JSON, numbers and code); three is close or a little over, the safe side.
+CHARS_PER_TOKEN = 3.0
 REPLY_HEAD_CHARS = 1500
 REPLY_TAIL_CHARS = 1000
 _SUMMARY_LINE_CHARS = 240
@@ -31,9 +34,10 @@ class Turn:
     summary: str
 
 
-def estimate_tokens(text: str) -> int:
-    """A rough token count (about four characters a token for English, JSON and code)."""
-    return len(text) // 4 + 1
+def estimate_tokens(text: str, chars_per_token: float | None = None) -> int:
+    """An estimate of `text`'s tokens: `chars_per_token` (an endpoint's own ratio, `LlmClient.chars_per_token`,
+    once its usage is known), else `CHARS_PER_TOKEN`."""
+    return int(len(text) / (chars_per_token or CHARS_PER_TOKEN)) + 1
 
 
 def quoted_reply(reply: str, head_chars: int = REPLY_HEAD_CHARS, tail_chars: int = REPLY_TAIL_CHARS) -> str:
@@ -58,10 +62,12 @@ def conversation(
     history_tokens: int = HISTORY_TOKENS,
     reply_head_chars: int = REPLY_HEAD_CHARS,
     reply_tail_chars: int = REPLY_TAIL_CHARS,
+    chars_per_token: float | None = None,
 ) -> list[dict[str, str]]:
     """System, first prompt, then per turn the model's reply (assistant) and its feedback (user).
 
     A turn without a reply adds its feedback to the user turn before it (which then quotes the answer).
+    History is counted in tokens by `estimate_tokens(text, chars_per_token)`.
     """
     quoted: list[tuple[str | None, str]] = []
     for turn in turns:
@@ -69,7 +75,7 @@ def conversation(
         quoted.append((quoted_reply(reply, reply_head_chars, reply_tail_chars) if reply else None, turn.feedback))
     kept, used = 0, 0
     for assistant, user in reversed(quoted):
-        cost = estimate_tokens(user) + (estimate_tokens(assistant) if assistant else 0)
+        cost = estimate_tokens(user, chars_per_token) + (estimate_tokens(assistant, chars_per_token) if assistant else 0)
         if kept and used + cost > history_tokens:
             break
         kept, used = kept + 1, used + cost

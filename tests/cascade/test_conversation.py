@@ -168,11 +168,11 @@ async def test_the_history_is_bounded_by_tokens_and_older_turns_are_summarised(h
     assert last[-2]["content"].endswith(waypoints_reply((3.5, 4.5)))  # with its answer
     # Beyond the token bound the oldest turns are summarised in the first prompt, never dropped.
     feedback = [Feedback("task", [[3.5, 4.5]], f"refusal {n}: the Kitchen is never reached", -1.0, reply=long_wrong) for n in range(5)]
-    bounded = conversation("FIRST PROMPT", feedback, "task", history_tokens=1500)
+    bounded = conversation("FIRST PROMPT", feedback, "task", history_tokens=2000)
     assert bounded[1]["content"].startswith("FIRST PROMPT\n\nYour 3 earliest answers to this request were refused")
     assert all(f"refusal {n}: the Kitchen is never reached" in bounded[1]["content"] for n in range(3))
     assert [m["role"] for m in bounded][2:] == ["assistant", "user"] * 2
-    assert sum(estimate_tokens(m["content"]) for m in bounded[2:]) <= 1500
+    assert sum(estimate_tokens(m["content"]) for m in bounded[2:]) <= 2000
 
 
 def controller_stage(tmp_path) -> ControllerStage:

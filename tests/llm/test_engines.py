@@ -185,3 +185,17 @@ async def test_every_adjustment_counts_against_the_call_budget():
         with pytest.raises(LlmUnavailable, match=r"the call budget \(2 calls\) leaves none to try again"):
             await llm.request(messages(), fast_settings(server), TaskPlan, max_calls=2)
     assert len(server.requests) == 2
+
+
+async def test_the_client_learns_an_endpoints_characters_per_token_for_history_bounds():
+    from app.contracts.conversation import estimate_tokens
+
+    prompt = messages(2970)  # 3000 characters in all
+    async with ScriptedLlmServer([ScriptedReply(content="ok", prompt_tokens=1200)]) as server, LlmClient() as llm:
+        settings = fast_settings(server)
+        assert llm.chars_per_token(settings) is None
+        await llm.request(prompt, settings)
+        learned = llm.chars_per_token(settings)
+    assert learned == pytest.approx(3000 / 1200)
+    assert estimate_tokens("x" * 3000) == 1001  # about three characters a token until the endpoint says
+    assert estimate_tokens("x" * 3000, learned) == 1201
