@@ -15,8 +15,8 @@ A request with `stream: true` is answered with server-sent events, one chunk per
 the `Engine` does not stream). Delays are async sleeps, so hundreds of concurrent requests cost no threads.
 
 An `Engine` makes the server refuse requests the way a real engine does, word for word, before any
-script item is used (`ENGINES`: OpenAI's reasoning models, DeepSeek, vLLM, llama.cpp, TGI, a FastAPI
-server that forbids unknown fields):
+script item is used (`ENGINES`: OpenAI's reasoning models, DeepSeek, vLLM, llama.cpp, TGI, Ollama with
+its default 4k context, a FastAPI server that forbids unknown fields, one that does not stream):
 
     with ScriptedLlmServer([ScriptedReply(content='{"waypoints": [[1, 2]]}')], engine=ENGINES["deepseek"]) as server:
         settings = ModelSettings(base_url=server.base_url, model="scripted")
@@ -42,7 +42,7 @@ from starlette.responses import JSONResponse, Response, StreamingResponse
 from starlette.routing import Route
 
 ReasoningShape = Literal["reasoning_content", "reasoning", "think", "think_no_open"]
-ContextWording = Literal["vllm", "vllm_before_0.6", "openai", "llama.cpp", "tgi"]
+ContextWording = Literal["vllm", "vllm_before_0.6", "openai", "llama.cpp", "tgi", "ollama"]
 _INVALID_BYTE_MARK = "\ue000"  # stands for the invalid byte until the reply is encoded
 
 
@@ -87,7 +87,8 @@ class Engine(BaseModel):
     Every refusal is the engine's own status and body, word for word. The prompt's tokens are counted
     as its characters / `chars_per_token`. `context_tokens` with `context_wording` refuses prompt +
     max_tokens above the context as vLLM, OpenAI and TGI do; llama.cpp refuses only a prompt that does
-    not fit and otherwise stops the reply with finish_reason "length" where the context is full.
+    not fit and otherwise stops the reply with finish_reason "length" where the context is full; Ollama
+    refuses nothing: it keeps the last `context_tokens` of a longer prompt, silently (its usage says so).
     """
 
     model_config = ConfigDict(frozen=True, extra="forbid")
@@ -144,6 +145,8 @@ class Engine(BaseModel):
         context = self.context_tokens
         assert context is not None
         wording = self.context_wording
+        if wording == "ollama":
+            return None
         if wording == "llama.cpp":
             if prompt < context:
                 return None
@@ -181,6 +184,13 @@ class Engine(BaseModel):
             return 400, {"object": "error", "message": message, "type": "BadRequestError", "param": None, "code": 400}
         return 400, {"error": {"message": message, "type": "BadRequestError", "param": "max_tokens", "code": 400}}
 
+    def counted_prompt_tokens(self, body: dict[str, Any]) -> int:
+        """The prompt tokens the usage reports: Ollama's are those it kept of a prompt longer than its context."""
+        counted = self.prompt_tokens(body)
+        if self.context_tokens is not None and self.context_wording == "ollama":
+            return min(counted, self.context_tokens)
+        return counted
+
     def room(self, body: dict[str, Any]) -> int | None:
         """The tokens llama.cpp generates before the context is full (None: no such limit)."""
         if self.context_tokens is None or self.context_wording != "llama.cpp":
@@ -205,6 +215,7 @@ ENGINES: dict[str, Engine] = {
     "tgi": Engine(name="tgi", context_tokens=4096, context_wording="tgi", chars_per_token=3.0),
     "fastapi-strict": Engine(name="fastapi-strict", forbid_fields=frozenset({"stream_options", "max_completion_tokens"})),
     "no-streaming": Engine(name="no-streaming", streams=False),
+    "ollama-4k": Engine(name="ollama-4k", context_tokens=4096, context_wording="ollama", chars_per_token=3.0),
 }
 
 
@@ -488,7 +499,7 @@ def completion_body(
 
     With an `engine` whose context fills before the reply ends (llama.cpp), the reply is cut there.
     """
-    counted = (engine or Engine()).prompt_tokens(body)
+    counted = (engine or Engine()).counted_prompt_tokens(body)
     prompt_tokens = reply.prompt_tokens if reply.prompt_tokens is not None else counted
     completion_tokens = (
         reply.completion_tokens
