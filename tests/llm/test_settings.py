@@ -147,3 +147,22 @@ def test_stage_max_tokens_defaults_fit_deepseeks_limit_unless_set(clean_env):
         "translation": 8192, "task": 8192, "time": 8192, "controller": 3000,
     }
     assert LlmSettings(base_url="http://localhost:8000/v1", model="m", max_tokens=1024).for_stage("task").max_tokens == 1024
+
+
+def test_streaming_and_parameter_settings_reach_each_stage_and_name_their_variables(clean_env):
+    clean_env.setenv("T3_LLM_IDLE_TIMEOUT_S", "30")
+    clean_env.setenv("T3_LLM_TASK_IDLE_TIMEOUT_S", "90")
+    clean_env.setenv("T3_LLM_STREAM", "false")
+    clean_env.setenv("T3_LLM_TOKEN_LIMIT_PARAMETER", "max_completion_tokens")
+    clean_env.setenv("T3_LLM_CONTROLLER_SAMPLING_PARAMETERS", "omit")
+    settings = LlmSettings(base_url="http://localhost:8000/v1", model="m")
+    task, controller = settings.for_stage("task"), settings.for_stage("controller")
+    assert (task.idle_timeout_s, task.stream, task.token_limit_parameter, task.sampling_parameters) == (
+        90.0, False, "max_completion_tokens", "auto"
+    )
+    assert (controller.idle_timeout_s, controller.sampling_parameters) == (30.0, "omit")
+    assert task.variable("max_tokens") == "T3_LLM_TASK_MAX_TOKENS"
+    assert ModelSettings(base_url="http://x/v1", model="m").variable("max_tokens") == "T3_LLM_MAX_TOKENS"
+    clean_env.setenv("T3_LLM_SAMPLING_PARAMETERS", "sometimes")
+    with pytest.raises(ValidationError, match="sampling_parameters"):
+        LlmSettings()
