@@ -118,3 +118,33 @@ async def test_a_server_ignoring_max_tokens_is_cut_and_the_reply_says_so():
         reply = await llm.request(MESSAGES, fast_settings(server, max_tokens=10))
     assert reply.finish_reason == "length" and len(reply.content) < 1100
     assert reply.notes == ["the reply was cut after more than 1044 events: the endpoint ignored max_tokens = 10"]
+
+
+async def test_a_stage_waiting_on_a_streamed_reply_reports_its_tokens_so_far(monkeypatch):
+    import app.contracts.requests as requests
+    from app.contracts import AttemptRecorder, MemorySink, PlanContext
+    from app.domain import Budgets, Pose
+    from app.llm import LlmSettings
+    from app.scenarios import load_scenario
+
+    class ProgressSink(MemorySink):
+        def __init__(self):
+            super().__init__()
+            self.reports = []
+
+        async def progress(self, stage, data):
+            self.reports.append((stage, data))
+
+    monkeypatch.setattr(requests, "WAITING_REPORT_S", 0.1)
+    script = [ScriptedReply(content="w" * 120, chunk_chars=2, chunk_delay_s=0.02)]
+    sink = ProgressSink()
+    scenario = load_scenario("household")
+    async with ScriptedLlmServer(script) as server, LlmClient() as llm:
+        context = PlanContext(
+            scenario=scenario, instruction="go", stl=None, spec=None, start=Pose(x=1, y=1, theta=0), budgets=Budgets(),
+            sink=AttemptRecorder(sink), llm_client=llm, llm_settings=LlmSettings(base_url=server.base_url, model="m"),
+        )
+        asked = await requests.request_within_budget(context, "task", MESSAGES)
+    assert asked.reply is not None and asked.reply.content == "w" * 120
+    tokens = [data["tokens"] for stage, data in sink.reports if stage == "task" and data["phase"] == "waiting"]
+    assert len(tokens) >= 5 and tokens == sorted(tokens) and 0 < tokens[-1] <= 60, tokens
