@@ -235,34 +235,33 @@ async def read_reply(
     limit = _MIN_BODY_BYTES + max_tokens * _BODY_BYTES_PER_TOKEN if ok else _MAX_ERROR_BODY_BYTES
     result = ReadReply(None)
     assembler = ReplyAssembler(max_tokens, progress) if streamed else None
-    chunks = response.aiter_bytes().__aiter__()
     kept = bytearray()
     pending = b""
-    first = True
+    watch = _Watch(first_byte_s, idle_s)
     try:
-        while True:
+        async with asyncio.timeout(None) as deadline:
+            watch.start(deadline)
             try:
-                async with asyncio.timeout(max(first_byte_s if first else idle_s, 0.001)):
-                    chunk = await chunks.__anext__()
-            except StopAsyncIteration:
-                break
-            except TimeoutError:
-                raise ReplyTimeout(first, progress.tokens if progress and assembler else 0) from None
-            first = False
-            if assembler is None:
-                if len(kept) + len(chunk) > limit:
-                    if not ok:
-                        break  # an error body: its start says enough
-                    raise ReplyIncomplete(f"the reply is larger than {limit} bytes")
-                kept += chunk
-                continue
-            lines = (pending + chunk).split(b"\n")
-            pending = lines.pop()
-            for line in lines:
-                _feed(assembler, line, result)
+                async for chunk in response.aiter_bytes():
+                    watch.arrived()
+                    if assembler is None:
+                        if len(kept) + len(chunk) > limit:
+                            if not ok:
+                                break  # an error body: its start says enough
+                            raise ReplyIncomplete(f"the reply is larger than {limit} bytes")
+                        kept += chunk
+                        continue
+                    lines = (pending + chunk).split(b"\n")
+                    pending = lines.pop()
+                    for line in lines:
+                        _feed(assembler, line, result)
+            finally:
+                watch.stop()
         if assembler is not None:
             _feed(assembler, pending, result)
             assembler.finish()
+    except TimeoutError:
+        raise ReplyTimeout(not watch.any, progress.tokens if progress and assembler else 0) from None
     except ReplyTooLong as exc:
         assert assembler is not None
         result.notes.append(f"the reply was cut after {exc}: the endpoint ignored max_tokens = {max_tokens}")
@@ -286,6 +285,42 @@ async def read_reply(
         data = None
     result.data = data if isinstance(data, dict) else None
     return result
+
+
+class _Watch:
+    """The two clocks of a reply, exact at the cost of one clock read per chunk.
+
+    One timer at a time: when it fires before the wait since the last chunk is over, it is set again for
+    when that wait ends; when the wait is over, the reading's timeout expires now (asyncio cancels it).
+    """
+
+    def __init__(self, first_byte_s: float, idle_s: float) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._first_byte_s, self._idle_s = max(first_byte_s, 0.001), idle_s
+        self._last = self._loop.time()
+        self._timer: asyncio.TimerHandle | None = None
+        self._deadline: asyncio.Timeout | None = None
+        self.any = False
+
+    def start(self, deadline: asyncio.Timeout) -> None:
+        self._deadline = deadline
+        self._timer = self._loop.call_at(self._last + self._first_byte_s, self._check)
+
+    def arrived(self) -> None:
+        self._last, self.any = self._loop.time(), True
+
+    def stop(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+
+    def _check(self) -> None:
+        due = self._last + (self._idle_s if self.any else self._first_byte_s)
+        now = self._loop.time()
+        if now >= due:
+            assert self._deadline is not None
+            self._deadline.reschedule(now)
+        else:
+            self._timer = self._loop.call_at(due, self._check)
 
 
 def _feed(assembler: ReplyAssembler, line: bytes, result: ReadReply) -> None:
