@@ -438,14 +438,19 @@ class ScriptedLlmServer:
                 {"tool_calls": [{"index": 0, "function": {"arguments": part}}]}
                 for part in _split(call["function"]["arguments"], reply.chunk_chars)
             ]
+        tail = [event({}, completion["choices"][0]["finish_reason"])]
+        if (body.get("stream_options") or {}).get("include_usage"):
+            tail.append(b"data: " + _encoded({**base, "choices": [], "usage": completion["usage"]}) + b"\n\n")
+        tail.append(b"data: [DONE]\n\n")
+        if not reply.chunk_delay_s:  # all at once, as a fast server's events arrive together
+            yield b"".join([*map(event, pieces), *tail])
+            return
         for number, delta in enumerate(pieces):
-            if number and reply.chunk_delay_s and await self._stopped_within(reply.chunk_delay_s):
+            if number and await self._stopped_within(reply.chunk_delay_s):
                 return
             yield event(delta)
-        yield event({}, completion["choices"][0]["finish_reason"])
-        if (body.get("stream_options") or {}).get("include_usage"):
-            yield b"data: " + _encoded({**base, "choices": [], "usage": completion["usage"]}) + b"\n\n"
-        yield b"data: [DONE]\n\n"
+        for chunk in tail:
+            yield chunk
 
     def _next_reply(self, body: dict[str, Any], rejects_schema: bool) -> ScriptedReply | None:
         """The reply for this request; None for a scripted json_schema rejection (the item stays queued)."""
