@@ -480,7 +480,14 @@ class LlmClient:
         )
         if status == 200 and data is not None and isinstance(data.get("choices"), list) and data["choices"]:
             state.calls.append(record)
-            endpoint.learn_usage(prompt_chars(body["messages"]), record.prompt_tokens)
+            chars = prompt_chars(body["messages"])
+            if not endpoint.learn_usage(chars, record.prompt_tokens):
+                note = (
+                    f"the endpoint counted {record.prompt_tokens} prompt tokens for {chars} characters: it kept only "
+                    f"part of the prompt, as Ollama does beyond its context: {_CONTEXT_ADVICE}"
+                )
+                state.notes.append(note)
+                logger.warning("%s at %s: %s", settings.model, settings.base_url, note)
             return data
         error_text = self._error_text(status, data, raw, secrets)
         state.calls.append(record.model_copy(update={"error": error_text}))

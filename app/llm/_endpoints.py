@@ -17,11 +17,16 @@ from app.llm._settings import ModelSettings, StructuredOutputMode
 
 # About three characters a token for the English, JSON and code of our prompts (Qwen's tokenizer: 2.6-3.4).
 DEFAULT_CHARS_PER_TOKEN = 3.0
-_CHARS_PER_TOKEN_RANGE = (1.0, 8.0)
+_MIN_CHARS_PER_TOKEN = 1.0
 # The answer needs room: a clamp that leaves less than this fails at once instead.
 MIN_ANSWER_TOKENS = 256
-# A prompt estimate may be this much short of the server's count (chat template tokens, an unusual text).
+# A prompt estimate may be this much short of the server's count (chat template tokens, an unusual text):
+# less once the endpoint's own ratio is known.
 _PROMPT_MARGIN = 1.1
+_LEARNED_PROMPT_MARGIN = 1.03
+# No tokenizer gets this many characters a token out of our prompts (Qwen's: 2.6-3.4): a server counting fewer
+# tokens than that kept only part of the prompt.
+MAX_PLAUSIBLE_CHARS_PER_TOKEN = 4.5
 
 
 @dataclass
@@ -35,11 +40,18 @@ class EndpointState:
     context_tokens: int | None = None
     chars_per_token: float | None = None
 
-    def learn_usage(self, prompt_chars: int, prompt_tokens: int) -> None:
-        """The server counted `prompt_tokens` for a prompt of `prompt_chars` characters."""
-        if prompt_tokens > 0 and prompt_chars >= 200:  # a tiny prompt is mostly template tokens
-            low, high = _CHARS_PER_TOKEN_RANGE
-            self.chars_per_token = min(high, max(low, prompt_chars / prompt_tokens))
+    def learn_usage(self, prompt_chars: int, prompt_tokens: int) -> bool:
+        """The server counted `prompt_tokens` for a prompt of `prompt_chars` characters: learn the ratio.
+
+        False when the count is too low for the text (more than `MAX_PLAUSIBLE_CHARS_PER_TOKEN`): the server
+        kept only part of the prompt, as Ollama does beyond its context, silently.
+        """
+        if prompt_tokens <= 0 or prompt_chars < 200:  # a tiny prompt is mostly template tokens
+            return True
+        if prompt_chars / prompt_tokens > MAX_PLAUSIBLE_CHARS_PER_TOKEN:
+            return False
+        self.chars_per_token = max(_MIN_CHARS_PER_TOKEN, prompt_chars / prompt_tokens)
+        return True
 
     def estimate_tokens(self, chars: int) -> int:
         return int(chars / (self.chars_per_token or DEFAULT_CHARS_PER_TOKEN)) + 1
@@ -50,7 +62,8 @@ class EndpointState:
         if self.max_tokens_cap is not None and self.max_tokens_cap < wanted:
             return self.max_tokens_cap, f"max_tokens {wanted} lowered to {self.max_tokens_cap}, the most the endpoint takes"
         if self.context_tokens is not None:
-            room = self.context_tokens - int(self.estimate_tokens(prompt_chars) * _PROMPT_MARGIN)
+            margin = _LEARNED_PROMPT_MARGIN if self.chars_per_token else _PROMPT_MARGIN
+            room = self.context_tokens - int(self.estimate_tokens(prompt_chars) * margin)
             if MIN_ANSWER_TOKENS <= room < wanted:
                 return room, (
                     f"max_tokens {wanted} lowered to {room}: the endpoint's context is {self.context_tokens} tokens "

@@ -14,6 +14,7 @@ from pydantic import BaseModel, ValidationError
 
 from app.core.prompts import prompt_text
 from app.llm._client import LlmClient, LlmReply
+from app.llm._endpoints import MAX_PLAUSIBLE_CHARS_PER_TOKEN
 from app.llm._errors import LlmConfigError, LlmError
 from app.llm._settings import STAGES, LlmSettings, ModelSettings
 
@@ -26,9 +27,6 @@ llm_cli = typer.Typer(help="The LLM endpoints the planners use (T3_LLM_* setting
 # 3,956) plus a full history of refused tries (app.contracts.conversation.HISTORY_TOKENS, 6,000).
 PROBE_PROMPT_TOKENS: dict[str, int] = {"translation": 8100, "task": 9200, "time": 8400, "controller": 7400}
 _PROBE_CHARS_PER_TOKEN = 3
-# A server that counts far fewer prompt tokens than a prompt can have (4 characters a token is already a
-# low count for it) kept only part of it: Ollama truncates a prompt longer than its context, silently.
-_TRUNCATION_SHARE = 0.75
 _QUESTION = 'Reply with the JSON object {"ok": true} and nothing else.'
 
 
@@ -106,7 +104,7 @@ def _probe_result(reply: LlmReply, asked_tokens: int, asked_chars: int) -> dict:
         reasoning=reply.reasoning is not None, error=reply.parse_error,
     )
     counted = result["prompt_tokens"]
-    if counted and counted < _TRUNCATION_SHARE * asked_chars / 4:
+    if counted and asked_chars / counted > MAX_PLAUSIBLE_CHARS_PER_TOKEN:
         result.update(ok=False, error=(
             f"the endpoint counted {counted} prompt tokens for a prompt of about {asked_tokens}: it kept only part "
             "of it, as Ollama does with a prompt longer than its context (4096 tokens by default on smaller GPUs). "

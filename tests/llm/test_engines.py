@@ -199,3 +199,16 @@ async def test_the_client_learns_an_endpoints_characters_per_token_for_history_b
     assert learned == pytest.approx(3000 / 1200)
     assert estimate_tokens("x" * 3000) == 1001  # about three characters a token until the endpoint says
     assert estimate_tokens("x" * 3000, learned) == 1201
+
+
+async def test_a_prompt_ollama_truncated_silently_is_noted_and_teaches_no_token_ratio():
+    async with ScriptedLlmServer([GOOD], engine=ENGINES["ollama-4k"]) as server, LlmClient() as llm:
+        settings = fast_settings(server)
+        reply = await llm.request(messages(20000), settings, TaskPlan)
+        assert llm.chars_per_token(settings) is None
+    assert reply.parsed is not None and reply.calls[0].prompt_tokens == 4096
+    assert reply.notes == [
+        "the endpoint counted 4096 prompt tokens for 20030 characters: it kept only part of the prompt, as Ollama "
+        "does beyond its context: raise the server's context (Ollama: OLLAMA_CONTEXT_LENGTH or num_ctx in a "
+        "Modelfile; vLLM: --max-model-len; llama.cpp: -c/--ctx-size) or use a model with a longer one"
+    ]
