@@ -6,7 +6,9 @@ the newest event id of every plan that has an open stream, and wakes that plan's
 moves; an idle stream costs no query of its own. Each event goes out as `id: <event id>`,
 `event: <kind>` (`status`, `stage`, `attempt`, `progress`, `finished`), `data: <JSON>`; the stream ends
 after `finished`, and a comment line keeps idle connections (and proxies) alive. The hub also caps the
-streams one API key holds open.
+streams (and waiting long-polls) one API key holds open, ends a key's streams within one poll of its
+revocation, and ends every stream at once when the server shuts down (`end_streams`). Long-polls of
+`GET /plans/{id}` wait on the same watches.
 """
 
 import asyncio
@@ -69,46 +71,71 @@ class _Watch:
 
 
 class StreamSlot:
-    """One open stream counted against a key; `release` is idempotent."""
+    """One open stream (or waiting long-poll) of `plan_id`, counted against a key; `release` is idempotent.
+    `ended` turns true when the stream must stop: the key was revoked, or the server is shutting down."""
 
-    def __init__(self, counts: dict[str, int], key: str) -> None:
-        self._counts, self._key, self._held = counts, key, True
+    def __init__(self, hub: "PlanEventHub", key: str, plan_id: str) -> None:
+        self._hub, self.key, self.plan_id = hub, key, plan_id
+        self._held = True
+        self.ended = False
 
     def release(self) -> None:
         if self._held:
             self._held = False
-            self._counts[self._key] -= 1
-            if not self._counts[self._key]:
-                del self._counts[self._key]
+            self._hub._release(self)
 
 
 class PlanEventHub:
-    """One poller for every plan followed in this API process, and the per-key stream cap."""
+    """One poller for every plan followed in this API process, the per-key stream cap, and the checks
+    that end streams: each poll also asks whether the keys holding streams are still active (a revoked
+    key's streams end within one poll), and `end_streams` ends them all at shutdown."""
 
     def __init__(self, database: Database, *, poll_seconds: float, max_streams_per_key: int) -> None:
         self.database = database
         self.poll_seconds = poll_seconds
         self.max_streams_per_key = max_streams_per_key
+        self.closing = False
         self._watches: dict[str, _Watch] = {}
-        self._streams_per_key: dict[str, int] = {}
+        self._slots: dict[str, set[StreamSlot]] = {}
         self._poller: asyncio.Task | None = None
 
-    def open_stream(self, key_id: str | None) -> StreamSlot:
+    def open_stream(self, key_id: str | None, plan_id: str) -> StreamSlot:
         """Count a new stream against `key_id`, or raise a 429 `Problem` when it holds the most allowed."""
-        key = key_id or "anonymous"
-        held = self._streams_per_key.get(key, 0)
-        if held >= self.max_streams_per_key:
+        slot = self.try_hold(key_id, plan_id)
+        if slot is None:
             raise Problem(
                 429,
                 "too-many-event-streams",
-                f"This API key holds {held} event streams open, the limit (T3_MAX_EVENT_STREAMS_PER_KEY); "
-                "close one, or poll GET /plans/{id} instead.",
+                f"This API key holds {self.max_streams_per_key} event streams open, the limit "
+                "(T3_MAX_EVENT_STREAMS_PER_KEY); close one, or poll GET /plans/{id} instead.",
                 title="Too many event streams",
                 headers={"Retry-After": "5"},
                 limit=self.max_streams_per_key,
             )
-        self._streams_per_key[key] = held + 1
-        return StreamSlot(self._streams_per_key, key)
+        return slot
+
+    def try_hold(self, key_id: str | None, plan_id: str) -> StreamSlot | None:
+        """A slot counted against `key_id`, or None when it holds the most allowed."""
+        key = key_id or ANONYMOUS
+        held = self._slots.setdefault(key, set())
+        if len(held) >= self.max_streams_per_key:
+            if not held:
+                del self._slots[key]
+            return None
+        slot = StreamSlot(self, key, plan_id)
+        slot.ended = self.closing
+        held.add(slot)
+        return slot
+
+    def streams_held(self, key_id: str | None) -> int:
+        return len(self._slots.get(key_id or ANONYMOUS, ()))
+
+    def _release(self, slot: StreamSlot) -> None:
+        held = self._slots.get(slot.key)
+        if held is not None:
+            held.discard(slot)
+            if not held:
+                del self._slots[slot.key]
 
     def follow(self, plan_id: str) -> _Watch:
         watch = self._watches.setdefault(plan_id, _Watch())
@@ -124,19 +151,35 @@ class PlanEventHub:
             if watch.followers <= 0:
                 del self._watches[plan_id]
 
+    def end_streams(self) -> None:
+        """Shutting down: every open stream ends and every waiting long-poll answers now, so the server
+        does not wait out its graceful-shutdown timeout and then cancel them."""
+        self.closing = True
+        for held in self._slots.values():
+            for slot in held:
+                slot.ended = True
+        for watch in self._watches.values():
+            watch.bump()
+
     async def close(self) -> None:
+        self.end_streams()
         if self._poller is not None:
             self._poller.cancel()
             await asyncio.gather(self._poller, return_exceptions=True)
 
     async def _poll_forever(self) -> None:
         while self._watches:
-            plan_ids = list(self._watches)
+            plan_ids, keys = list(self._watches), list(self._slots)
             try:
-                newest = await anyio.to_thread.run_sync(_newest_event_ids, self.database, plan_ids)
+                newest, inactive = await anyio.to_thread.run_sync(_poll_round, self.database, plan_ids, keys)
             except Exception:
                 log.exception("polling %d followed plans for new events failed; retrying", len(plan_ids))
-                newest = {}
+                newest, inactive = {}, set()
+            for key in inactive:
+                for slot in self._slots.get(key, ()):
+                    slot.ended = True
+                    if (watch := self._watches.get(slot.plan_id)) is not None:
+                        watch.bump()
             for plan_id, event_id in newest.items():
                 watch = self._watches.get(plan_id)
                 if watch is not None and event_id != watch.newest_event_id:
@@ -147,9 +190,19 @@ class PlanEventHub:
             await asyncio.sleep(self.poll_seconds)
 
 
-def _newest_event_ids(database: Database, plan_ids: list[str]) -> dict[str, int]:
+ANONYMOUS = "anonymous"
+
+
+def _poll_round(database: Database, plan_ids: list[str], keys: list[str]) -> tuple[dict[str, int], set[str]]:
+    """The newest event id of each followed plan, and which of the keys holding streams are no longer
+    active (anonymous ones: once any active key exists, as `get_caller` decides), in one session."""
     with database.read() as session:
-        return store.newest_event_ids(session, plan_ids)
+        newest = store.newest_event_ids(session, plan_ids)
+        key_ids = [key for key in keys if key != ANONYMOUS]
+        inactive = store.inactive_api_key_ids(session, key_ids) if key_ids else set()
+        if ANONYMOUS in keys and store.any_active_api_key(session):
+            inactive.add(ANONYMOUS)
+    return newest, inactive
 
 
 async def plan_event_stream(
@@ -162,12 +215,19 @@ async def plan_event_stream(
     final_statuses: Collection[str],
     slot: StreamSlot,
 ) -> AsyncIterator[str]:
-    """Events of `plan_id` after `after_id`, until its `finished` event (or until it is gone)."""
+    """Events of `plan_id` after `after_id`, until its `finished` event (or until it is gone, its key is
+    revoked or the server shuts down)."""
     watch = hub.follow(plan_id)
     try:
         yield f"retry: {RETRY_MS}\n\n"
         last_write = time.monotonic()
         while True:
+            if slot.ended:
+                # Shutting down (the client reconnects after `retry`), or the key was revoked (a
+                # reconnect gets the 401 that GET answers).
+                why = "the server is shutting down" if hub.closing else "the API key is no longer valid"
+                yield f": stream ended: {why}\n\n"
+                return
             # Read the generation before the events: a change after the read bumps it past this.
             generation = watch.generation
             status, batch = await anyio.to_thread.run_sync(_poll, database, plan_id, after_id)

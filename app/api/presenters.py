@@ -1,10 +1,15 @@
-"""Rows to response bodies: a stored plan or attempt as the API shows it."""
+"""Rows to response bodies: a stored plan or attempt as the API shows it, as JSON bytes built once per
+request, and the ETags that name a plan's and its attempts' current versions without building them."""
+
+import hashlib
+import time
 
 from app.api.schemas import AttemptPublic, PlanLinks, PlanPublic
 from app.core.config import Settings
 from app.domain import Attempt, PlanOutcome, PlanRequest
 from app.resources import PlanState, plan_resource
 from app.storage.models import Plan, PlanAttempt
+from app.storage.plans import PlanVersion
 from app.storage.viewer_tokens import issue_viewer_token
 
 _ATTEMPT_FIELDS = set(Attempt.model_fields)
@@ -56,6 +61,47 @@ def plan_public(plan: Plan, settings: Settings, *, root_path: str = "", geometry
     return plan_resource(
         PlanRequest.model_validate(plan.request), outcome, state, geometry=geometry, resource_type=PlanPublic
     )
+
+
+def plan_json(plan: Plan, settings: Settings, *, root_path: str = "") -> bytes:
+    return plan_public(plan, settings, root_path=root_path).model_dump_json().encode()
+
+
+def version_of(plan: Plan) -> PlanVersion:
+    return PlanVersion(plan.status, plan.updated_at, plan.attempts_count, plan.cancel_requested, plan.stage)
+
+
+# Bumped when the plan resource's shape changes, so that clients' ETags of the old shape stop matching.
+_RESOURCE_REVISION = "1"
+
+
+def plan_etag(plan_id: str, version: PlanVersion, settings: Settings, *, root_path: str = "", now: float | None = None) -> str:
+    """The strong ETag of `GET /plans/{id}` at `version`: every write to the plan's row changes its
+    `updated_at` (a field of the resource), so equal ETags mean equal bytes. Besides the row, the
+    bytes depend on the links' root path and the viewer link; a signed viewer link changes at each
+    token, so the ETag changes every half token lifetime: a client that revalidates always holds a
+    link with at least half its lifetime left."""
+    parts = [_RESOURCE_REVISION, plan_id, root_path, *_version_parts(version), settings.viewer_url or ""]
+    if settings.viewer_url and settings.viewer_token_secret is not None:
+        secret = settings.viewer_token_secret.get_secret_value()
+        half_life = settings.viewer_token_seconds / 2
+        parts += [hashlib.sha256(b"etag\0" + secret.encode()).hexdigest(), str(int((now or time.time()) // half_life))]
+    return _etag(parts)
+
+
+def attempts_etag(plan_id: str, version: PlanVersion, query: tuple) -> str:
+    """The ETag of one page of `GET /plans/{id}/attempts`: attempts are only ever added, each with the
+    plan's `attempts_count` raised in the same transaction."""
+    return _etag([_RESOURCE_REVISION, "attempts", plan_id, str(version.attempts_count), *map(repr, query)])
+
+
+def _version_parts(version: PlanVersion) -> list[str]:
+    return [version.status, version.updated_at.isoformat(), str(version.attempts_count),
+            str(version.cancel_requested), version.stage or ""]
+
+
+def _etag(parts: list[str]) -> str:
+    return '"' + hashlib.blake2b("\0".join(parts).encode(), digest_size=12).hexdigest() + '"'
 
 
 def _best_attempt_seq(plan: Plan, outcome: PlanOutcome | None) -> int | None:

@@ -111,6 +111,8 @@ async def _serve(server: _ApiServer, sock: socket.socket, workers: WorkerProcess
 
     def stop() -> None:
         server.should_exit = True
+        # Open event streams and long-polls end now, instead of being cancelled at the graceful timeout.
+        server.config.app.state.event_hub.end_streams()
         if workers is not None:
             workers.stop()  # once: a second SIGTERM would release their in-flight plans without the grace period
 

@@ -49,6 +49,10 @@ class Settings(BaseSettings):
     viewer_url: str | None = Field(None, description="base URL of the replay page; a plan's link adds ?plan=<id>")
     events_poll_seconds: float = Field(0.5, gt=0, description="how often the API checks the plans it streams for new events (one query for all of them)")
     events_heartbeat_seconds: float = Field(15.0, gt=0, description="idle time after which an event stream sends a comment")
+    max_poll_wait_seconds: float = Field(
+        30.0, ge=0, le=3600,
+        description="longest a long-poll of GET /plans/{id} (`Prefer: wait=N` or `?wait=N`) waits for a change (0: never waits)",
+    )
 
     # Operator maxima: a request asking for more is refused with a 422 naming the setting.
     max_stage_tries: int = Field(5, ge=1, le=20, description="largest translation/task/time/controller tries a request may ask for")
@@ -67,7 +71,9 @@ class Settings(BaseSettings):
     # Per-key quotas (anonymous callers share one): answered with 429 and Retry-After.
     max_plans_in_flight_per_key: int = Field(20, ge=1, description="queued plus running plans one key may have")
     max_plans_per_minute_per_key: int = Field(60, ge=1, description="plans one key may submit per minute")
-    max_event_streams_per_key: int = Field(20, ge=1, description="event streams one key may hold open at once in this process")
+    max_event_streams_per_key: int = Field(
+        20, ge=1, description="event streams (and waiting long-polls) one key may hold open at once in this process"
+    )
 
     cancel_poll_seconds: float = Field(
         0.2, gt=0, description="how often a worker checks its running plans for cancel requests"

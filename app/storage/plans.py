@@ -12,6 +12,7 @@ import hashlib
 import hmac
 import json
 import secrets
+from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import datetime
 
@@ -133,6 +134,26 @@ def _replay(existing: Plan, idempotency_key: str, fingerprint: str) -> CreatedPl
 
 def get_plan(session: Session, plan_id: str, *, owner_key_id: str | None = None) -> Plan | None:
     return session.scalars(select(Plan).where(Plan.id == plan_id, _owned_by(owner_key_id))).first()
+
+
+@dataclass(frozen=True)
+class PlanVersion:
+    """The columns that change whenever a plan's row does (every write sets `updated_at`), read without
+    the request and outcome JSON: what an ETag is made of."""
+
+    status: str
+    updated_at: datetime
+    attempts_count: int
+    cancel_requested: bool
+    stage: str | None
+
+
+def plan_version(session: Session, plan_id: str, *, owner_key_id: str | None = None) -> PlanVersion | None:
+    row = session.execute(
+        select(Plan.status, Plan.updated_at, Plan.attempts_count, Plan.cancel_requested, Plan.stage)
+        .where(Plan.id == plan_id, _owned_by(owner_key_id))
+    ).first()
+    return None if row is None else PlanVersion(*row)
 
 
 @dataclass(frozen=True)
@@ -297,6 +318,12 @@ def find_api_key(session: Session, raw_key: str) -> ApiKey | None:
     if not candidates:
         hmac.compare_digest(_DUMMY_KEY_HASH, presented)
     return match
+
+
+def inactive_api_key_ids(session: Session, key_ids: Collection[str]) -> set[str]:
+    """Which of `key_ids` no longer name an active key (revoked, or gone)."""
+    active = set(session.scalars(select(ApiKey.id).where(ApiKey.id.in_(list(key_ids)), ApiKey.revoked_at.is_(None))))
+    return set(key_ids) - active
 
 
 def any_active_api_key(session: Session) -> bool:

@@ -1,14 +1,18 @@
 """Plans: submit, read, list, follow, cancel."""
 
+import re
+import time
+from dataclasses import dataclass
+from functools import partial
 from typing import Annotated
 
-from fastapi import APIRouter, Header, Request, Response
+from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.responses import StreamingResponse
 from starlette.background import BackgroundTask
-from starlette.concurrency import run_in_threadpool
+from sqlalchemy.orm import Session
 
 from app.api import events
-from app.api.deps import ApiKeyDep, BackendRuleDep, DatabaseDep, ScenariosDep, SessionDep, SettingsDep
+from app.api.deps import ApiKeyDep, BackendRuleDep, Caller, DatabaseDep, Reader, ReaderDep, ScenariosDep, SettingsDep
 from app.api.pagination import (
     MAX_ROW_NUMBER,
     CursorQuery,
@@ -18,7 +22,7 @@ from app.api.pagination import (
     encode_cursor,
     is_plan_id,
 )
-from app.api.presenters import attempt_public, plan_path, plan_public
+from app.api.presenters import attempt_public, attempts_etag, plan_etag, plan_json, plan_path, plan_public, version_of
 from app.api.problems import Problem, problem_responses
 from app.api.schemas import AttemptsPublic, PlanCreate, PlanPublic, PlansPublic
 from app.api.submission import check_plan_request, resolve_backend
@@ -108,54 +112,199 @@ def create_plan(
     return public
 
 
-@router.get("", responses=problem_responses(401, 422))
-def list_plans(
-    request: Request,
-    caller: ApiKeyDep,
-    session: SessionDep,
-    settings: SettingsDep,
+@router.get("", response_model=PlansPublic, responses=problem_responses(401, 422))
+async def list_plans(
+    reader: ReaderDep,
     status: PlanStatus | None = None,
     scenario: str | None = None,
     cursor: CursorQuery = None,
     limit: LimitQuery = 50,
-) -> PlansPublic:
+) -> Response:
     """List plans, newest first, filtered by status and scenario; cursor-paginated."""
     after = store.PlanPosition(*decode_plan_cursor(cursor)) if cursor is not None else None
-    rows, position = store.list_plans(
-        session, owner_key_id=caller.key_id, status=status, scenario=scenario, after=after, limit=limit
-    )
-    root_path = request.scope.get("root_path", "")
-    data = [plan_public(row, settings, root_path=root_path, geometry=False) for row in rows]
-    next_cursor = encode_cursor([position.created_at.isoformat(), position.plan_id]) if position else None
-    total = store.count_plans(session, owner_key_id=caller.key_id, status=status, scenario=scenario)
-    return PlansPublic(data=data, count=total, next_cursor=next_cursor)
+
+    def read(session: Session, caller: Caller) -> bytes:
+        rows, position = store.list_plans(
+            session, owner_key_id=caller.key_id, status=status, scenario=scenario, after=after, limit=limit
+        )
+        data = [plan_public(row, reader.settings, root_path=reader.root_path, geometry=False) for row in rows]
+        next_cursor = encode_cursor([position.created_at.isoformat(), position.plan_id]) if position else None
+        total = store.count_plans(session, owner_key_id=caller.key_id, status=status, scenario=scenario)
+        return PlansPublic(data=data, count=total, next_cursor=next_cursor).model_dump_json().encode()
+
+    return _json(await reader.run(read))
 
 
-@router.get("/{plan_id}", responses=problem_responses(401, 404))
-def get_plan(plan_id: str, request: Request, caller: ApiKeyDep, session: SessionDep, settings: SettingsDep) -> PlanPublic:
-    """A plan: status, stage, counts, final rho and explanation, verified trajectory, viewer link."""
-    plan = _owned_plan(session, plan_id, caller.key_id)
-    return plan_public(plan, settings, root_path=request.scope.get("root_path", ""))
+_NOT_MODIFIED = {
+    304: {"description": "Not modified: the resource still has the ETag sent in `If-None-Match` (no body)"}
+}
+IfNoneMatchHeader = Annotated[
+    str | None,
+    Header(description="ETags of a version the client holds: answered 304 while the resource has one of them"),
+]
+PreferHeader = Annotated[
+    str | None,
+    Header(description="`wait=N` (RFC 7240): long-poll, answer when the plan changes or after N seconds"),
+]
+WaitQuery = Annotated[
+    float | None,
+    Query(ge=0, allow_inf_nan=False, description="long-poll, as `Prefer: wait=N`: seconds to wait for a change"),
+]
 
 
-@router.get("/{plan_id}/attempts", responses=problem_responses(401, 404, 422))
-def list_attempts(
+@router.get(
+    "/{plan_id}",
+    response_model=PlanPublic,
+    responses={
+        200: {"headers": {"ETag": {"description": "this version of the plan", "schema": {"type": "string"}}}},
+        **_NOT_MODIFIED,
+        **problem_responses(401, 404, 422),
+    },
+)
+async def get_plan(
     plan_id: str,
-    caller: ApiKeyDep,
-    session: SessionDep,
+    request: Request,
+    reader: ReaderDep,
+    if_none_match: IfNoneMatchHeader = None,
+    prefer: PreferHeader = None,
+    wait: WaitQuery = None,
+) -> Response:
+    """A plan: status, stage, counts, final rho and explanation, verified trajectory, viewer link.
+
+    Conditional (`If-None-Match` with an `ETag` it sent: 304 while unchanged) and long-polled with
+    `Prefer: wait=N` or `?wait=N` (at most `T3_MAX_POLL_WAIT_SECONDS`): a running plan is answered as
+    soon as it changes (from the version in `If-None-Match`, else from the version when the request
+    came), or after N seconds with its state then (304 if that is still the one in `If-None-Match`); a
+    finished plan at once. `Preference-Applied: wait=N` says the wait was granted.
+    """
+    wait_s = _requested_wait(prefer, wait, reader.settings)
+    if not wait_s or not is_plan_id(plan_id):
+        return (await reader.run(partial(_read_plan, plan_id, reader, unless=if_none_match))).response()
+    hub: events.PlanEventHub = request.app.state.event_hub
+    watch = hub.follow(plan_id)  # before the first read: a change after it moves the generation
+    slot = None
+    try:
+        generation = watch.generation
+        first = await reader.run(partial(_read_plan, plan_id, reader, unless=if_none_match, waiting=True))
+        if first.body is not None or first.status in FINAL_STATUSES:
+            return first.response(applied_wait=wait_s)
+        slot = hub.try_hold(first.key_id, plan_id)
+        if slot is None:  # the key holds as many streams and waits as allowed: answer now, unwaited
+            return (await reader.run(partial(_read_plan, plan_id, reader, unless=if_none_match))).response()
+        deadline = time.monotonic() + wait_s
+        while not slot.ended and (left := deadline - time.monotonic()) > 0:
+            if not await watch.wait_past(generation, left):
+                break
+            generation = watch.generation
+            # The caller is resolved again at each read: a key revoked while waiting gets its 401 now.
+            moved = await reader.run(partial(_read_plan, plan_id, reader, unless=first.etag))
+            if moved.body is not None:
+                return moved.response(applied_wait=wait_s)
+        last = await reader.run(partial(_read_plan, plan_id, reader, unless=if_none_match))
+        return last.response(applied_wait=wait_s)
+    finally:
+        hub.unfollow(plan_id)
+        if slot is not None:
+            slot.release()
+
+
+@dataclass(frozen=True)
+class _PlanRead:
+    """One read of a plan: its ETag, and its JSON unless the client holds that version already."""
+
+    key_id: str | None
+    status: str
+    etag: str
+    body: bytes | None
+
+    def response(self, *, applied_wait: float | None = None) -> Response:
+        headers = {"ETag": self.etag, "Cache-Control": "private, no-cache"}
+        if applied_wait is not None:
+            headers["Preference-Applied"] = f"wait={applied_wait:g}"
+        if self.body is None:
+            return Response(status_code=304, headers=headers)
+        return _json(self.body, headers)
+
+
+def _read_plan(
+    plan_id: str, reader: Reader, session: Session, caller: Caller, *, unless: str | None, waiting: bool = False
+) -> _PlanRead:
+    """The plan's ETag and, unless `unless` names it (or `waiting` for a change of a running plan the
+    client sent no version of), its JSON; a 404 for a plan the caller does not own."""
+    if unless is None and not waiting:
+        plan = _owned_plan(session, plan_id, caller.key_id)
+        version = version_of(plan)
+    else:
+        version = store.plan_version(session, plan_id, owner_key_id=caller.key_id) if is_plan_id(plan_id) else None
+        if version is None:
+            raise _not_found(plan_id)
+        plan = None
+    etag = plan_etag(plan_id, version, reader.settings, root_path=reader.root_path)
+    held = unless is not None and _etag_matches(unless, etag)
+    if held or (waiting and unless is None and version.status not in FINAL_STATUSES):
+        return _PlanRead(caller.key_id, version.status, etag, None)
+    plan = plan or _owned_plan(session, plan_id, caller.key_id)
+    # The row read second may be newer than the version: name the version of the bytes sent.
+    etag = plan_etag(plan_id, version_of(plan), reader.settings, root_path=reader.root_path)
+    return _PlanRead(caller.key_id, plan.status, etag, plan_json(plan, reader.settings, root_path=reader.root_path))
+
+
+def _etag_matches(if_none_match: str, etag: str) -> bool:
+    """RFC 9110's weak comparison, as If-None-Match uses it: `*`, or any listed tag equal to `etag`."""
+    tags = [tag.strip() for tag in if_none_match.split(",")]
+    return "*" in tags or any(tag.removeprefix("W/") == etag for tag in tags)
+
+
+_PREFER_WAIT = re.compile(r"(?:^|[,;\s])wait\s*=\s*\"?(\d{1,9}(?:\.\d{1,6})?)\"?\s*(?:$|[,;])", re.IGNORECASE)
+
+
+def _requested_wait(prefer: str | None, wait: float | None, settings) -> float | None:
+    """Seconds to long-poll: `?wait=N`, else `Prefer: wait=N` (a malformed preference is ignored, as RFC
+    7240 asks), at most `T3_MAX_POLL_WAIT_SECONDS`; None for no wait."""
+    if wait is None and prefer is not None and (match := _PREFER_WAIT.search(prefer)):
+        wait = float(match.group(1))
+    if not wait:
+        return None
+    return min(wait, settings.max_poll_wait_seconds) or None
+
+
+def _json(body: bytes, headers: dict[str, str] | None = None) -> Response:
+    return Response(body, media_type="application/json", headers=headers)
+
+
+@router.get(
+    "/{plan_id}/attempts",
+    response_model=AttemptsPublic,
+    responses={**_NOT_MODIFIED, **problem_responses(401, 404, 422)},
+)
+async def list_attempts(
+    plan_id: str,
+    reader: ReaderDep,
     stage: Stage | None = None,
     cursor: CursorQuery = None,
     limit: LimitQuery = 50,
-) -> AttemptsPublic:
-    """A plan's retry history in order, optionally one stage only; cursor-paginated."""
-    _owned_plan(session, plan_id, caller.key_id)
+    if_none_match: IfNoneMatchHeader = None,
+) -> Response:
+    """A plan's retry history in order, optionally one stage only; cursor-paginated; conditional with
+    `If-None-Match` (304 while no attempt was added)."""
     after_seq = decode_seq_cursor(cursor) if cursor is not None else None
-    rows, last_seq = store.list_attempts(session, plan_id, stage=stage, after_seq=after_seq, limit=limit)
-    data = [attempt_public(row) for row in rows]
-    return AttemptsPublic(
-        data=data, count=store.count_attempts(session, plan_id, stage=stage),
-        next_cursor=encode_cursor([last_seq]) if last_seq is not None else None,
-    )
+
+    def read(session: Session, caller: Caller) -> Response:
+        version = store.plan_version(session, plan_id, owner_key_id=caller.key_id) if is_plan_id(plan_id) else None
+        if version is None:
+            raise _not_found(plan_id)
+        headers = {"ETag": attempts_etag(plan_id, version, (stage, cursor, limit)), "Cache-Control": "private, no-cache"}
+        if if_none_match is not None and _etag_matches(if_none_match, headers["ETag"]):
+            return Response(status_code=304, headers=headers)
+        rows, last_seq = store.list_attempts(session, plan_id, stage=stage, after_seq=after_seq, limit=limit)
+        page = AttemptsPublic(
+            data=[attempt_public(row) for row in rows],
+            count=store.count_attempts(session, plan_id, stage=stage),
+            next_cursor=encode_cursor([last_seq]) if last_seq is not None else None,
+        )
+        return _json(page.model_dump_json().encode(), headers)
+
+    return await reader.run(read)
 
 
 @router.get(
@@ -175,18 +324,17 @@ def list_attempts(
 async def follow_plan(
     plan_id: str,
     request: Request,
-    caller: ApiKeyDep,
-    database: DatabaseDep,
-    settings: SettingsDep,
+    reader: ReaderDep,
     last_event_id: Annotated[str | None, Header(description="the id of the last event received")] = None,
 ) -> StreamingResponse:
-    """Follow a plan's progress as server-sent events; reconnect with Last-Event-ID to resume."""
+    """Follow a plan's progress as server-sent events; reconnect with Last-Event-ID to resume. The
+    stream ends after `finished`, when its API key is revoked, and when the server shuts down."""
 
-    def check() -> None:
-        with database.read() as session:
-            _owned_plan(session, plan_id, caller.key_id)
+    def check(session: Session, caller: Caller) -> Caller:
+        _owned_plan(session, plan_id, caller.key_id)
+        return caller
 
-    await run_in_threadpool(check)
+    caller = await reader.run(check)
     after = 0
     if last_event_id is not None and last_event_id.strip():
         text = last_event_id.strip()
@@ -199,13 +347,13 @@ async def follow_plan(
             )
         after = int(text)
     hub: events.PlanEventHub = request.app.state.event_hub
-    slot = hub.open_stream(caller.key_id)
+    slot = hub.open_stream(caller.key_id, plan_id)
     stream = events.plan_event_stream(
-        database,
+        reader.database,
         hub,
         plan_id,
         after_id=after,
-        heartbeat_seconds=settings.events_heartbeat_seconds,
+        heartbeat_seconds=reader.settings.events_heartbeat_seconds,
         final_statuses=FINAL_STATUSES,
         slot=slot,
     )
