@@ -10,6 +10,7 @@ from fastapi_offline import FastAPIOffline
 from app.api.catalog import ScenarioCatalog
 from app.api.events import PlanEventHub
 from app.api.limits import BodySizeLimit, RefuseNulInUrl
+from app.api.presenters import PlanJsonCache
 from app.api.problems import UnexpectedErrors, install_problem_handlers
 from app.api.quotas import PlanQuotas
 from app.api.router import api_router
@@ -68,6 +69,7 @@ def create_app(
     app.state.scenarios = ScenarioCatalog(settings.scenarios_dir)
     app.state.quotas = PlanQuotas(settings)
     app.state.event_hub = event_hub
+    app.state.plan_json_cache = PlanJsonCache()
     install_problem_handlers(app)
     app.include_router(api_router)
     app.add_middleware(UnexpectedErrors)

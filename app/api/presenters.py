@@ -2,7 +2,9 @@
 request, and the ETags that name a plan's and its attempts' current versions without building them."""
 
 import hashlib
+import threading
 import time
+from collections import OrderedDict
 
 from app.api.schemas import AttemptPublic, PlanLinks, PlanPublic
 from app.core.config import Settings
@@ -13,6 +15,7 @@ from app.storage.plans import PlanVersion
 from app.storage.viewer_tokens import issue_viewer_token
 
 _ATTEMPT_FIELDS = set(Attempt.model_fields)
+_GEOMETRY = ("waypoints", "timed_waypoints", "trajectory")  # left out of list pages: not validated for them
 
 
 def plan_path(plan_id: str, root_path: str = "") -> str:
@@ -36,7 +39,8 @@ def viewer_url(settings: Settings, plan_id: str, owner_key_id: str | None) -> st
 
 def plan_public(plan: Plan, settings: Settings, *, root_path: str = "", geometry: bool = True) -> PlanPublic:
     """The plan resource; `geometry=False` leaves out waypoints and trajectory (list pages)."""
-    outcome = PlanOutcome.model_validate(plan.outcome) if plan.outcome else None
+    stored = plan.outcome if geometry or not plan.outcome else {k: v for k, v in plan.outcome.items() if k not in _GEOMETRY}
+    outcome = PlanOutcome.model_validate(stored) if stored else None
     path = plan_path(plan.id, root_path)
     state = PlanState(
         id=plan.id,
@@ -65,6 +69,36 @@ def plan_public(plan: Plan, settings: Settings, *, root_path: str = "", geometry
 
 def plan_json(plan: Plan, settings: Settings, *, root_path: str = "") -> bytes:
     return plan_public(plan, settings, root_path=root_path).model_dump_json().encode()
+
+
+class PlanJsonCache:
+    """Plan JSON by ETag (which names the bytes exactly), the most recently used kept up to `max_bytes`:
+    pollers of one plan share one build per version. Used from the thread pool, hence the lock."""
+
+    def __init__(self, max_bytes: int = 32 * 1024 * 1024) -> None:
+        self.max_bytes = max_bytes
+        self._bodies: OrderedDict[str, bytes] = OrderedDict()
+        self._size = 0
+        self._lock = threading.Lock()
+
+    def get(self, etag: str) -> bytes | None:
+        with self._lock:
+            body = self._bodies.get(etag)
+            if body is not None:
+                self._bodies.move_to_end(etag)
+            return body
+
+    def put(self, etag: str, body: bytes) -> None:
+        if len(body) > self.max_bytes:
+            return
+        with self._lock:
+            if etag in self._bodies:
+                return
+            self._bodies[etag] = body
+            self._size += len(body)
+            while self._size > self.max_bytes:
+                _, dropped = self._bodies.popitem(last=False)
+                self._size -= len(dropped)
 
 
 def version_of(plan: Plan) -> PlanVersion:

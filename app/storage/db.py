@@ -86,10 +86,13 @@ def create_database_engine(url: str, *, foreign_keys: bool = True, echo: bool = 
     @event.listens_for(engine, "begin")
     def _begin(connection: Any) -> None:
         mode = connection.get_execution_options().get(_BEGIN_OPTION, "IMMEDIATE")
+        dbapi_connection = connection.connection.dbapi_connection
         if mode == "IMMEDIATE":
-            _begin_immediate(connection.connection.dbapi_connection)
+            _begin_immediate(dbapi_connection)
         else:
-            connection.exec_driver_sql(f"BEGIN {mode}")
+            # On the DB-API connection, as BEGIN IMMEDIATE is: a read's whole BEGIN then costs ~0.02 ms,
+            # not the ~0.15 ms of a statement through SQLAlchemy's execution path.
+            dbapi_connection.execute(f"BEGIN {mode}")
 
     return engine
 

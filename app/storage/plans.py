@@ -16,7 +16,7 @@ from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import ColumnElement, and_, func, or_, select, update
+from sqlalchemy import ColumnElement, and_, bindparam, func, or_, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -148,11 +148,16 @@ class PlanVersion:
     stage: str | None
 
 
+_VERSION_COLUMNS = (Plan.status, Plan.updated_at, Plan.attempts_count, Plan.cancel_requested, Plan.stage)
+_OWNED_VERSION = select(*_VERSION_COLUMNS).where(Plan.id == bindparam("plan_id"), Plan.owner_key_id == bindparam("owner"))
+_ANONYMOUS_VERSION = select(*_VERSION_COLUMNS).where(Plan.id == bindparam("plan_id"), Plan.owner_key_id.is_(None))
+
+
 def plan_version(session: Session, plan_id: str, *, owner_key_id: str | None = None) -> PlanVersion | None:
-    row = session.execute(
-        select(Plan.status, Plan.updated_at, Plan.attempts_count, Plan.cancel_requested, Plan.stage)
-        .where(Plan.id == plan_id, _owned_by(owner_key_id))
-    ).first()
+    if owner_key_id is None:
+        row = session.connection().execute(_ANONYMOUS_VERSION, {"plan_id": plan_id}).first()
+    else:
+        row = session.connection().execute(_OWNED_VERSION, {"plan_id": plan_id, "owner": owner_key_id}).first()
     return None if row is None else PlanVersion(*row)
 
 
@@ -301,20 +306,30 @@ def create_api_key(session: Session, name: str) -> NewApiKey:
     return NewApiKey(record, raw_key)
 
 
-def find_api_key(session: Session, raw_key: str) -> ApiKey | None:
+@dataclass(frozen=True)
+class ActiveApiKey:
+    id: str
+    name: str
+
+
+# Built once: the two queries every authenticated read makes cost a fifth of a freshly built statement.
+_ACTIVE_KEYS_BY_PREFIX = select(ApiKey.id, ApiKey.name, ApiKey.key_hash).where(
+    ApiKey.prefix == bindparam("prefix"), ApiKey.revoked_at.is_(None)
+)
+
+
+def find_api_key(session: Session, raw_key: str) -> ActiveApiKey | None:
     """The active key matching `raw_key`, compared in constant time; None for unknown or revoked keys.
 
     Candidates are found by their non-secret display prefix; the hash comparison is `compare_digest`,
     so the time taken does not reveal how much of a guessed key was right.
     """
     presented = hash_api_key(raw_key)
-    candidates = session.scalars(
-        select(ApiKey).where(ApiKey.prefix == raw_key[:_PREFIX_LENGTH], ApiKey.revoked_at.is_(None))
-    ).all()
+    candidates = session.connection().execute(_ACTIVE_KEYS_BY_PREFIX, {"prefix": raw_key[:_PREFIX_LENGTH]}).all()
     match = None
-    for candidate in candidates:
-        if hmac.compare_digest(candidate.key_hash, presented):
-            match = candidate
+    for key_id, name, key_hash in candidates:
+        if hmac.compare_digest(key_hash, presented):
+            match = ActiveApiKey(key_id, name)
     if not candidates:
         hmac.compare_digest(_DUMMY_KEY_HASH, presented)
     return match

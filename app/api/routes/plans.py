@@ -22,7 +22,16 @@ from app.api.pagination import (
     encode_cursor,
     is_plan_id,
 )
-from app.api.presenters import attempt_public, attempts_etag, plan_etag, plan_json, plan_path, plan_public, version_of
+from app.api.presenters import (
+    PlanJsonCache,
+    attempt_public,
+    attempts_etag,
+    plan_etag,
+    plan_json,
+    plan_path,
+    plan_public,
+    version_of,
+)
 from app.api.problems import Problem, problem_responses
 from app.api.schemas import AttemptsPublic, PlanCreate, PlanPublic, PlansPublic
 from app.api.submission import check_plan_request, resolve_backend
@@ -178,29 +187,30 @@ async def get_plan(
     finished plan at once. `Preference-Applied: wait=N` says the wait was granted.
     """
     wait_s = _requested_wait(prefer, wait, reader.settings)
+    cache: PlanJsonCache = request.app.state.plan_json_cache
     if not wait_s or not is_plan_id(plan_id):
-        return (await reader.run(partial(_read_plan, plan_id, reader, unless=if_none_match))).response()
+        return (await reader.run(partial(_read_plan, plan_id, reader, cache, unless=if_none_match))).response()
     hub: events.PlanEventHub = request.app.state.event_hub
     watch = hub.follow(plan_id)  # before the first read: a change after it moves the generation
     slot = None
     try:
         generation = watch.generation
-        first = await reader.run(partial(_read_plan, plan_id, reader, unless=if_none_match, waiting=True))
+        first = await reader.run(partial(_read_plan, plan_id, reader, cache, unless=if_none_match, waiting=True))
         if first.body is not None or first.status in FINAL_STATUSES:
             return first.response(applied_wait=wait_s)
         slot = hub.try_hold(first.key_id, plan_id)
         if slot is None:  # the key holds as many streams and waits as allowed: answer now, unwaited
-            return (await reader.run(partial(_read_plan, plan_id, reader, unless=if_none_match))).response()
+            return (await reader.run(partial(_read_plan, plan_id, reader, cache, unless=if_none_match))).response()
         deadline = time.monotonic() + wait_s
         while not slot.ended and (left := deadline - time.monotonic()) > 0:
             if not await watch.wait_past(generation, left):
                 break
             generation = watch.generation
             # The caller is resolved again at each read: a key revoked while waiting gets its 401 now.
-            moved = await reader.run(partial(_read_plan, plan_id, reader, unless=first.etag))
+            moved = await reader.run(partial(_read_plan, plan_id, reader, cache, unless=first.etag))
             if moved.body is not None:
                 return moved.response(applied_wait=wait_s)
-        last = await reader.run(partial(_read_plan, plan_id, reader, unless=if_none_match))
+        last = await reader.run(partial(_read_plan, plan_id, reader, cache, unless=if_none_match))
         return last.response(applied_wait=wait_s)
     finally:
         hub.unfollow(plan_id)
@@ -227,26 +237,33 @@ class _PlanRead:
 
 
 def _read_plan(
-    plan_id: str, reader: Reader, session: Session, caller: Caller, *, unless: str | None, waiting: bool = False
+    plan_id: str,
+    reader: Reader,
+    cache: PlanJsonCache,
+    session: Session,
+    caller: Caller,
+    *,
+    unless: str | None,
+    waiting: bool = False,
 ) -> _PlanRead:
     """The plan's ETag and, unless `unless` names it (or `waiting` for a change of a running plan the
-    client sent no version of), its JSON; a 404 for a plan the caller does not own."""
-    if unless is None and not waiting:
-        plan = _owned_plan(session, plan_id, caller.key_id)
-        version = version_of(plan)
-    else:
-        version = store.plan_version(session, plan_id, owner_key_id=caller.key_id) if is_plan_id(plan_id) else None
-        if version is None:
-            raise _not_found(plan_id)
-        plan = None
+    client sent no version of), its JSON (from `cache` when built before); a 404 for a plan the caller
+    does not own."""
+    version = store.plan_version(session, plan_id, owner_key_id=caller.key_id) if is_plan_id(plan_id) else None
+    if version is None:
+        raise _not_found(plan_id)
     etag = plan_etag(plan_id, version, reader.settings, root_path=reader.root_path)
     held = unless is not None and _etag_matches(unless, etag)
     if held or (waiting and unless is None and version.status not in FINAL_STATUSES):
         return _PlanRead(caller.key_id, version.status, etag, None)
-    plan = plan or _owned_plan(session, plan_id, caller.key_id)
+    if (body := cache.get(etag)) is not None:
+        return _PlanRead(caller.key_id, version.status, etag, body)
+    plan = _owned_plan(session, plan_id, caller.key_id)
     # The row read second may be newer than the version: name the version of the bytes sent.
     etag = plan_etag(plan_id, version_of(plan), reader.settings, root_path=reader.root_path)
-    return _PlanRead(caller.key_id, plan.status, etag, plan_json(plan, reader.settings, root_path=reader.root_path))
+    body = plan_json(plan, reader.settings, root_path=reader.root_path)
+    cache.put(etag, body)
+    return _PlanRead(caller.key_id, plan.status, etag, body)
 
 
 def _etag_matches(if_none_match: str, etag: str) -> bool:
