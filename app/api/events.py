@@ -19,6 +19,7 @@ from collections.abc import AsyncIterator, Collection
 from dataclasses import dataclass, field
 
 import anyio
+from sqlalchemy.orm import Session
 
 from app.api.problems import Problem
 from app.storage import plans as store
@@ -35,15 +36,20 @@ def format_event(event_id: int, kind: str, data: dict) -> str:
     return f"id: {event_id}\nevent: {kind}\ndata: {payload}\n\n"
 
 
-def _poll(database: Database, plan_id: str, after_id: int) -> tuple[str | None, list[tuple[int, str, dict]]]:
+def _poll(
+    database: Database, plan_id: str, after_id: int, key: str
+) -> tuple[str | None, list[tuple[int, str, dict]], bool]:
+    """The plan's status, its events after `after_id`, and whether `key` may still read them."""
     # Status first, events second: events are written in the transaction that sets a final status, so
     # a final status read here guarantees its `finished` event is visible to the next read (this holds
-    # under PostgreSQL's per-statement snapshots too).
+    # under PostgreSQL's per-statement snapshots too). The key last: a revoke committed before any
+    # event read here is seen, so no event written after a revoke goes out.
     with database.read() as session:
         status = store.plan_status(session, plan_id)
         rows = store.events_after(session, plan_id, after_id, limit=_BATCH)
         batch = [(row.id, row.kind, {**row.data, "at": row.created_at.isoformat()}) for row in rows]
-    return status, batch
+        allowed = not _inactive_keys(session, [key])
+    return status, batch, allowed
 
 
 @dataclass
@@ -195,14 +201,19 @@ ANONYMOUS = "anonymous"
 
 def _poll_round(database: Database, plan_ids: list[str], keys: list[str]) -> tuple[dict[str, int], set[str]]:
     """The newest event id of each followed plan, and which of the keys holding streams are no longer
-    active (anonymous ones: once any active key exists, as `get_caller` decides), in one session."""
+    active, in one session."""
     with database.read() as session:
-        newest = store.newest_event_ids(session, plan_ids)
-        key_ids = [key for key in keys if key != ANONYMOUS]
-        inactive = store.inactive_api_key_ids(session, key_ids) if key_ids else set()
-        if ANONYMOUS in keys and store.any_active_api_key(session):
-            inactive.add(ANONYMOUS)
-    return newest, inactive
+        return store.newest_event_ids(session, plan_ids), _inactive_keys(session, keys)
+
+
+def _inactive_keys(session: Session, keys: list[str]) -> set[str]:
+    """Which of `keys` may no longer read: revoked API keys, and anonymous callers once any active key
+    exists (as `get_caller` decides)."""
+    key_ids = [key for key in keys if key != ANONYMOUS]
+    inactive = store.inactive_api_key_ids(session, key_ids) if key_ids else set()
+    if ANONYMOUS in keys and store.any_active_api_key(session):
+        inactive.add(ANONYMOUS)
+    return inactive
 
 
 async def plan_event_stream(
@@ -230,7 +241,10 @@ async def plan_event_stream(
                 return
             # Read the generation before the events: a change after the read bumps it past this.
             generation = watch.generation
-            status, batch = await anyio.to_thread.run_sync(_poll, database, plan_id, after_id)
+            status, batch, allowed = await anyio.to_thread.run_sync(_poll, database, plan_id, after_id, slot.key)
+            if not allowed:
+                slot.ended = True
+                continue
             for event_id, kind, data in batch:
                 yield format_event(event_id, kind, data)
                 after_id = event_id

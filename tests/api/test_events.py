@@ -139,3 +139,28 @@ def test_events_of_unknown_plan_or_bad_last_event_id(client):
     plan_id = submit(client)
     response = client.get(f"/plans/{plan_id}/events", headers={"Last-Event-ID": "yesterday"})
     assert_problem(response, 422, "invalid-last-event-id")
+
+
+def test_a_stream_ends_within_a_poll_once_its_key_is_revoked(llm_server):
+    from app.storage.plans import create_api_key, find_api_key, revoke_api_key
+
+    with llm_server.database.write() as session:
+        key = create_api_key(session, "alice").raw_key
+    with llm_server.client(headers={"X-API-Key": key}) as http:
+        plan_id = submit(http)
+        lease = worker.claim(llm_server.database, plan_id)
+        with http.stream("GET", f"/plans/{plan_id}/events") as response:
+            lines = response.iter_lines()
+            while next(lines) != "event: status" or "running" not in next(lines):
+                pass  # the stream is live: it has sent the claim's `running` event
+            with llm_server.database.write() as session:
+                assert revoke_api_key(session, find_api_key(session, key).id)
+            worker.record(llm_server.database, lease, worker.attempt("task"))  # an event after the revoke
+            after_revoke = []
+            for line in lines:  # heartbeats every 0.3 s, polls every 0.05 s: 20 lines is many polls late
+                after_revoke.append(line)
+                assert len(after_revoke) < 20, f"the stream went on after its key was revoked: {after_revoke}"
+        assert ": stream ended: the API key is no longer valid" in after_revoke
+        assert "event: attempt" not in after_revoke
+        assert_problem(http.get(f"/plans/{plan_id}"), 401, "invalid-api-key")
+    assert llm_server.app.state.event_hub.streams_held(None) == 0

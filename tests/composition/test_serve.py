@@ -7,6 +7,7 @@ follows the events to the end and reads the verified plan and its retry history.
 the same runs offline on the solver backend and the reference controller.
 """
 
+import contextlib
 import json
 import os
 import re
@@ -504,3 +505,26 @@ class _Accepting:
 
     def connection_lost(self, exc) -> None:
         pass
+
+
+@pytest.mark.slow
+def test_serve_sigterm_ends_open_event_streams_at_once_without_tracebacks(tmp_path):
+    """uvicorn waits (5 s) for open responses at shutdown, then cancels them: the streams must end first."""
+    with t3_serve(tmp_path / "data", "--workers", "0", "--no-viewer") as served:
+        with httpx2.Client(base_url=served.url, timeout=10) as http:
+            plan_id = http.post("/plans", json={"scenario": "household", "stl": "eventually(in(Kitchen))"}).json()["id"]
+        with contextlib.ExitStack() as streams:
+            lines = []
+            for _ in range(3):
+                client = streams.enter_context(httpx2.Client(base_url=served.url, timeout=10))
+                lines.append(streams.enter_context(client.stream("GET", f"/plans/{plan_id}/events")).iter_lines())
+                assert next(lines[-1]).startswith("retry:")  # open and waiting for events
+            served.process.send_signal(signal.SIGTERM)
+            started = time.monotonic()
+            endings = [list(stream_lines) for stream_lines in lines]  # each stream's rest, until it closes
+            assert served.process.wait(timeout=20) == 0
+            stopped_in = time.monotonic() - started
+        output = served.process.stdout.read()
+    assert all(": stream ended: the server is shutting down" in ending for ending in endings), endings
+    assert stopped_in < 3, f"shutdown took {stopped_in:.1f} s with event streams open"
+    assert "Traceback" not in output and "CancelledError" not in output and "timeout graceful shutdown" not in output, output

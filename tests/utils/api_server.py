@@ -12,6 +12,7 @@ from pathlib import Path
 import httpx2
 import uvicorn
 import yaml
+from fastapi import FastAPI
 
 from app.composition import Configuration, api_app
 from app.core.config import SQLITE_FILE_NAME, Settings
@@ -29,6 +30,7 @@ class LiveServer:
     url: str
     settings: Settings
     database: Database
+    app: FastAPI  # for tests that wait on its counters (e.g. `app.state.event_hub`)
 
     def client(self, **kwargs) -> httpx2.Client:
         return httpx2.Client(base_url=self.url, timeout=10.0, **kwargs)
@@ -56,7 +58,7 @@ def live_server(settings: Settings, *, llm_settings: LlmSettings = NO_LLM, migra
             threading.Event().wait(0.01)
         else:
             raise RuntimeError("the API server did not start within 5 s")
-        yield LiveServer(f"http://127.0.0.1:{port}", settings, database)
+        yield LiveServer(f"http://127.0.0.1:{port}", settings, database, app)
     finally:
         server.should_exit = True
         thread.join(timeout=10)
