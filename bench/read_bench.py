@@ -4,7 +4,9 @@ One run, side by side: `t3 serve --workers 0` on a fresh SQLite database with on
 plan run to its end by a `t3 worker`, and a bare FastAPI app (the same uvicorn settings, the same socket
 options) that answers each path with the bytes `t3 serve` gave for it, fetched once. Each row is
 `--requests` sequential requests over one keep-alive connection per server, in four interleaved rounds
-(t3, bare, t3, bare, ...) after a warm-up, every one with the API key:
+(t3, bare, t3, bare, ...) after a warm-up, every one with the API key; each row gives the wall time
+(median, p95) and each server process's CPU time per request, which holds when other jobs share the
+machine:
 
 - `GET /plans/{id}`, `GET /plans?limit=20`, `GET /plans/{id}/attempts`, `GET /healthz`;
 - `GET /plans/{id}` with `If-None-Match` (a 304 where the server sends an ETag; the bare app answers
@@ -186,15 +188,33 @@ def _timed(http: httpx2.Client, path: str, headers: dict, count: int, expect: in
     return times
 
 
-def _side_by_side(t3: httpx2.Client, bare: httpx2.Client, path: str, headers: dict, requests: int, expect: int = 200) -> dict:
+def _cpu_seconds(pid: int) -> float:
+    """The process's user + system CPU time so far (Linux /proc)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _side_by_side(
+    t3: httpx2.Client, bare: httpx2.Client, pids: dict[str, int], path: str, headers: dict, requests: int, expect: int = 200
+) -> dict:
+    """Wall time per request on each server, and each server process's CPU time per request (the figure
+    that holds when other jobs share the machine)."""
     figures: dict[str, list[float]] = {"t3": [], "bare": []}
-    for client in (t3, bare):
+    cpu = {"t3": 0.0, "bare": 0.0}
+    clients = {"t3": t3, "bare": bare}
+    for client in clients.values():
         _timed(client, path, headers, WARM_UP, expect)
     for _ in range(ROUNDS):
-        figures["t3"] += _timed(t3, path, headers, requests // ROUNDS, expect)
-        figures["bare"] += _timed(bare, path, headers, requests // ROUNDS, expect)
-    t3_stats, bare_stats = _stats(figures["t3"]), _stats(figures["bare"])
-    return {"t3": t3_stats, "bare": bare_stats, "ratio": round(t3_stats["median_ms"] / bare_stats["median_ms"], 2)}
+        for name, client in clients.items():
+            before = _cpu_seconds(pids[name])
+            figures[name] += _timed(client, path, headers, requests // ROUNDS, expect)
+            cpu[name] += _cpu_seconds(pids[name]) - before
+    row = {}
+    for name in clients:
+        row[name] = {**_stats(figures[name]), "server_cpu_ms": round(cpu[name] / len(figures[name]) * 1000, 3)}
+    row["ratio"] = round(row["t3"]["median_ms"] / row["bare"]["median_ms"], 2)
+    row["cpu_ratio"] = round(row["t3"]["server_cpu_ms"] / max(row["bare"]["server_cpu_ms"], 1e-6), 2)
+    return row
 
 
 def _long_poll_rows(url: str, key: str, plan_id: str, etag: str | None, trials: int) -> dict:
@@ -260,17 +280,18 @@ def read_rows(processes: Processes, requests: int, trials: int) -> dict:
     bodies_file.write_text(json.dumps(bodies))
     bare_port = _free_port()
     bare_url = f"http://127.0.0.1:{bare_port}"
-    processes.spawn("bare", [sys.executable, str(Path(__file__).resolve()), "--serve-bare", str(bare_port), str(bodies_file)])
+    bare_server = processes.spawn("bare", [sys.executable, str(Path(__file__).resolve()), "--serve-bare", str(bare_port), str(bodies_file)])
     _wait_ready(bare_url, "/healthz")
     etag = bodies["plan"]["etag"]
+    pids = {"t3": serve.pid, "bare": bare_server.pid}
     rows: dict = {"plan_status": plan["status"], "trajectory_samples": len(plan.get("trajectory") or []),
                   "plan_bytes": len(bodies["plan"]["body"].encode()), "etag": etag is not None}
     with httpx2.Client(base_url=url, timeout=30) as t3, httpx2.Client(base_url=bare_url, timeout=30) as bare:
         for name, path in paths.items():
-            rows[f"GET {path.replace(plan_id, '{id}')}"] = _side_by_side(t3, bare, path, headers, requests)
+            rows[f"GET {path.replace(plan_id, '{id}')}"] = _side_by_side(t3, bare, pids, path, headers, requests)
         if etag is not None:
             conditional = {**headers, "If-None-Match": etag}
-            rows["GET /plans/{id} If-None-Match (304)"] = _side_by_side(t3, bare, paths["plan"], conditional, requests, 304)
+            rows["GET /plans/{id} If-None-Match (304)"] = _side_by_side(t3, bare, pids, paths["plan"], conditional, requests, 304)
     rows["long_poll"] = _long_poll_rows(url, key, plan_id, etag, trials)
     processes.stop(serve)
     return rows
@@ -335,13 +356,17 @@ def throughput_rows(processes: Processes, plans: int, polling_clients: int) -> l
 
 def _row(name: str, figures: dict) -> str:
     t3, bare = figures["t3"], figures["bare"]
-    return f"{name:<40} {t3['median_ms']:>9.2f} {t3['p95_ms']:>9.2f} {bare['median_ms']:>9.2f} {bare['p95_ms']:>9.2f} {figures['ratio']:>6.2f}x"
+    return (
+        f"{name:<40} {t3['median_ms']:>8.2f} {t3['p95_ms']:>8.2f} {bare['median_ms']:>8.2f} {bare['p95_ms']:>8.2f} "
+        f"{figures['ratio']:>6.2f}x {t3['server_cpu_ms']:>8.2f} {bare['server_cpu_ms']:>8.2f} {figures['cpu_ratio']:>6.2f}x"
+    )
 
 
 def print_table(result: dict) -> None:
     reads = result["reads"]
     print(f"{result['label']}: plan {reads['plan_status']}, {reads['trajectory_samples']} samples, {reads['plan_bytes']} bytes")
-    print(f"{'request (API key, one keep-alive connection)':<40} {'t3 p50':>9} {'t3 p95':>9} {'bare p50':>9} {'bare p95':>9} {'ratio':>7}")
+    print(f"{'ms per request (API key, keep-alive)':<40} {'t3 p50':>8} {'t3 p95':>8} {'bare p50':>8} {'bare p95':>8} "
+          f"{'ratio':>7} {'t3 CPU':>8} {'bare CPU':>8} {'ratio':>7}")
     for name, figures in reads.items():
         if isinstance(figures, dict) and "ratio" in figures:
             print(_row(name, figures))

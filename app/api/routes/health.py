@@ -13,7 +13,7 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/healthz")
-def healthz() -> HealthPublic:
+async def healthz() -> HealthPublic:  # async: no I/O, so no thread-pool hop
     """The process is alive."""
     return HealthPublic(status="ok")
 
