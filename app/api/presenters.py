@@ -2,6 +2,7 @@
 request, and the ETags that name a plan's and its attempts' current versions without building them."""
 
 import hashlib
+import json
 import threading
 import time
 from collections import OrderedDict
@@ -99,6 +100,11 @@ class PlanJsonCache:
             while self._size > self.max_bytes:
                 _, dropped = self._bodies.popitem(last=False)
                 self._size -= len(dropped)
+
+
+def plans_page_json(items: list[bytes], count: int, next_cursor: str | None) -> bytes:
+    """A `PlansPublic` page from its items' JSON, each built (or cached) on its own."""
+    return b'{"data":[%s],"count":%d,"next_cursor":%s}' % (b",".join(items), count, json.dumps(next_cursor).encode())
 
 
 def version_of(plan: Plan) -> PlanVersion:

@@ -8,6 +8,7 @@ Each function runs in the caller's session; the caller (one route) owns the unit
 commit (`Database.write()` / `Database.read()`).
 """
 
+import functools
 import hashlib
 import hmac
 import json
@@ -179,7 +180,38 @@ def list_plans(
     limit: int = 50,
 ) -> tuple[list[Plan], PlanPosition | None]:
     """One page of plans, newest first, and the position to continue from (None on the last page)."""
-    query = select(Plan).where(*_plan_filters(owner_key_id, status, scenario))
+    rows = list(session.scalars(_page_query(select(Plan), owner_key_id, status, scenario, after, limit)))
+    if len(rows) <= limit:
+        return rows, None
+    page = rows[:limit]
+    return page, PlanPosition(page[-1].created_at, page[-1].id)
+
+
+def list_plan_versions(
+    session: Session,
+    *,
+    owner_key_id: str | None = None,
+    status: str | None = None,
+    scenario: str | None = None,
+    after: PlanPosition | None = None,
+    limit: int = 50,
+) -> tuple[list[tuple[str, PlanVersion]], PlanPosition | None]:
+    """`list_plans`' page as ids and versions only (no request or outcome JSON read), and its position."""
+    filters = _Filters(owner_key_id is not None, status is not None, scenario is not None, after is not None)
+    params = _filter_params(owner_key_id, status, scenario) | {"limit": limit + 1}
+    if after is not None:
+        params |= {"after_created_at": after.created_at, "after_id": after.plan_id}
+    rows = session.connection().execute(_version_page_statement(filters), params).all()
+    page = [(plan_id, PlanVersion(*version)) for plan_id, _, *version in rows[:limit]]
+    return page, (PlanPosition(rows[limit - 1].created_at, rows[limit - 1].id) if len(rows) > limit else None)
+
+
+def plans_by_id(session: Session, plan_ids: Collection[str]) -> dict[str, Plan]:
+    return {plan.id: plan for plan in session.scalars(select(Plan).where(Plan.id.in_(list(plan_ids))))}
+
+
+def _page_query(query, owner_key_id: str | None, status: str | None, scenario: str | None, after: PlanPosition | None, limit: int):
+    query = query.where(*_plan_filters(owner_key_id, status, scenario))
     if after is not None:
         query = query.where(
             or_(
@@ -187,11 +219,7 @@ def list_plans(
                 and_(Plan.created_at == after.created_at, Plan.id < after.plan_id),
             )
         )
-    rows = list(session.scalars(query.order_by(Plan.created_at.desc(), Plan.id.desc()).limit(limit + 1)))
-    if len(rows) <= limit:
-        return rows, None
-    page = rows[:limit]
-    return page, PlanPosition(page[-1].created_at, page[-1].id)
+    return query.order_by(Plan.created_at.desc(), Plan.id.desc()).limit(limit + 1)
 
 
 def _plan_filters(owner_key_id: str | None, status: str | None, scenario: str | None) -> list:
@@ -203,11 +231,57 @@ def _plan_filters(owner_key_id: str | None, status: str | None, scenario: str | 
     return filters
 
 
+@dataclass(frozen=True)
+class _Filters:
+    """Which filters a list query has: each combination's statement is built once, its values bound."""
+
+    owner: bool
+    status: bool
+    scenario: bool
+    after: bool = False
+
+
+def _filter_params(owner_key_id: str | None, status: str | None, scenario: str | None) -> dict:
+    given = {"owner": owner_key_id, "status": status, "scenario": scenario}
+    return {name: value for name, value in given.items() if value is not None}
+
+
+def _bound_filters(filters: _Filters) -> list:
+    bound = [Plan.owner_key_id == bindparam("owner") if filters.owner else Plan.owner_key_id.is_(None)]
+    if filters.status:
+        bound.append(Plan.status == bindparam("status"))
+    if filters.scenario:
+        bound.append(Plan.scenario == bindparam("scenario"))
+    if filters.after:
+        created_at = bindparam("after_created_at", type_=Plan.created_at.type)
+        bound.append(or_(Plan.created_at < created_at, and_(Plan.created_at == created_at, Plan.id < bindparam("after_id"))))
+    return bound
+
+
+@functools.cache
+def _version_page_statement(filters: _Filters):
+    return (
+        select(Plan.id, Plan.created_at, *_VERSION_COLUMNS)
+        .where(*_bound_filters(filters))
+        .order_by(Plan.created_at.desc(), Plan.id.desc())
+        .limit(bindparam("limit"))
+    )
+
+
+@functools.cache
+def _count_statement(filters: _Filters):
+    return select(func.count()).select_from(Plan).where(*_bound_filters(filters))
+
+
 def count_plans(
     session: Session, *, owner_key_id: str | None = None, status: str | None = None, scenario: str | None = None
 ) -> int:
     """How many plans `list_plans` pages through with these filters (all pages)."""
-    return session.scalar(select(func.count()).select_from(Plan).where(*_plan_filters(owner_key_id, status, scenario)))
+    filters = _Filters(owner_key_id is not None, status is not None, scenario is not None)
+    statement = _count_statement(filters)
+    return session.connection().execute(statement, _filter_params(owner_key_id, status, scenario)).scalar_one()
+
+
 def count_plans_in_flight(session: Session, *, owner_key_id: str | None) -> int:
     """How many of this owner's plans are queued or running."""
     return session.scalar(

@@ -34,7 +34,9 @@ def test_a_plan_is_304_while_unchanged_and_200_with_a_new_etag_once_it_changes(s
         for also_held in (f'"elsewhere", W/{etag}', "*"):  # a list, a weak tag, any version
             assert http.get(f"/plans/{plan_id}", headers={"If-None-Match": also_held}).status_code == 304
 
+        assert http.get("/plans").json()["data"][0]["status"] == "queued"
         worker.claim(server.database, plan_id)
+        assert http.get("/plans").json()["data"][0]["status"] == "running"  # list pages follow the change too
         changed = http.get(f"/plans/{plan_id}", headers={"If-None-Match": etag})
         assert changed.status_code == 200 and changed.json()["status"] == "running"
         assert changed.headers["etag"] != etag

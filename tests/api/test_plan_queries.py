@@ -78,6 +78,35 @@ def test_list_plans_pages_and_owners(db: Database):
         assert store.get_plan(session, anonymous, owner_key_id=key) is None
 
 
+def test_plan_versions_page_like_plans_and_change_with_every_write(db: Database):
+    with db.write() as session:
+        key = store.create_api_key(session, "alice").record.id
+        mine = [store.create_plan(session, REQUEST, owner_key_id=key).plan.id for _ in range(5)]
+        store.create_plan(session, REQUEST)
+        store.create_plan(session, PlanRequest(scenario="chip", stl=STL), owner_key_id=key)
+    seen, after = [], None
+    with db.read() as session:
+        while True:
+            page, after = store.list_plan_versions(session, owner_key_id=key, scenario="household", after=after, limit=2)
+            seen += [plan_id for plan_id, _ in page]
+            if after is None:
+                break
+        assert seen == mine[::-1]
+        assert store.count_plans(session, owner_key_id=key, scenario="household") == 5
+        assert store.count_plans(session, owner_key_id=key, status="queued") == 6
+        assert store.count_plans(session) == 1
+        before = store.plan_version(session, mine[0], owner_key_id=key)
+        assert store.plan_version(session, mine[0]) is None  # another owner's plan: no version
+    lease = worker.claim(db, mine[0])
+    with db.read() as session:
+        claimed = store.plan_version(session, mine[0], owner_key_id=key)
+    worker.record(db, lease, worker.attempt("task"))
+    with db.read() as session:
+        recorded = store.plan_version(session, mine[0], owner_key_id=key)
+    assert before.status == "queued" and claimed.status == "running" and recorded.attempts_count == 1
+    assert len({before, claimed, recorded}) == 3
+
+
 def test_attempts_events_and_cancel(db: Database):
     with db.write() as session:
         plan_id = store.create_plan(session, REQUEST).plan.id

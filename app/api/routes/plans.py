@@ -30,6 +30,7 @@ from app.api.presenters import (
     plan_json,
     plan_path,
     plan_public,
+    plans_page_json,
     version_of,
 )
 from app.api.problems import Problem, problem_responses
@@ -123,6 +124,7 @@ def create_plan(
 
 @router.get("", response_model=PlansPublic, responses=problem_responses(401, 422))
 async def list_plans(
+    request: Request,
     reader: ReaderDep,
     status: PlanStatus | None = None,
     scenario: str | None = None,
@@ -132,14 +134,26 @@ async def list_plans(
     """List plans, newest first, filtered by status and scenario; cursor-paginated."""
     after = store.PlanPosition(*decode_plan_cursor(cursor)) if cursor is not None else None
 
+    cache: PlanJsonCache = request.app.state.plan_json_cache
+
     def read(session: Session, caller: Caller) -> bytes:
-        rows, position = store.list_plans(
+        page, position = store.list_plan_versions(
             session, owner_key_id=caller.key_id, status=status, scenario=scenario, after=after, limit=limit
         )
-        data = [plan_public(row, reader.settings, root_path=reader.root_path, geometry=False) for row in rows]
+        keys = ["list" + plan_etag(plan_id, version, reader.settings, root_path=reader.root_path) for plan_id, version in page]
+        items = [cache.get(key) for key in keys]
+        if missing := [plan_id for (plan_id, _), item in zip(page, items) if item is None]:
+            rows = store.plans_by_id(session, missing)
+            for index, ((plan_id, version), item) in enumerate(zip(page, items)):
+                if item is None:
+                    row = rows[plan_id]
+                    item = plan_public(row, reader.settings, root_path=reader.root_path, geometry=False).model_dump_json().encode()
+                    items[index] = item
+                    if version_of(row) == version:  # not changed between the two reads
+                        cache.put(keys[index], item)
         next_cursor = encode_cursor([position.created_at.isoformat(), position.plan_id]) if position else None
         total = store.count_plans(session, owner_key_id=caller.key_id, status=status, scenario=scenario)
-        return PlansPublic(data=data, count=total, next_cursor=next_cursor).model_dump_json().encode()
+        return plans_page_json(items, total, next_cursor)
 
     return _json(await reader.run(read))
 
@@ -296,6 +310,7 @@ def _json(body: bytes, headers: dict[str, str] | None = None) -> Response:
 )
 async def list_attempts(
     plan_id: str,
+    request: Request,
     reader: ReaderDep,
     stage: Stage | None = None,
     cursor: CursorQuery = None,
@@ -305,6 +320,7 @@ async def list_attempts(
     """A plan's retry history in order, optionally one stage only; cursor-paginated; conditional with
     `If-None-Match` (304 while no attempt was added)."""
     after_seq = decode_seq_cursor(cursor) if cursor is not None else None
+    cache: PlanJsonCache = request.app.state.plan_json_cache
 
     def read(session: Session, caller: Caller) -> Response:
         version = store.plan_version(session, plan_id, owner_key_id=caller.key_id) if is_plan_id(plan_id) else None
@@ -313,13 +329,20 @@ async def list_attempts(
         headers = {"ETag": attempts_etag(plan_id, version, (stage, cursor, limit)), "Cache-Control": "private, no-cache"}
         if if_none_match is not None and _etag_matches(if_none_match, headers["ETag"]):
             return Response(status_code=304, headers=headers)
-        rows, last_seq = store.list_attempts(session, plan_id, stage=stage, after_seq=after_seq, limit=limit)
-        page = AttemptsPublic(
-            data=[attempt_public(row) for row in rows],
-            count=store.count_attempts(session, plan_id, stage=stage),
-            next_cursor=encode_cursor([last_seq]) if last_seq is not None else None,
-        )
-        return _json(page.model_dump_json().encode(), headers)
+        if (body := cache.get(headers["ETag"])) is None:
+            rows, last_seq = store.list_attempts(session, plan_id, stage=stage, after_seq=after_seq, limit=limit)
+            count = store.count_attempts(session, plan_id, stage=stage)
+            page = AttemptsPublic(
+                data=[attempt_public(row) for row in rows],
+                count=count,
+                next_cursor=encode_cursor([last_seq]) if last_seq is not None else None,
+            )
+            body = page.model_dump_json().encode()
+            # Attempts are added with `attempts_count` in one transaction: a count equal to it means the
+            # rows read are the version the ETag names.
+            if stage is None and count == version.attempts_count:
+                cache.put(headers["ETag"], body)
+        return _json(body, headers)
 
     return await reader.run(read)
 
