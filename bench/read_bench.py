@@ -22,8 +22,10 @@ bench's client and bare app, for a before/after in one sitting. Rows a server do
 ETag, no long-poll) say so. Prints a table; writes JSON (default bench/results/read_bench.json).
 
 `--polling-clients N` adds the throughput rows: `--plans` solver plans through `t3 serve` (its own
-worker process), quiet and then with N clients each polling one plan's `GET /plans/{id}` every 0.25 s
-(plain polls, no ETag: the worst case a careless client makes).
+worker process), 8 at a time, quiet; then with N clients each polling one plan's `GET /plans/{id}`
+every 0.25 s (plain polls, no ETag: the worst case a careless client makes); then (where the server
+long-polls) with N clients each following a plan being planned by long-polls (If-None-Match,
+`Prefer: wait=30`) until it ends.
 
     .venv/bin/python bench/read_bench.py [--requests 200] [--source /tmp/t3-main] [--label before]
         [--polling-clients 50 --plans 100] [--out FILE]
@@ -297,51 +299,85 @@ def read_rows(processes: Processes, requests: int, trials: int) -> dict:
     return rows
 
 
-async def _throughput(url: str, key: str, plans: int, in_flight: int, polling_clients: int) -> dict:
-    """`plans` solver plans, `in_flight` at a time, each followed by its own long waits; meanwhile
-    `polling_clients` clients poll GET /plans/{id} of one plan every 0.25 s (plain GETs)."""
+async def _throughput(url: str, key: str, plans: int, in_flight: int, polling_clients: int, long_poll: bool = False) -> dict:
+    """`plans` solver plans, `in_flight` at a time, each checked every 0.5 s by its submitter; meanwhile
+    `polling_clients` clients poll: plain GETs of one plan every 0.25 s, or (`long_poll`) each follows
+    a plan being planned with If-None-Match and `Prefer: wait=30` until it ends, then another."""
     headers = {"Authorization": f"Bearer {key}"}
     body = {"scenario": "household", "stl": README_STL, "backend": "solver"}
     done = asyncio.Event()
     poll_ms: list[float] = []
+    retried: list[str] = []
+    running: list[str] = []  # plans submitted and not yet seen finished, newest last
     limits = httpx2.Limits(max_connections=in_flight + polling_clients + 10)
     async with httpx2.AsyncClient(base_url=url, headers=headers, timeout=60, limits=limits) as http:
         target = (await http.post("/plans", json=body)).json()["id"]
 
+        async def timed_get(path: str, *, record: bool = True, **kwargs) -> httpx2.Response:
+            for _ in range(5):  # a keep-alive connection the server closed as it was reused: once more
+                started = time.perf_counter()
+                try:
+                    response = await http.get(path, **kwargs)
+                except httpx2.TransportError:
+                    retried.append(path)
+                    continue
+                if record:
+                    poll_ms.append((time.perf_counter() - started) * 1000)
+                return response
+            raise RuntimeError(f"GET {path}: no answer after 5 tries")
+
         async def poller() -> None:
             while not done.is_set():
-                started = time.perf_counter()
-                await http.get(f"/plans/{target}")
-                poll_ms.append((time.perf_counter() - started) * 1000)
+                await timed_get(f"/plans/{target}")
                 await asyncio.sleep(0.25)
+
+        async def long_poller(offset: int) -> None:
+            followed: set[str] = set()  # a client follows a plan to its end once
+            while not done.is_set():
+                if not (unfollowed := [plan_id for plan_id in running if plan_id not in followed]):
+                    await asyncio.sleep(0.25)
+                    continue
+                plan_id = unfollowed[offset % len(unfollowed)]
+                followed.add(plan_id)
+                etag = None
+                while not done.is_set():
+                    conditional = {"Prefer": "wait=30", **({"If-None-Match": etag} if etag else {})}
+                    response = await timed_get(f"/plans/{plan_id}", headers=conditional)
+                    etag = response.headers["etag"]
+                    if response.status_code == 200 and response.json()["status"] in FINAL:
+                        break
 
         semaphore = asyncio.Semaphore(in_flight)
 
         async def one() -> str:
             async with semaphore:
                 plan_id = (await http.post("/plans", json=body)).json()["id"]
-                while True:
-                    # Followed cheaply (the figure to compare is the worker's), polled every 0.5 s.
-                    status = (await http.get(f"/plans/{plan_id}")).json()["status"]
-                    if status in FINAL:
-                        return status
-                    await asyncio.sleep(0.5)
+                running.append(plan_id)
+                try:
+                    while True:
+                        status = (await timed_get(f"/plans/{plan_id}", record=False)).json()["status"]
+                        if status in FINAL:
+                            return status
+                        await asyncio.sleep(0.5)
+                finally:
+                    running.remove(plan_id)
 
-        pollers = [asyncio.create_task(poller()) for _ in range(polling_clients)]
+        clients = [asyncio.create_task(long_poller(n) if long_poll else poller()) for n in range(polling_clients)]
         started = time.monotonic()
         statuses = await asyncio.gather(*(one() for _ in range(plans)))
         wall = time.monotonic() - started
         done.set()
-        await asyncio.gather(*pollers)
-    result = {"plans": plans, "polling_clients": polling_clients, "wall_s": round(wall, 2),
-              "plans_per_s": round(plans / wall, 2), "succeeded": statuses.count("succeeded")}
+        await asyncio.gather(*clients)
+    result = {"plans": plans, "polling_clients": polling_clients, "long_poll": long_poll, "wall_s": round(wall, 2),
+              "plans_per_s": round(plans / wall, 2), "succeeded": statuses.count("succeeded"),
+              "retried_requests": len(retried)}
     if poll_ms:
         result["poll_get"] = _stats(poll_ms)
         result["poll_requests_per_s"] = round(len(poll_ms) / wall, 1)
     return result
 
 
-def throughput_rows(processes: Processes, plans: int, polling_clients: int) -> list[dict]:
+def throughput_rows(processes: Processes, plans: int, polling_clients: int, long_poll: bool) -> list[dict]:
     key = processes.t3("api-key", "create", "--name", "throughput").stdout.strip()
     port = _free_port()
     url = f"http://127.0.0.1:{port}"
@@ -349,7 +385,10 @@ def throughput_rows(processes: Processes, plans: int, polling_clients: int) -> l
     _wait_ready(url)
     try:
         asyncio.run(_throughput(url, key, 8, 4, 0))  # warm-up: the worker's first plans pay its imports
-        return [asyncio.run(_throughput(url, key, plans, 8, clients)) for clients in (0, polling_clients)]
+        rows = [asyncio.run(_throughput(url, key, plans, 8, clients)) for clients in (0, polling_clients)]
+        if long_poll:
+            rows.append(asyncio.run(_throughput(url, key, plans, 8, polling_clients, long_poll=True)))
+        return rows
     finally:
         processes.stop(serve)
 
@@ -381,7 +420,8 @@ def print_table(result: dict) -> None:
         print(f"{'long-poll':<40} {poll['note']}")
     for row in result.get("throughput", []):
         extra = f", polls p50 {row['poll_get']['median_ms']:.1f} ms at {row['poll_requests_per_s']}/s" if "poll_get" in row else ""
-        print(f"throughput with {row['polling_clients']:>3} polling clients: {row['plans_per_s']} plans/s "
+        how = "long-polling" if row.get("long_poll") else "polling"
+        print(f"throughput with {row['polling_clients']:>3} {how} clients: {row['plans_per_s']} plans/s "
               f"({row['plans']} plans in {row['wall_s']} s{extra})")
 
 
@@ -407,7 +447,8 @@ def main() -> None:
         try:
             result["reads"] = read_rows(processes, args.requests, args.trials)
             if args.polling_clients:
-                result["throughput"] = throughput_rows(processes, args.plans, args.polling_clients)
+                long_poll = result["reads"]["long_poll"]["supported"]
+                result["throughput"] = throughput_rows(processes, args.plans, args.polling_clients, long_poll)
         finally:
             processes.stop_all()
     print_table(result)

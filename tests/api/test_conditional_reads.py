@@ -180,3 +180,27 @@ def test_long_polls_count_against_the_keys_stream_limit(tmp_path, migrated_sqlit
             http.post(f"/plans/{plan_id}/cancel")
             thread.join(30)
     assert answer["response"].status_code == 200
+
+
+def test_a_long_poll_whose_key_is_revoked_while_it_waits_gets_401(fast_poller):
+    from app.storage.plans import find_api_key, revoke_api_key
+
+    hub = fast_poller.app.state.event_hub
+    with fast_poller.database.write() as session:
+        key = create_api_key(session, "alice").raw_key
+    with fast_poller.client(headers={"X-API-Key": key}) as http:
+        plan_id = submit(http)
+    thread, answer = _long_poll_in_background(fast_poller, f"/plans/{plan_id}", {"X-API-Key": key, "Prefer": "wait=25"})
+    wait_for(lambda: hub.streams_held(find_api_key_id(fast_poller, key)) == 1, what="the long-poll waiting")
+    with fast_poller.database.write() as session:
+        assert revoke_api_key(session, find_api_key(session, key).id)
+    thread.join(30)
+    assert_problem(answer["response"], 401, "invalid-api-key")
+    assert answer["waited_s"] < 20
+
+
+def find_api_key_id(live, raw_key: str) -> str:
+    from app.storage.plans import find_api_key
+
+    with live.database.read() as session:
+        return find_api_key(session, raw_key).id
