@@ -27,11 +27,13 @@ can do), so they reach the task planner and the plan's failure reason.
 from __future__ import annotations
 
 import asyncio
+import hashlib
 import logging
 import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -72,13 +74,22 @@ class _Chosen:
     source: ControllerSource
 
 
+@dataclass(frozen=True)
+class _ReferenceVerification:
+    """A passing verification of the reference controller, remembered for the plans after it."""
+
+    report: MotionalReport
+    verified_at: datetime
+
+
 class ControllerStage:
     """The T3 trajectory planner with motional verification; one instance serves many plans."""
 
     def __init__(self, cache: ControllerCache | None = None, settings: ControllerStageSettings | None = None) -> None:
         self.cache: ControllerCache = cache if cache is not None else FileControllerCache()
         self.settings = settings or ControllerStageSettings()
-        self._reference_reports: dict[str, MotionalReport] = {}
+        # Passing verifications of the reference controller, per (robot model key, hash of its code).
+        self._reference_verifications: dict[tuple[str, str], _ReferenceVerification] = {}
 
     async def run(
         self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint], *, asks_llm_for_controller: bool,
@@ -150,20 +161,34 @@ class ControllerStage:
         return _Chosen(code, "reference"), None
 
     async def _verified_reference(self, context: PlanContext, library: CaseLibrary, key: str) -> MotionalReport:
-        """The reference is verified by the same library; a pass is remembered per stage instance and model key
-        (a failure, perhaps a sandbox timeout on a loaded machine, is retried by the next plan)."""
+        """The reference is verified by the same library. A pass is remembered per stage instance (one per
+        worker process), robot model key (robot, limits, simulator, cases) and hash of the reference's code;
+        a plan that reuses it records an attempt saying when it was verified, and that it was not re-run.
+        A failure (perhaps a sandbox timeout on a loaded machine) is retried by the next plan."""
         started = time.perf_counter()
-        report = self._reference_reports.get(key)
-        if report is None:
-            report = await asyncio.to_thread(motional_verification, reference_code(), library, self._sandbox(context))
+        code = reference_code()
+        memo_key = (key, hashlib.sha256(code.encode()).hexdigest())
+        remembered = self._reference_verifications.get(memo_key)
+        if remembered is None:
+            report = await asyncio.to_thread(motional_verification, code, library, self._sandbox(context))
             if report.passed:
-                self._reference_reports[key] = report
+                self._reference_verifications[memo_key] = _ReferenceVerification(report, datetime.now(timezone.utc))
+            parsed = _controller_json(code, report)
+            explanation = report.feedback() or f"reference controller: {report.summary()}"
+        else:
+            report = remembered.report
+            reused = (
+                f"verified once per process for {library.robot.describe()} on this case library at "
+                f"{remembered.verified_at:%Y-%m-%d %H:%M:%S} UTC; not re-run for this plan"
+            )
+            parsed = {**_controller_json(code, report), "reused_verification": {
+                "scope": "once per process for this robot and map", "verified_at": remembered.verified_at.isoformat(),
+            }}
+            explanation = f"reference controller: {report.summary()} ({reused})"
         await context.sink.record(
             Attempt(
-                stage="controller", index=0, backend="reference", parsed=_controller_json(reference_code(), report),
-                verdict=report.verdict, rho=report.rho,
-                explanation=report.feedback() or f"reference controller: {report.summary()}",
-                latency_s=time.perf_counter() - started,
+                stage="controller", index=0, backend="reference", parsed=parsed, verdict=report.verdict,
+                rho=report.rho, explanation=explanation, latency_s=time.perf_counter() - started,
             )
         )
         return report

@@ -67,6 +67,25 @@ async def test_without_an_llm_the_verified_reference_drives_the_plan(tmp_path):
     assert memory.attempts[0].parsed["code"] == reference_code()
 
 
+async def test_the_reference_is_verified_once_per_stage_and_a_plan_reusing_it_says_so(tmp_path):
+    shared = stage(tmp_path)
+    first_ctx, first = context()
+    await shared.run(first_ctx, WAYPOINTS, asks_llm_for_controller=False)
+    second_ctx, second = context()
+    result = await shared.run(second_ctx, WAYPOINTS, asks_llm_for_controller=False)
+    assert result.passed and result.controller_source == "reference"
+    verified, reused = first.attempts[0], second.attempts[0]
+    assert "reused_verification" not in verified.parsed and "not re-run" not in verified.explanation
+    assert reused.verdict == "pass" and reused.rho == verified.rho
+    assert reused.parsed["reused_verification"]["scope"] == "once per process for this robot and map"
+    assert "verified once per process" in reused.explanation and "not re-run for this plan" in reused.explanation
+    assert reused.parsed["verification"] == verified.parsed["verification"]
+    # Another stage (another worker process) verifies afresh.
+    other_ctx, other = context()
+    await stage(tmp_path).run(other_ctx, WAYPOINTS, asks_llm_for_controller=False)
+    assert "reused_verification" not in other.attempts[0].parsed
+
+
 async def test_a_wrong_controller_is_refused_with_its_failing_cases_then_a_right_one_is_cached(tmp_path):
     wrong = (CONTROLLERS / "sign_error_w.py").read_text()
     with ScriptedLlmServer([fenced(wrong), fenced(reference_code())]) as server:
