@@ -16,9 +16,9 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from app.contracts.stages import BudgetExhausted, PlanContext
+from app.contracts.stages import BudgetExhausted, PlanContext, PlanRefused
 from app.domain import LlmCallRecord, Stage
-from app.llm import LlmError, LlmReply
+from app.llm import LlmError, LlmReply, LlmStage
 
 WAITING_REPORT_S = 2.0
 
@@ -54,16 +54,22 @@ def budget_spent(context: PlanContext, doing: str = "") -> BudgetExhausted:
 
 
 async def request_within_budget(
-    context: PlanContext, stage: Stage, messages: list[dict[str, str]], output_type: type[BaseModel] | None = None
+    context: PlanContext, stage: LlmStage, messages: list[dict[str, str]], output_type: type[BaseModel] | None = None
 ) -> StageReply:
     """Ask the stage's model within the plan's LLM call budget; raises `BudgetExhausted` when none is left."""
     calls_left = context.llm_calls_left()
     if calls_left <= 0:
         raise budget_spent(context)
-    settings = context.llm_settings.for_stage(stage, context.model)
+    client, llm_settings = context.llm_client, context.llm_settings
+    if client is None or llm_settings is None:
+        # The composition root gives a stage that asks an LLM only to a process with one configured.
+        raise PlanRefused(
+            f"the {stage} stage asks an LLM, but none is configured", status=409, code="llm-not-configured", stage=stage
+        )
+    settings = llm_settings.for_stage(stage, context.model)
     try:
         reply = await _reporting_the_wait(
-            context, stage, context.llm_client.request(messages, settings, output_type, max_calls=calls_left)
+            context, stage, client.request(messages, settings, output_type, max_calls=calls_left)
         )
     except LlmError as exc:
         calls = list(getattr(exc, "calls", []))

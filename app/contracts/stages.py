@@ -19,7 +19,7 @@ from __future__ import annotations
 import asyncio
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Generic, Literal, Protocol, TypeVar, runtime_checkable
+from typing import Any, Generic, Literal, Protocol, TypeVar
 
 from app.contracts.attempts import AttemptRecorder
 from app.domain import Backend, Budgets, ControllerSource, KinematicFlags, LlmCallRecord, Pose, TimedWaypoint, TrajectorySample, Waypoint
@@ -166,14 +166,12 @@ class PlanContext:
         return self.deadline - asyncio.get_running_loop().time()
 
 
-@runtime_checkable
 class Translator(Protocol):
     """Natural language -> STL text in the scenario's vocabulary (the cascade parses it)."""
 
     async def translate(self, context: PlanContext, feedback: Sequence[Feedback]) -> Proposal[str]: ...
 
 
-@runtime_checkable
 class TaskPlanner(Protocol):
     """Subgoal waypoints (after the start) for `context.spec`; `feedback` holds every refusal so far, oldest
     first, from logical verification, and from the time and trajectory stages on a re-plan."""
@@ -183,7 +181,6 @@ class TaskPlanner(Protocol):
     ) -> Proposal[list[Waypoint]]: ...
 
 
-@runtime_checkable
 class TimePlanner(Protocol):
     """One time per waypoint (seconds from the plan start, the start itself is t = 0) for `context.spec`
     within `context.scenario.robot.v_max`; `feedback` holds the temporal refusals of these waypoints."""
@@ -193,7 +190,6 @@ class TimePlanner(Protocol):
     ) -> Proposal[list[TimedWaypoint]]: ...
 
 
-@runtime_checkable
 class TrajectoryStage(Protocol):
     """Timed waypoints (verified, after the start) -> a verified trajectory. Emits its own attempts.
 

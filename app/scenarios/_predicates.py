@@ -8,7 +8,7 @@
   from the min-of-half-planes form only outside the region (it is the true distance there).
 """
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 
 import numpy as np
 import shapely
@@ -17,13 +17,13 @@ from app.scenarios._schema import Region
 from app.stl import DistancePredicate, Formula, parse
 
 
-def signed_distance(geometry: shapely.Polygon) -> Callable[[dict[str, np.ndarray]], np.ndarray]:
+def signed_distance(geometry: shapely.Polygon) -> Callable[[Mapping[str, np.ndarray]], np.ndarray]:
     """`fn(signals) -> ndarray`: signed distance of each (x, y) sample to `geometry`, positive inside."""
     boundary = geometry.boundary
     shapely.prepare(geometry)
     shapely.prepare(boundary)
 
-    def distance(signals: dict[str, np.ndarray]) -> np.ndarray:
+    def distance(signals: Mapping[str, np.ndarray]) -> np.ndarray:
         x = np.asarray(signals["x"], dtype=float)
         y = np.asarray(signals["y"], dtype=float)
         unsigned = shapely.distance(boundary, shapely.points(x, y))

@@ -3,7 +3,7 @@
 from pydantic import PrivateAttr
 
 from app.scenarios._predicates import region_formula
-from app.scenarios._schema import ScenarioData, format_number
+from app.scenarios._schema import Box, ScenarioData, format_number
 from app.stl import And, Formula, parse
 
 
@@ -68,10 +68,10 @@ class Scenario(ScenarioData):
             "x > x_min and x < x_max and y > y_min and y < y_max):",
         ]
         for region in self.regions:
-            if region.box is not None:
-                shape = f"box {region.box.to_text()}"
+            if isinstance(region.shape, Box):
+                shape = f"box {region.shape.to_text()}"
             else:
-                shape = f"polygon {region.polygon.to_text()} (in(Name): signed distance to its boundary > 0)"
+                shape = f"polygon {region.shape.to_text()} (in(Name): signed distance to its boundary > 0)"
             note = f" - {region.description}" if region.description else ""
             lines.append(f"- {region.name} ({region.kind}, {region.colour}): {shape}{note}")
         if self.rules:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 
 from ._errors import StlSyntaxError
 from ._syntax import (
@@ -74,6 +74,7 @@ def _tokenize(text: str) -> list[_Token]:
         if match is None:
             raise StlSyntaxError(f"unexpected character {text[pos]!r}", text, pos + 1)
         kind = match.lastgroup
+        assert kind is not None  # every alternative of _TOKEN is a named group
         if kind != "ws":
             tokens.append(_Token(kind, match.group(), pos + 1))
         pos = match.end()
@@ -100,12 +101,12 @@ class _Affine:
         return _Affine(coefs, self.const + sign * other.const)
 
 
-def _starts_operand(token) -> bool:
+def _starts_operand(token: _Token) -> bool:
     """Whether `token` can follow an operator's name: "(", a time bound's "[", or a formula keyword."""
     return token.is_("(") or token.is_("[") or (token.kind == "name" and token.text in _FORMULA_STARTS)
 
 
-def _close(word: str, vocabulary) -> str:
+def _close(word: str, vocabulary: Iterable[str]) -> str:
     matches = difflib.get_close_matches(word, sorted(vocabulary), n=1, cutoff=0.6)
     return f" Did you mean {matches[0]!r}?" if matches else ""
 
@@ -332,10 +333,10 @@ class _Parser:
             return value
         if token.kind == "number":
             self.pos += 1
-            value = float(token.text)
-            if not math.isfinite(value):
+            number = float(token.text)
+            if not math.isfinite(number):
                 raise self.error(f"number {token.text} is too large", token)
-            return _Affine(const=value)
+            return _Affine(const=number)
         if token.kind == "name":
             if token.text in KEYWORDS or token.text in _INFINITY_WORDS:
                 raise self.error(f"expected a signal or a number but found keyword {token.text!r}")

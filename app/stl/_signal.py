@@ -10,12 +10,31 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, Protocol, TypeAlias, TypeGuard
 
 import numpy as np
+import numpy.typing as npt
 
 from ._errors import StlSignalError
 
 __all__ = ["DEFAULT_MAX_STEP", "MAX_SAMPLES", "Signal"]
+
+
+class _HasXY(Protocol):
+    @property
+    def x(self) -> float: ...
+    @property
+    def y(self) -> float: ...
+
+
+class _HasTXY(_HasXY, Protocol):
+    @property
+    def t(self) -> float: ...
+
+
+# What the constructors accept as points: objects with `.x .y` (`.t .x .y`), rows of numbers, or an array.
+PointsLike: TypeAlias = Iterable[_HasXY | Sequence[float]] | npt.NDArray[Any]
+TimedPointsLike: TypeAlias = Iterable[_HasTXY | Sequence[float]] | npt.NDArray[Any]
 
 # A quarter of the thinnest region in the reference scenarios (walls and doors are 0.2 m thick).
 DEFAULT_MAX_STEP = 0.05
@@ -25,7 +44,7 @@ MAX_SAMPLES = 2_000_000
 _UNIFORM_TOLERANCE = 1e-6  # relative deviation of a time step still counted as uniform
 
 
-def _as_array(name: str, values) -> np.ndarray:
+def _as_array(name: str, values: npt.ArrayLike) -> npt.NDArray[np.float64]:
     array = np.asarray(values, dtype=float)
     if array.ndim != 1:
         raise StlSignalError(f"signal {name!r} must be one-dimensional, got shape {array.shape}")
@@ -52,8 +71,8 @@ class Signal:
 
     def __init__(
         self,
-        t,
-        values: Mapping[str, Iterable[float]],
+        t: npt.ArrayLike,
+        values: Mapping[str, npt.ArrayLike],
         period: float,
         index_time: bool = False,
         base_period: float | None = None,
@@ -116,7 +135,8 @@ class Signal:
     # -- constructors ----------------------------------------------------------------------------
     @classmethod
     def from_samples(
-        cls, t, x, y, period: float | None = None, max_step: float | None = None, **others
+        cls, t: npt.ArrayLike, x: npt.ArrayLike, y: npt.ArrayLike, period: float | None = None,
+        max_step: float | None = None, **others: npt.ArrayLike,
     ) -> Signal:
         """A sampled trajectory. Uniform time stamps are kept as they are (period = their step).
 
@@ -151,7 +171,10 @@ class Signal:
         return cls(grid, values, step, base_period=signal.period)
 
     @classmethod
-    def _from_samples(cls, t, x, y, period, others) -> Signal:
+    def _from_samples(
+        cls, t: npt.ArrayLike, x: npt.ArrayLike, y: npt.ArrayLike, period: float | None,
+        others: Mapping[str, npt.ArrayLike],
+    ) -> Signal:
         times = _as_array("t", t)
         columns = {"x": _as_array("x", x), "y": _as_array("y", y)}
         columns.update({name: _as_array(name, value) for name, value in others.items()})
@@ -188,7 +211,7 @@ class Signal:
         return cls(grid, {name: np.interp(grid, times, column) for name, column in columns.items()}, period)
 
     @classmethod
-    def from_path(cls, points: Sequence, max_step: float = DEFAULT_MAX_STEP) -> Signal:
+    def from_path(cls, points: PointsLike, max_step: float = DEFAULT_MAX_STEP) -> Signal:
         """A waypoint path without times: every segment split so samples are at most `max_step` apart.
 
         Sample i is at time i (index time, period 1), as the authors' logical verification does. Every
@@ -218,7 +241,7 @@ class Signal:
         return cls(np.arange(len(samples), dtype=float), {"x": samples[:, 0], "y": samples[:, 1]}, 1.0, index_time=True)
 
     @classmethod
-    def from_timed_waypoints(cls, txy: Sequence, period: float, max_step: float | None = DEFAULT_MAX_STEP) -> Signal:
+    def from_timed_waypoints(cls, txy: TimedPointsLike, period: float, max_step: float | None = DEFAULT_MAX_STEP) -> Signal:
         """Straight-line motion between timed waypoints `(t, x, y)` (or objects with `.t .x .y`).
 
         The trace starts at t = 0 (the robot waits at the first waypoint until its time) and ends at
@@ -277,11 +300,11 @@ def _check_count(count: float, what: str) -> None:
         raise StlSignalError(f"{what} needs {shown} samples, more than the {MAX_SAMPLES:,} a trace may have")
 
 
-def _xy_text(point) -> str:
+def _xy_text(point: npt.NDArray[np.float64]) -> str:
     return f"{point[0]:g}, {point[1]:g}"
 
 
-def _points(points, what: str) -> np.ndarray:
+def _points(points: PointsLike, what: str) -> npt.NDArray[np.float64]:
     rows = [(p.x, p.y) if hasattr(p, "x") and hasattr(p, "y") else p for p in points]
     try:
         xy = np.asarray(rows, dtype=float)
@@ -294,8 +317,12 @@ def _points(points, what: str) -> np.ndarray:
     return xy
 
 
-def _timed_rows(txy) -> np.ndarray:
-    rows = [(p.t, p.x, p.y) if hasattr(p, "t") else p for p in txy]
+def _is_timed_point(point: object) -> TypeGuard[_HasTXY]:
+    return hasattr(point, "t")
+
+
+def _timed_rows(txy: TimedPointsLike) -> npt.NDArray[np.float64]:
+    rows = [(p.t, p.x, p.y) if _is_timed_point(p) else p for p in txy]
     try:
         array = np.asarray(rows, dtype=float)
     except (TypeError, ValueError) as exc:

@@ -107,7 +107,7 @@ def _signal(path: Path, untimed: bool, period: float | None, max_step: float) ->
         xy = [(x, y) for x, y, _ in points]
         signal = Signal.from_path(xy, max_step=max_step)
         return signal, path_point_samples(signal, xy)
-    rows = [(t, x, y) for x, y, t in points]
+    rows = [(t, x, y) for x, y, t in points if t is not None]  # every point is timed here (checked above)
     times = np.array([t for t, _, _ in rows])
     steps = np.diff(times)
     uniform = bool(len(steps) > 0 and np.all(np.abs(steps - steps[0]) <= _UNIFORM * max(steps[0], 1e-12)))

@@ -5,8 +5,6 @@ import app.cascade as cascade
 import app.composition as composition
 import app.contracts as contracts
 import app.verification as verification
-from app.cascade import LlmTaskPlanner, LlmTimePlanner, LlmTranslator
-from app.contracts import TaskPlanner, TimePlanner, Translator
 
 
 def test_cascade_exports_exactly_its_contract():
@@ -29,10 +27,3 @@ def test_verification_and_composition_names_all_exist():
     assert {"logical_verification", "temporal_verification", "trajectory_verification", "path_signal",
             "timed_path_signal", "trajectory_signal"} <= set(verification.__all__)
     assert {"choose_backend", "planners_for", "load_configuration", "cascade_runner", "api_app"} <= set(composition.__all__)
-
-
-def test_llm_planners_implement_the_stage_protocols():
-    assert isinstance(LlmTranslator(), Translator)
-    assert isinstance(LlmTaskPlanner(), TaskPlanner)
-    assert isinstance(LlmTimePlanner(), TimePlanner)
-    assert not isinstance(LlmTaskPlanner(), TimePlanner)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from app.contracts import AttemptRecorder, BudgetExhausted, MemorySink, PlanContext, TrajectoryStage
+from app.contracts import AttemptRecorder, BudgetExhausted, MemorySink, PlanContext
 from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
 from app.robot import reference_code
 from app.composition import make_planners
@@ -51,10 +51,6 @@ def stage(tmp_path, **settings) -> ControllerStage:
 
 def attempts(memory: MemorySink) -> list[tuple[str, str, str]]:
     return [(a.stage, a.backend, a.verdict) for a in memory.attempts]
-
-
-async def test_the_stage_implements_the_cascade_protocol(tmp_path):
-    assert isinstance(stage(tmp_path), TrajectoryStage)
 
 
 async def test_without_an_llm_the_verified_reference_drives_the_plan(tmp_path):

@@ -7,7 +7,7 @@ import time
 import pytest
 from pydantic import ValidationError
 
-from app.contracts import MemorySink, TaskPlanner, TimePlanner
+from app.contracts import MemorySink
 from app.domain import SOLVER_MAX_EFFORT, Budgets, PlanRequest
 from app.solver import SolverTaskPlanner, SolverTimePlanner
 from tests.utils.planning import run_request
@@ -31,11 +31,6 @@ def controller_stage(tmp_path_factory):
     from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache
 
     return ControllerStage(FileControllerCache(tmp_path_factory.mktemp("controllers")), ControllerStageSettings(use_llm=False))
-
-
-async def test_the_planners_implement_the_stage_protocols():
-    assert isinstance(SolverTaskPlanner(), TaskPlanner)
-    assert isinstance(SolverTimePlanner(), TimePlanner)
 
 
 async def test_a_chip_plan_succeeds_offline_with_solver_attempts(chip, controller_stage):
