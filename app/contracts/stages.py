@@ -165,6 +165,12 @@ class PlanContext:
     def time_left(self) -> float:
         return self.deadline - asyncio.get_running_loop().time()
 
+    def require_spec(self) -> Formula:
+        """`spec`, for the stages after the specification stage (which sets it): an error before."""
+        if self.spec is None:
+            raise AssertionError("the spec is read before the specification stage set it")
+        return self.spec
+
 
 class Translator(Protocol):
     """Natural language -> STL text in the scenario's vocabulary (the cascade parses it)."""

@@ -94,8 +94,9 @@ def _forbidden(node: Node) -> list[Shape] | None:
             return [a.box for a in inner.args]
         if inner.op == "or":
             parts = [_forbidden(Node("not", (a,))) for a in inner.args]
-            if all(p is not None for p in parts):
-                return [b for p in parts for b in p]
+            known = [p for p in parts if p is not None]
+            if len(known) == len(parts):
+                return [b for p in known for b in p]
         return None
     if node.op == "and":
         parts = [_forbidden(a) for a in node.args]
@@ -103,7 +104,7 @@ def _forbidden(node: Node) -> list[Shape] | None:
         return found or None
     if node.op == "box":
         box = node.box
-        out = []
+        out: list[Shape] = []
         if box.x_lo > -INF:
             out.append(Box(x_hi=box.x_lo))
         if box.x_hi < INF:

@@ -201,7 +201,7 @@ class SolverTaskPlanner:
 
     async def plan_waypoints(self, context: PlanContext, feedback: Sequence[Feedback]) -> Proposal[list[Waypoint]]:
         started = time.perf_counter()
-        spec, scenario, start = context.spec, context.scenario, context.start
+        spec, scenario, start = context.require_spec(), context.scenario, context.start
         budget = _budget(context, self.effort, self.budget_s)
         result = await _in_thread(
             solve, context, "task", spec, scenario, budget.wall_s, effort=budget.effort, start=start,
@@ -239,7 +239,7 @@ class SolverTimePlanner:
                 output=list(known), backend="solver", latency_s=time.perf_counter() - started,
                 solver_stats={"status": "solved", "source": "task stage"},
             )
-        spec, scenario, start = context.spec, context.scenario, context.start
+        spec, scenario, start = context.require_spec(), context.scenario, context.start
         budget = _budget(context, self.effort, self.budget_s)
         result = await _in_thread(
             solve_times, context, "time", spec, scenario, list(waypoints), budget.wall_s, effort=budget.effort,

@@ -108,7 +108,7 @@ class PathPlanner:
             return np.zeros(len(points), dtype=bool)
         x = points[:, 0:1]
         y = points[:, 1:2]
-        return ((x > boxes[:, 0]) & (x < boxes[:, 1]) & (y > boxes[:, 2]) & (y < boxes[:, 3])).any(axis=1)
+        return np.any((x > boxes[:, 0]) & (x < boxes[:, 1]) & (y > boxes[:, 2]) & (y < boxes[:, 3]), axis=1)
 
     def _graph(self, keep: np.ndarray, keep_polys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Corners of the kept obstacles, their mutual visibility and distances (cached per obstacle subset)."""
@@ -152,10 +152,11 @@ class PathPlanner:
         """Corners of a shortest path start -> goal (both included), or None when there is none."""
         ends = np.array([start, goal], dtype=float)
         if len(self.boxes):
-            holds_end = (
+            holds_end = np.any(
                 (ends[:, 0:1] > self.boxes[:, 0]) & (ends[:, 0:1] < self.boxes[:, 1])
-                & (ends[:, 1:2] > self.boxes[:, 2]) & (ends[:, 1:2] < self.boxes[:, 3])
-            ).any(axis=0)
+                & (ends[:, 1:2] > self.boxes[:, 2]) & (ends[:, 1:2] < self.boxes[:, 3]),
+                axis=0,
+            )
             keep = ~holds_end
         else:
             keep = np.zeros(0, dtype=bool)
@@ -231,9 +232,9 @@ def deep_point(target: Shape, bounds: Box, avoid: list[Shape], resolution: int =
         return region.centre, -math.inf
     xs = np.linspace(region.x_lo, region.x_hi, resolution + 2)[1:-1]
     ys = np.linspace(region.y_lo, region.y_hi, resolution + 2)[1:-1]
-    gx, gy = np.meshgrid(xs, ys)
-    gx = gx.ravel()
-    gy = gy.ravel()
+    grid_x, grid_y = np.meshgrid(xs, ys)
+    gx = grid_x.ravel()
+    gy = grid_y.ravel()
     depth = np.minimum.reduce([gx - region.x_lo, region.x_hi - gx, gy - region.y_lo, region.y_hi - gy])
     # (the region is clipped to the map, so its depth also keeps the point off the map edge)
     return _deepest(gx, gy, depth, avoid, region.centre)
@@ -249,10 +250,10 @@ def _deep_point_in_polygon(target: Poly, bounds: Box, avoid: list[Shape], resolu
     count = 2 * resolution + 1
     xs = np.linspace(x_lo, x_hi, count + 2)[1:-1]
     ys = np.linspace(y_lo, y_hi, count + 2)[1:-1]
-    gx, gy = np.meshgrid(xs, ys)
+    grid_x, grid_y = np.meshgrid(xs, ys)
     pole = pole_of_inaccessibility(region.geometry)
-    gx = np.append(gx.ravel(), pole[0])
-    gy = np.append(gy.ravel(), pole[1])
+    gx = np.append(grid_x.ravel(), pole[0])
+    gy = np.append(grid_y.ravel(), pole[1])
     depth = np.minimum.reduce(
         [region.depth_many(gx, gy), gx - bounds.x_lo, bounds.x_hi - gx, gy - bounds.y_lo, bounds.y_hi - gy]
     )

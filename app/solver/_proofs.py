@@ -117,8 +117,9 @@ def now(node: Node) -> Node | None:
         parts = [p for p in (now(a) for a in node.args) if p is not None]
         return Node("and", parts) if parts else None
     if op == "or":
-        parts = [now(a) for a in node.args]
-        return None if any(p is None for p in parts) else Node("or", parts)
+        options = [now(a) for a in node.args]
+        claims = [p for p in options if p is not None]
+        return None if len(claims) < len(options) else Node("or", claims)
     if op == "alw" and node.lo == 0:
         return now(node.args[0])
     if op == "ev" and node.hi == 0:
@@ -327,8 +328,8 @@ def _endless(root: Node, required: list[Node], grid: _Grid, names: dict[Shape, s
     robot ends in one); every rule from it must be met at that same place, so the region and everything
     it leads to must hold at one point. If that is impossible for every such region, no plan can
     satisfy the spec."""
-    rules = [(trigger, now(consequence.args[0])) for trigger, consequence in response_rules(root)]
-    rules = [(signature(a), a, b) for a, b in rules if b is not None and not _reads_time(a)]
+    responses = [(trigger, now(consequence.args[0])) for trigger, consequence in response_rules(root)]
+    rules = [(signature(a), a, b) for a, b in responses if b is not None and not _reads_time(a)]
     if not rules:
         return None
     by_signature = {key: node for key, node, _ in rules}

@@ -17,7 +17,7 @@ import numpy as np
 import shapely
 
 from app.solver._ir import Node, Poly, to_ir
-from app.stl import And, DistancePredicate, Formula, Implies, Not, Or, Signal, robustness
+from app.stl import And, DistancePredicate, Formula, Implies, Not, Or, Signal, map_children, robustness
 
 _UNMET = -1e3  # an empty `eventually` window (-inf) counts as this far below the margin
 
@@ -106,16 +106,9 @@ def fast_regions(formula: Formula, shapes: Mapping[str, shapely.Polygon]) -> For
         if found is not None:
             return found
         if isinstance(node, DistancePredicate):
-            result = dataclasses.replace(node, fn=depths[node.name]) if node.name in depths else node
+            result: Formula = dataclasses.replace(node, fn=depths[node.name]) if node.name in depths else node
         else:
-            changes = {}
-            for f in dataclasses.fields(node):
-                value = getattr(node, f.name)
-                if isinstance(value, Formula):
-                    changes[f.name] = rewrite(value)
-                elif isinstance(value, tuple) and value and all(isinstance(v, Formula) for v in value):
-                    changes[f.name] = tuple(rewrite(v) for v in value)
-            result = dataclasses.replace(node, **changes) if changes else node
+            result = map_children(node, rewrite)
         done[id(node)] = result
         return result
 

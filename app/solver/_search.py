@@ -28,6 +28,7 @@ import random
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from functools import partial
 
 from app.solver._analysis import SpecInfo, Step, Target
 from app.solver._geometry import PathPlanner
@@ -237,7 +238,9 @@ class Planner:
         t = 0.0
         waypoints = [(pos[0], pos[1], 0.0)]
         open_gates: frozenset[int] = frozenset()
-        arrivals, departures, earliest = [], [], []
+        arrivals: list[float] = []
+        departures: list[float] = []
+        earliest: list[float] = []
         heading = self.heading
         clearance = math.inf
         for visit in plan.visits:
@@ -551,14 +554,14 @@ class Planner:
                     out.append(with_visits(visits[:k] + [replace(visits[k], dwell=value)] + visits[k + 1 :]))
         for pace in PACES:
             if pace != plan.pace:
-                out.append(lambda pace=pace: replace(plan, pace=pace))
+                out.append(partial(replace, plan, pace=pace))
         for share in TURN_SHARES:
             if share != plan.turn_share:
-                out.append(lambda share=share: replace(plan, turn_share=share))
+                out.append(partial(replace, plan, turn_share=share))
         end = timeline.waypoints[-1][2] - plan.hold
         for hold in {0.5, 1.0, 3.0, *(c + TIME_MARGIN - end for c in times)}:
             if hold > 0 and abs(hold - plan.hold) > 1e-6:
-                out.append(lambda hold=hold: replace(plan, hold=hold))
+                out.append(partial(replace, plan, hold=hold))
         return out
 
 

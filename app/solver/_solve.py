@@ -13,7 +13,7 @@ from app.domain import SOLVER_MAX_EFFORT, SOLVER_MAX_WALL_S, Pose, TimedWaypoint
 import shapely
 
 from app.solver._analysis import SpecInfo, Target, analyse
-from app.solver._ir import Box, to_ir
+from app.solver._ir import Box, Shape, to_ir
 from app.solver._proofs import beyond_plans_reason, unsatisfiable_reason
 from app.solver._score import Objective
 from app.solver._search import Effort, Evaluation, Plan, Planner, Visit, local_search
@@ -66,8 +66,8 @@ def scenario_bounds(scenario: Scenario) -> Box:
     return Box(b.x_min, b.x_max, b.y_min, b.y_max)
 
 
-def region_names(scenario: Scenario) -> dict[Box, str]:
-    names = {}
+def region_names(scenario: Scenario) -> dict[Shape, str]:
+    names: dict[Shape, str] = {}
     for region in scenario.regions:
         if region.box is not None:
             b = region.box
