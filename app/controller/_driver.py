@@ -27,9 +27,13 @@ import types
 
 # The driver's own references, bound before any controller code runs: a controller that reaches the
 # builtins module and patches it (isinstance, str, ...) cannot change what the driver calls to report.
-isinstance, str, type, len, float, int, getattr = (
-    builtins.isinstance, builtins.str, builtins.type, builtins.len, builtins.float, builtins.int, builtins.getattr
-)
+# mypy takes any name `TYPE_CHECKING` as true (the `typing` import would cost the sandbox start-up): it
+# checks the driver against the builtins themselves, which are what these names hold.
+TYPE_CHECKING = False
+if not TYPE_CHECKING:
+    isinstance, str, type, len, float, int, getattr = (
+        builtins.isinstance, builtins.str, builtins.type, builtins.len, builtins.float, builtins.int, builtins.getattr
+    )
 
 CONTROLLER_FILE = "controller.py"
 ALLOWED_MODULES = frozenset({"math"})
@@ -92,6 +96,8 @@ def set_limits(limits: dict) -> None:
 
 def load_by_path(name: str, path: str):
     spec = importlib.util.spec_from_file_location(name, path)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"{path} cannot be loaded as a module")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -101,8 +107,9 @@ def build_filter(library_paths: dict, pyseccomp_path: str):
     # pyseccomp looks its libraries up with ctypes.util (which imports subprocess and runs ldconfig:
     # tens of milliseconds); the host resolved them already, so a stand-in module answers instead.
     finder = types.ModuleType("ctypes.util")
-    finder.find_library = library_paths.get
-    sys.modules["ctypes.util"] = ctypes.util = finder
+    setattr(finder, "find_library", library_paths.get)  # a module made here: mypy knows no such attribute
+    sys.modules["ctypes.util"] = finder
+    setattr(ctypes, "util", finder)
     seccomp = load_by_path("pyseccomp", pyseccomp_path)
     pid = os.getpid()
     rules = seccomp.SyscallFilter(defaction=seccomp.ERRNO(errno.EPERM))

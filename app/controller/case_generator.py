@@ -46,7 +46,7 @@ import shapely
 
 from app.controller.cases import CaseLibrary, CaseLibraryError, CaseRegion, ControllerCase, list_case_libraries
 from app.robot import RobotKinematics
-from app.scenarios import Scenario
+from app.scenarios import Box, Scenario
 
 MAX_LIBRARY_STEPS = 50_000
 MAX_CASE_S = 600.0
@@ -74,11 +74,12 @@ class CaseMap:
         for region in sorted(scenario.regions, key=lambda region: region.name):
             if region.kind not in BLOCKING_KINDS:
                 continue
-            if region.box is not None:
-                blocked.append(CaseRegion(name=region.name, box=tuple(region.box.as_list())))
+            if isinstance(region.shape, Box):
+                blocked.append(CaseRegion(name=region.name, box=tuple(region.shape.as_list())))
             else:
-                blocked.append(CaseRegion(name=region.name, polygon=tuple(map(tuple, region.polygon.vertices))))
-        return cls(scenario.name, tuple(scenario.bounds.as_list()), tuple(blocked))
+                blocked.append(CaseRegion(name=region.name, polygon=tuple(map(tuple, region.shape.vertices))))
+        bounds = scenario.bounds
+        return cls(scenario.name, (bounds.x_min, bounds.x_max, bounds.y_min, bounds.y_max), tuple(blocked))
 
 
 @dataclass(frozen=True)
@@ -351,7 +352,7 @@ def _map_layouts(case_map: CaseMap, s: _Scale) -> list[_Layout]:
         layouts.append(_Layout(
             "map_obstacle_corner", ("obstacle", "sharp_turn"),
             f"a 90 degree left turn around a corner of {name}, {s.lane:.2g} m clear of it, on the map",
-            (*a, math.atan2(q[1] - a[1], q[0] - a[0])), (_Stop(*q), _Stop(*b)), RELAXED,
+            (a[0], a[1], math.atan2(q[1] - a[1], q[0] - a[0])), (_Stop(*q), _Stop(*b)), RELAXED,
             avoid_regions=free.nearby((a, q, b), name), on_map=True,
         ))
     return layouts

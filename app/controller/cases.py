@@ -53,7 +53,7 @@ class CaseRegion(BaseModel):
             raise ValueError(f"region {self.name}: give exactly one of `box` and `polygon`")
         if self.box is not None:
             Box.model_validate(list(self.box))  # raises unless x_min < x_max and y_min < y_max
-        else:
+        elif self.polygon is not None:
             PolygonShape.model_validate([list(vertex) for vertex in self.polygon])  # raises unless simple
         return self
 

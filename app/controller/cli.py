@@ -5,9 +5,12 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Optional, TypeGuard, get_args
 
 import typer
+
+if TYPE_CHECKING:
+    from app.controller.sandbox import BubblewrapMode
 
 controller_cli = typer.Typer(
     help="Robot controllers: motional verification against the case library.", no_args_is_help=True,
@@ -50,7 +53,7 @@ def verify(
 
     if reference == (file is not None):
         raise typer.BadParameter("give a controller FILE or --reference (one of them)")
-    if bubblewrap not in ("auto", "require", "off"):
+    if not _is_bubblewrap_mode(bubblewrap):
         raise typer.BadParameter(f"--bubblewrap must be auto, require or off, not {bubblewrap!r}")
     if file is not None:
         try:
@@ -106,3 +109,9 @@ def _first_clause(reason: str | None) -> str:
 
 def register(cli: typer.Typer) -> None:
     cli.add_typer(controller_cli, name="controller")
+
+
+def _is_bubblewrap_mode(value: str) -> TypeGuard[BubblewrapMode]:
+    from app.controller.sandbox import BubblewrapMode
+
+    return value in get_args(BubblewrapMode)

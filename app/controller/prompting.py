@@ -81,7 +81,9 @@ def extract_code(reply: str) -> str | None:
 
 def _fenced_blocks(text: str) -> list[tuple[str, str]]:
     """(language, body) of each ``` fenced block, in order; an unclosed last block counts too."""
-    blocks, language, body = [], None, []
+    blocks: list[tuple[str, str]] = []
+    language: str | None = None
+    body: list[str] = []
     for line in text.splitlines():
         if line.lstrip().startswith("```"):
             if language is None:

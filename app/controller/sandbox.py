@@ -232,7 +232,7 @@ def _probe_bubblewrap() -> tuple[bool, str]:
 
 
 @functools.cache
-def _library_paths() -> dict[str, str]:
+def _library_paths() -> dict[str, str | None]:
     paths = {name: ctypes.util.find_library(name) for name in ("c", "seccomp")}
     if paths["seccomp"] is None:
         raise SandboxUnavailable("libseccomp is not installed: `apt-get install -y libseccomp2`")
@@ -343,6 +343,7 @@ def _communicate(argv: list[str], cwd: str, request: bytes, wall_s: float, line_
     # A thread writes the request so that a child which never reads cannot block the host past the deadline.
     writer = threading.Thread(target=_write_request, args=(proc.stdin, request), daemon=True)
     writer.start()
+    assert proc.stdout is not None and proc.stderr is not None  # both are pipes (Popen above)
     reader = _LineReader(line_caps)
     stderr = bytearray()
     timed_out = False
@@ -355,7 +356,7 @@ def _communicate(argv: list[str], cwd: str, request: bytes, wall_s: float, line_
                 timed_out = True
                 break
             for key, _ in selector.select(timeout=remaining):
-                chunk = os.read(key.fileobj.fileno(), 65536)
+                chunk = os.read(key.fd, 65536)
                 if not chunk:
                     selector.unregister(key.fileobj)
                 elif key.fileobj is proc.stdout:
@@ -410,6 +411,7 @@ def _parse(lines: Sequence[bytes], cases: Sequence[SandboxCase], dt: float) -> S
             if problem:
                 run.stopped = problem
                 break
+            assert case is not None  # _check_case refuses a case the host did not send
             run.cases.append(
                 CaseRun(
                     name=case.name,

@@ -112,6 +112,8 @@ class ControllerStage:
     ) -> tuple[_Chosen | None, str | None]:
         key = robot_model_key(library.robot, library)
         cached = self.cache.get(key)
+        failed: RefusedController | None
+        why_not: str | None
         if cached is not None and controller_failures and asks_llm:
             # The controller drove a timing the robot can follow and failed it: ask for a better one.
             failed = RefusedController(_TRACKING_FAILURE + controller_failures[-1], code=cached.code)
@@ -170,8 +172,9 @@ class ControllerStage:
 
     async def _llm_controller(
         self, context: PlanContext, library: CaseLibrary, key: str, failed: RefusedController | None = None
-    ) -> tuple[str | None, str]:
-        """An LLM controller that passes the case library; `failed` is one to improve on."""
+    ) -> tuple[str | None, str | None]:
+        """An LLM controller that passes the case library (else None and why not); `failed` is one to improve on."""
+        assert context.llm_settings is not None  # asked only where _llm_configured(context) holds
         settings = context.llm_settings.for_stage("controller", context.model)
         tries = context.budgets.controller_tries
         refused = [failed] if failed is not None else []
@@ -240,7 +243,7 @@ class ControllerStage:
         started = time.perf_counter()
         max_step = trajectory_step(context.scenario)
         check = await asyncio.to_thread(
-            drive_plan, chosen.code, robot, context.start, timed_waypoints, context.spec,
+            drive_plan, chosen.code, robot, context.start, timed_waypoints, context.require_spec(),
             self._sandbox(context), max_step, self.settings.trajectory_tail_s,
         )
         if check.verdict == "error":

@@ -13,7 +13,7 @@ template the filter cannot read (one built at run time) may not be formatted: `.
 
 from __future__ import annotations
 
-import _string
+import _string  # type: ignore[import-not-found]  # CPython's private module (string.Formatter uses it) has no stub
 import ast
 import string
 from collections.abc import Iterator

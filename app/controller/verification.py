@@ -121,6 +121,7 @@ class MotionalReport:
                 rest.append(case.case)
         lines = [f"Motional verification failed on {len(failed)} of {len(self.cases)} cases:"]
         for case in shown:
+            assert case.explanation is not None  # every case that did not pass is explained (_case_verdict)
             lines.append(case.explanation)
             also = same_error.get(_error_key(case) or "")
             if also:
@@ -231,7 +232,7 @@ def case_formula(case: ControllerCase) -> Formula:
 
 
 def _sandbox_case(case: ControllerCase) -> SandboxCase:
-    return SandboxCase(case.name, tuple(case.start), tuple(tuple(p) for p in case.waypoints), case.duration)
+    return SandboxCase(case.name, case.start, case.waypoints, case.duration)
 
 
 def _case_verdicts(run: SandboxRun, cases: Sequence[ControllerCase], robot: RobotKinematics, max_step: float) -> list[CaseVerdict]:
