@@ -24,7 +24,7 @@ from app.cascade import _prompts
 from app.contracts import Feedback, PlanContext, Proposal
 from app.contracts.requests import request_within_budget
 from app.domain import TimedWaypoint, Waypoint
-from app.llm import locate_answer
+from app.llm import LlmStage, locate_answer
 from app.scenarios import Scenario
 from app.verification import MAX_PLAN_S
 
@@ -104,7 +104,7 @@ def times_out_of_range(times: Sequence[float]) -> str | None:
 
 
 async def _ask(
-    context: PlanContext, stage: str, messages: list[dict[str, str]], output_type: type[BaseModel]
+    context: PlanContext, stage: LlmStage, messages: list[dict[str, str]], output_type: type[BaseModel]
 ) -> tuple[Proposal[Any], Any]:
     """(proposal with everything but the output, the parsed answer or None)."""
     asked = await request_within_budget(context, stage, messages, output_type)
@@ -128,7 +128,7 @@ async def _ask(
 def _reasoning(sent: str | None, content: str, parsed: Any) -> str | None:
     """The endpoint's reasoning, the answer's `reasoning` field and any prose around the JSON answer."""
     parts = [sent or ""]
-    if parsed is not None and getattr(parsed, "reasoning", ""):
+    if parsed is not None and getattr(parsed, "reasoning", None):
         parts.append(parsed.reasoning)
     answer = locate_answer(content)
     parts.append(answer.prose(content) if answer is not None else content if parsed is None else "")

@@ -172,6 +172,6 @@ def time_messages(
         stl=context.stl,
         waypoint_table="\n".join(rows),
         count=len(waypoints),
-        horizon=f"{horizon(context.spec, next_step=float(robot.dt)):g}",
+        horizon=f"{horizon(context.require_spec(), next_step=float(robot.dt)):g}",
     )
     return conversation(user, feedback, "time")

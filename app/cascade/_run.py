@@ -28,7 +28,9 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from app.cascade._timing import search_schedules, timing_is_followable, timing_key, tracking_facts
-from app.contracts import AttemptRecorder, BudgetExhausted, Feedback, PlanContext, Planners, Proposal, TrajectoryStage
+from app.contracts import (
+    AttemptRecorder, BudgetExhausted, Feedback, FeedbackStage, PlanContext, Planners, Proposal, TrajectoryStage,
+)
 from app.contracts.admission import Inadmissible, check_depends_on_robot
 from app.domain import (
     Attempt, AttemptSink, Backend, PlanOutcome, PlanRequest, Stage, TimedWaypoint, TrajectorySample, Waypoint,
@@ -170,9 +172,7 @@ class _Cascade:
     @property
     def spec(self) -> Formula:
         """The plan's timed spec, for the stages after the specification (which sets it)."""
-        if self.context.spec is None:
-            raise AssertionError("the spec is read before the specification stage set it")
-        return self.context.spec
+        return self.context.require_spec()
 
     def _route_trajectory_failure(
         self, timed: list[TimedWaypoint], why: str, result: Any, task_feedback: list[Feedback]
@@ -421,7 +421,7 @@ class _Cascade:
             ))
 
     async def _refuse_empty(
-        self, stage: str, proposal: Proposal[Any], started: float, feedback: list[Feedback], missing: str,
+        self, stage: FeedbackStage, proposal: Proposal[Any], started: float, feedback: list[Feedback], missing: str,
         failing: str | None = None,
     ) -> None:
         """A try with no usable output: record it; then end the stage (`failing` names it in the reason) when

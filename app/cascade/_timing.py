@@ -73,7 +73,8 @@ def longest_dwell_s(spec: Any) -> float:
 def named_moments(spec: Formula) -> list[float]:
     """The times (from t = 0) at which `spec`'s windows open and close, nested windows added up (at most
     `_MAX_MOMENTS`, the earliest), and its horizon: where a schedule's arrivals may have to be pushed."""
-    moments, stack = {horizon(spec)}, [(spec, (0.0,))]
+    moments = {horizon(spec)}
+    stack: list[tuple[Formula, tuple[float, ...]]] = [(spec, (0.0,))]
     while stack:
         node, offsets = stack.pop()
         if isinstance(node, (Always, Eventually, Until)) and node.interval is not None:
