@@ -24,7 +24,7 @@ from collections import Counter
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Literal, TypeGuard, get_args
 
 from sqlalchemy import select
 
@@ -185,13 +185,23 @@ def dataset_info(name: str, formats: Iterable[str]) -> dict:
     return info
 
 
+def sft_format(value: str) -> Format:
+    """`value` as a dataset format; an `SftError` unless it names one."""
+    if not _is_format(value):
+        raise SftError(f"unknown format {value!r}; choose alpaca, sharegpt or both")
+    return value
+
+
+def _is_format(value: str) -> TypeGuard[Format]:
+    return value in get_args(Format)
+
+
 def export_sft(
     db: Database, folder: Path, selection: SftFilter, *, fmt: Format = "both", name: str = "t3_sft",
     secrets: Sequence[str | None] = (),
 ) -> SftExport:
     """Write the dataset files and `dataset_info.json` (merged into an existing one) into `folder`."""
-    if fmt not in ("alpaca", "sharegpt", "both"):
-        raise SftError(f"unknown format {fmt!r}; choose alpaca, sharegpt or both")
+    fmt = sft_format(fmt)
     formats = ("alpaca", "sharegpt") if fmt == "both" else (fmt,)
     folder.mkdir(parents=True, exist_ok=True)
     info_path = folder / "dataset_info.json"

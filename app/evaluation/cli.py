@@ -14,7 +14,7 @@ import typer
 
 from app.core.config import Settings
 from app.domain import Backend, PlanRequest
-from app.llm import LlmSettings
+from app.llm import LlmSettings, LlmStage
 from app.storage import Database
 from workers import PlanRunner
 
@@ -212,7 +212,7 @@ def _configured_model(backend: str, llm: LlmSettings) -> str | None:
 
     if backend == Backend.SOLVER:
         return None
-    stage = "translation" if backend == Backend.TRANSLATE_SOLVER else "task"
+    stage: LlmStage = "translation" if backend == Backend.TRANSLATE_SOLVER else "task"
     try:
         return llm.for_stage(stage).model
     except LlmConfigError:
@@ -326,6 +326,7 @@ def export_sft_command(
     """Export verified LLM answers (prompt, reasoning, answer) as a LLaMA-Factory SFT dataset."""
     from app.core.config import Settings
     from app.evaluation import NothingToExport, SftError, SftFilter, export_sft
+    from app.evaluation._sft import sft_format
     from app.llm import LlmSettings
     from app.storage import Database, current_revision, head_revision
 
@@ -338,11 +339,12 @@ def export_sft_command(
     try:
         selection = SftFilter(scenarios=scenario, stages=stage, models=model, succeeded_plans_only=not all_plans,
                               with_reasoning=reasoning)
+        dataset_format = sft_format(fmt)
     except SftError as exc:
         _fail(str(exc))
     db = Database.from_url(url)
     try:
-        export = export_sft(db, out, selection, fmt=fmt, name=name, secrets=_configured_keys(LlmSettings()))
+        export = export_sft(db, out, selection, fmt=dataset_format, name=name, secrets=_configured_keys(LlmSettings()))
     except NothingToExport as exc:  # not bad input: the database holds no example
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(1) from None
