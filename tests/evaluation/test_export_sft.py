@@ -101,6 +101,9 @@ def test_export_filters_by_stage_scenario_model_and_plan_status(finished_eval, t
     output = export(finished_eval, tmp_path / "other", "--model", "another-model", exit_code=1)
     assert "was left out (another model: " in output and "(model another-model)" in output
     assert not (tmp_path / "other" / "t3_sft_sharegpt.jsonl").exists()
+    output = export(finished_eval, tmp_path / "csv", "--format", "csv", exit_code=2)
+    assert "error: unknown format 'csv'; choose alpaca, sharegpt or both" in output
+    assert not (tmp_path / "csv").exists()
 
     # --all-plans adds the verified waypoints of the row whose times never passed (3 task tries).
     export(finished_eval, tmp_path / "all", "--all-plans", "--stage", "task")
