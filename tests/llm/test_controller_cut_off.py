@@ -23,7 +23,7 @@ async def test_a_controller_cut_off_inside_its_code_block_is_refused_as_cut_off(
     with ScriptedLlmServer(script) as server:
         async with LlmClient() as client:
             ctx, memory = context(client, server)
-            result = await stage(tmp_path).run(ctx, WAYPOINTS)
+            result = await stage(tmp_path).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
         feedback = server.requests[1]["messages"][-1]["content"]
     assert result.passed
     assert attempts(memory)[:2] == [("controller", "llm", "error"), ("controller", "llm", "pass")]
