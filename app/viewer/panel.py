@@ -8,7 +8,8 @@ from collections.abc import Sequence
 from datetime import datetime
 
 from app.scenarios import Scenario
-from app.viewer.replay import TIME_RAMP, Track, Violation
+from app.viewer.scene import end_text, grid_steps, span_of
+from app.viewer.replay import PATH_RAMP, Track, Violation
 from app.viewer.source import AttemptRecord, PlanRecord, PlanSummary
 
 _STAGE_OUTPUT = {
@@ -32,9 +33,25 @@ def plan_label(plan: PlanSummary | PlanRecord) -> str:
     return f"{plan.created_at:%m-%d %H:%M:%S} · {plan.scenario} · {plan.status} · {plan.id[:8]}"
 
 
+_GAVE_UP = {"gave_up": "GAVE UP", "unsatisfiable": "UNSATISFIABLE"}
+
+
+def verdict_tag(attempt: AttemptRecord) -> str:
+    """PASS, FAIL, ERROR, or what a solver's answer without a plan was: GAVE UP (its budget spent, the
+    spec perhaps unsatisfiable) or UNSATISFIABLE (proved). A solver that ends its stage is no error."""
+    stats = attempt.data.get("solver_stats") or {}
+    if attempt.verdict == "error" and attempt.data.get("backend") == "solver":
+        status = stats.get("status")
+        if status in _GAVE_UP:
+            return _GAVE_UP[status]
+        for status, tag in _GAVE_UP.items():  # attempts stored before the stats named the status
+            if (attempt.explanation or "").startswith(f"solver: {status.replace('_', ' ')}"):
+                return tag
+    return _MARK.get(attempt.verdict, attempt.verdict)
+
+
 def attempt_label(attempt: AttemptRecord) -> str:
-    verdict = _MARK.get(attempt.verdict, attempt.verdict)
-    return f"#{attempt.seq} {attempt.stage} · {verdict} · rho {rho_text(attempt.rho)}"
+    return f"#{attempt.seq} {attempt.stage} · {verdict_tag(attempt)} · rho {rho_text(attempt.rho)}"
 
 
 _MARKDOWN_SPECIAL = re.compile(r"([\\`*_{}\[\]<>()#+\-.!|~])")
@@ -101,14 +118,16 @@ def details_markdown(
     lines += [
         "---",
         f"### Attempt #{attempt.seq}: {_STAGE_OUTPUT.get(attempt.stage, attempt.stage)}",
-        f"**{_MARK.get(attempt.verdict, attempt.verdict)}**, rho {rho_text(attempt.rho)}",
+        f"**{verdict_tag(attempt)}**, rho {rho_text(attempt.rho)}",
         f"- backend: {_plain(str(data.get('backend', 'n/a')))}"
         + (f", model {_plain(str(data['model']))}" if data.get("model") else ""),
         f"- latency {float(data.get('latency_s') or 0):.2f} s, tokens {data.get('prompt_tokens', 0)} + "
         f"{data.get('completion_tokens', 0)}, LLM calls {len(data.get('calls') or [])}",
     ]
     if track is not None:
-        lines.append(f"- {len(track.xy)} points, {track.duration:.2f} s")
+        lines.append(f"- {len(track.xy)} points, {track.length:.2f} m, {track.duration:.2f} s; {_plain(end_text(track))}")
+    elif verdict_tag(attempt) in _GAVE_UP.values():
+        lines.append("- no path to draw: the solver proposed none (the robot is shown at its start)")
     elif attempt.stage == "translation" and isinstance(attempt.parsed, str):
         lines += [f"**Translated STL:** {_code(attempt.parsed)}"]
     for violation in violations:
@@ -138,16 +157,21 @@ def no_plans_markdown() -> str:
     return "### No plans yet\n\nSubmit one (`POST /plans` or `t3 plan`); it appears here as it runs."
 
 
-def legend_html(track: Track | None) -> str:
-    """The key to the map: the path's time colours (with the track's span) and the grid's metre scale."""
-    stops = ", ".join(f"rgb({r:.0f},{g:.0f},{b:.0f})" for r, g, b in TIME_RAMP)
-    end = f"{track.duration:.2f} s" if track is not None else "end"
-    return (
-        '<div style="font-size:0.8em;line-height:1.5">'
-        '<div>Path colour = time</div>'
-        '<div style="display:flex;align-items:center;gap:0.4em"><span>0 s</span>'
+def legend_html(track: Track | None, scenario: Scenario | None = None) -> str:
+    """The key to the map: the path's progress colours (start to end, with the track's length) and the
+    grid's squares and the scale bar, in this map's sizes."""
+    stops = ", ".join(f"rgb({r:.0f},{g:.0f},{b:.0f})" for r, g, b in PATH_RAMP)
+    end = f"end ({track.length:.1f} m)" if track is not None else "end"
+    lines = [
+        '<div style="font-size:0.8em;line-height:1.5">',
+        "<div>Path colour = progress along the path (green disc: start, red disc: end)</div>",
+        '<div style="display:flex;align-items:center;gap:0.4em"><span>start</span>'
         f'<span style="flex:1;height:0.7em;border-radius:2px;background:linear-gradient(90deg, {stops})"></span>'
-        f'<span>{end}</span></div>'
-        '<div>Grid: 0.5 m squares, bold lines every 1 m; the bar under the map is to scale</div>'
-        '</div>'
-    )
+        f"<span>{end}</span></div>",
+    ]
+    if scenario is not None:
+        cell, section = grid_steps(span_of(scenario))
+        lines.append(f"<div>Grid: {cell:g} m squares, bold lines every {section:g} m; the bar under the map is "
+                     f"{section:g} m long</div>")
+    lines.append("</div>")
+    return "".join(lines)

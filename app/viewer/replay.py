@@ -1,4 +1,4 @@
-"""Attempts as things to replay: a timed track per attempt, its colours by time, and where it fails.
+"""Attempts as things to replay: a timed track per attempt, its colours by progress, and where it fails.
 
 A task attempt's waypoints have no times: its track is paced at the robot's top speed so that it
 can be replayed like the others (the side panel says so). A time attempt moves in straight lines
@@ -76,25 +76,44 @@ class Track:
         """Consecutive point pairs as a (n-1, 2, 2) array (the line segments to draw)."""
         return np.stack([self.xy[:-1], self.xy[1:]], axis=1)
 
+    @property
+    def length(self) -> float:
+        """The distance travelled along the track (metres)."""
+        return float(np.hypot(*np.diff(self.xy, axis=0).T).sum()) if len(self.xy) > 1 else 0.0
+
+    def settled_at(self, tolerance: float = 0.02) -> float:
+        """The time (from the start) the robot last moves: from then on it holds within `tolerance` metres of
+        its final position (a plan that arrives at 5 s and waits to 25 s settles at 5 s)."""
+        away = np.hypot(*(self.xy - self.xy[-1]).T) > tolerance
+        if not away.any():
+            return 0.0
+        last = int(np.nonzero(away)[0][-1])  # the last sample still away; the next one has arrived
+        return float(self.t[min(last + 1, len(self.t) - 1)] - self.t[0])
+
     def segment_colours(self) -> np.ndarray:
-        """One RGB colour per segment (uint8, (n-1, 3)), from early (dark blue) to late (yellow)."""
-        if len(self.t) < 2:
+        """One RGB colour per segment (uint8, (n-1, 3)) by progress along the path: the share of its length
+        travelled, from the start (dark blue) to the end (yellow). Not by time: a long hold at the goal would
+        squeeze the whole movement into the first colours."""
+        if len(self.xy) < 2:
             return np.zeros((0, 3), dtype=np.uint8)
-        mid = (self.t[:-1] + self.t[1:]) / 2
-        span = max(self.duration, 1e-9)
-        return time_colours((mid - self.t[0]) / span)
+        steps = np.hypot(*np.diff(self.xy, axis=0).T)
+        total = steps.sum()
+        if total <= 0:
+            return path_colours(np.zeros(len(steps)))
+        travelled = np.cumsum(steps) - steps / 2
+        return path_colours(travelled / total)
 
 
-# viridis, five anchors: "dark = early, bright = late" (the side panel's legend draws the same ramp)
-TIME_RAMP = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=float)
+# viridis, five anchors: "dark = start, bright = end" (the side panel's legend draws the same ramp)
+PATH_RAMP = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], dtype=float)
 
 
-def time_colours(fraction: np.ndarray) -> np.ndarray:
-    """Colours on the time ramp for fractions in [0, 1]."""
-    fraction = np.clip(np.asarray(fraction, dtype=float), 0.0, 1.0) * (len(TIME_RAMP) - 1)
-    low = np.floor(fraction).astype(int).clip(0, len(TIME_RAMP) - 2)
+def path_colours(fraction: np.ndarray) -> np.ndarray:
+    """Colours on the path ramp for fractions in [0, 1]."""
+    fraction = np.clip(np.asarray(fraction, dtype=float), 0.0, 1.0) * (len(PATH_RAMP) - 1)
+    low = np.floor(fraction).astype(int).clip(0, len(PATH_RAMP) - 2)
     f = (fraction - low)[:, None]
-    return np.round(TIME_RAMP[low] * (1 - f) + TIME_RAMP[low + 1] * f).astype(np.uint8)
+    return np.round(PATH_RAMP[low] * (1 - f) + PATH_RAMP[low + 1] * f).astype(np.uint8)
 
 
 def _lerp_angle(a: float, b: float, f: float) -> float:

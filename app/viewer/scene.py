@@ -1,12 +1,16 @@
 """Drawing on a viser scene (the server's or one client's): the map, an attempt's path, the robot.
 
 Node names (stable, tests look them up): `/map/ground`, `/map/grid`, `/map/bounds`,
-`/map/regions/<Name>`, `/map/outlines/<Name>` (goal-type regions), `/map/labels/<Name>` (not for walls
-along the map's sides), `/map/scale/bar` and `/map/scale/label` (a metre scale), `/path/line`,
-`/path/waypoints/<i>`, `/robot` (a frame; its x axis is the heading) with `/robot/body` and
-`/robot/nose`, `/violations/<i>/marker` and `/violations/<i>/label` (worst first).
+`/map/regions/<Name>`, `/map/outlines/<Name>` (goal-type regions), `/map/labels` (a frame) with
+`/map/labels/<Name>` (not for walls along the map's sides, nor for walls and obstacles on a map with
+more than `MAX_SOLID_LABELS` of them), `/map/scale/bar` and `/map/scale/label` (a metre scale),
+`/path/line`, `/path/waypoints/<i>`, `/path/start` and `/path/end` (discs) with `/path/labels/start` and
+`/path/labels/end`, `/robot` (a frame; its x axis is the heading) with `/robot/body` and `/robot/nose`,
+`/violations/<i>/marker` and `/violations/<i>/label` (worst first).
 The map is z = 0 seen from above; walls and obstacles stand up as dark blocks, every other region is a
 thin translucent tile in its own colour; goal-type regions (goal, key, charger) get a solid outline.
+Nothing assumes a map's size: the grid, the scale bar and the markers (robot, waypoints, start and end,
+violations) are sized from the map's span (`grid_steps`, `marker_scale`); labels keep a screen size.
 """
 
 from __future__ import annotations
@@ -31,6 +35,9 @@ _FALLBACK = (150, 150, 150)
 SOLID_KINDS = frozenset({"wall", "obstacle"})
 GOAL_KINDS = frozenset({"goal", "key", "charger"})
 
+MAX_SOLID_LABELS = 12  # more walls and obstacles than this (a rocky field): their names would bury the map
+_MARKER_SPAN = 12.0  # markers have their base size on maps up to this span (metres), and grow with larger ones
+
 _TILE = 0.02  # thickness of a floor tile (room, door, goal ...)
 _SOLID = 0.35  # height of a wall or obstacle block
 _PATH_Z = 0.45  # paths float above the blocks so nothing hides them
@@ -51,18 +58,37 @@ def _tile_height(region: Region) -> tuple[float, float]:
     return _TILE, level * _TILE
 
 
+def span_of(scenario: Scenario) -> float:
+    b = scenario.bounds
+    return max(b.x_max - b.x_min, b.y_max - b.y_min)
+
+
+def grid_steps(span: float) -> tuple[float, float]:
+    """(cell, section) of the floor grid: bold lines a scale bar's length apart (about a tenth of the map's
+    span: 1 m on a 10 m map, 20 m on a 120 m one), thin lines halfway between."""
+    section = scale_length(span)
+    return section / 2, section
+
+
+def marker_scale(scenario: Scenario) -> float:
+    """How much larger than their base size (a 0.3 m robot disc) the markers are drawn on this map."""
+    return max(1.0, span_of(scenario) / _MARKER_SPAN)
+
+
 def draw_map(scene: SceneApi, scenario: Scenario) -> None:
     """Bounds, grid, every region with its label. Replaces a previous map."""
     scene.remove_by_name("/map")
     b = scenario.bounds
     width, height = b.x_max - b.x_min, b.y_max - b.y_min
+    span = max(width, height)
     centre = ((b.x_min + b.x_max) / 2, (b.y_min + b.y_max) / 2)
     scene.add_box(
         "/map/ground", color=(250, 250, 247), dimensions=(width, height, 0.01),
         position=(centre[0], centre[1], -0.01), cast_shadow=False,
     )
+    cell, section = grid_steps(span)
     scene.add_grid(
-        "/map/grid", width=width, height=height, plane="xy", cell_size=0.5, section_size=1.0,
+        "/map/grid", width=width, height=height, plane="xy", cell_size=cell, section_size=section,
         cell_color=(215, 215, 215), section_color=(170, 170, 170), position=(centre[0], centre[1], 0.0),
         shadow_opacity=0.0,
     )
@@ -70,9 +96,22 @@ def draw_map(scene: SceneApi, scenario: Scenario) -> None:
     scene.add_line_segments(
         "/map/bounds", _closed_segments(corners, 0.005), colors=(40, 40, 40), thickness=0.05,
     )
+    scene.add_frame("/map/labels", show_axes=False)  # a handle of their own: `nudge_labels` moves it
+    solids = [r for r in scenario.regions if r.kind in SOLID_KINDS and not _is_outer_wall(r, b)]
+    label_solids = len(solids) <= MAX_SOLID_LABELS
     for region in scenario.regions:
-        _draw_region(scene, region, labelled=not _is_outer_wall(region, b))
-    _draw_scale_bar(scene, b.x_min, b.y_min, max(width, height))
+        solid = region.kind in SOLID_KINDS
+        _draw_region(scene, region, labelled=not _is_outer_wall(region, b) and (label_solids or not solid))
+    _draw_scale_bar(scene, b.x_min, b.y_min, span)
+
+
+def nudge_labels(scene: SceneApi, step: int) -> None:
+    """Move the labels' frame by a tenth of a millimetre up or down (`step` even or odd): a change the
+    browser must draw a frame for, so labels whose glyphs were still being prepared when the map
+    arrived show without waiting for the user to move the mouse."""
+    labels = scene.get_handle_by_name("/map/labels")
+    if labels is not None:
+        labels.position = (0.0, 0.0, 1e-4 * (step % 2))
 
 
 def _is_outer_wall(region: Region, bounds) -> bool:
@@ -164,8 +203,10 @@ def _prism(polygon: shapely.Polygon, z0: float, z1: float) -> tuple[np.ndarray, 
     return np.asarray(vertices, dtype=np.float32), np.asarray(faces, dtype=np.uint32)
 
 
-def draw_track(scene: SceneApi, track: Track | None) -> None:
-    """The attempt's path coloured by time (dark = early, bright = late) and its waypoints."""
+def draw_track(scene: SceneApi, track: Track | None, scale: float = 1.0) -> None:
+    """The attempt's path coloured by progress (dark = start, bright = end), its waypoints, and discs at
+    its start (green) and end (red); the end's label says when the robot arrives there and, when it then
+    waits, how long it holds."""
     scene.remove_by_name("/path")
     if track is None or len(track.xy) < 1:
         return
@@ -175,16 +216,35 @@ def draw_track(scene: SceneApi, track: Track | None) -> None:
         scene.add_line_segments("/path/line", segments, colors=colours, thickness=0.13)
     if track.kind != "trajectory":
         for i, (x, y) in enumerate(track.corners):
-            scene.add_icosphere(f"/path/waypoints/{i}", radius=0.1, color=(30, 30, 30),
+            scene.add_icosphere(f"/path/waypoints/{i}", radius=0.1 * scale, color=(30, 30, 30),
                                 position=(float(x), float(y), _PATH_Z), cast_shadow=False)
+    (x0, y0), (x1, y1) = track.xy[0], track.xy[-1]
+    for name, (x, y), colour, text in (
+        ("start", (x0, y0), (40, 170, 70), "start"),
+        ("end", (x1, y1), (200, 40, 40), end_text(track)),
+    ):
+        scene.add_cylinder(f"/path/{name}", radius=0.22 * scale, height=0.04, color=colour, cast_shadow=False,
+                           position=(float(x), float(y), _PATH_Z - 0.02))
+        scene.add_label(f"/path/labels/{name}", text, position=(float(x), float(y) - 0.35 * scale, _PATH_Z + 0.1),
+                        anchor="top-center", font_screen_scale=0.8)
 
 
-def draw_robot(scene: SceneApi) -> None:
+def end_text(track: Track) -> str:
+    """The end marker's words: "end, t = 6.00 s", or "end at t = 5.00 s, holds to 25.00 s"."""
+    settled = track.settled_at()
+    if track.kind == "waypoints" or track.duration - settled < 0.5:
+        return f"end, t = {track.duration:.2f} s" if track.kind != "waypoints" else "end"
+    return f"end at t = {settled:.2f} s, holds to {track.duration:.2f} s"
+
+
+def draw_robot(scene: SceneApi, scale: float = 1.0) -> None:
     """The robot marker: a frame whose x axis is the heading, a disc and a nose pointing forward."""
-    scene.add_frame("/robot", show_axes=True, axes_length=0.5, axes_radius=0.03, position=(0, 0, _PATH_Z + 0.05))
-    scene.add_cylinder("/robot/body", radius=0.3, height=0.1, color=(250, 110, 20), cast_shadow=False)
-    scene.add_box("/robot/nose", color=(150, 30, 10), dimensions=(0.5, 0.14, 0.12), position=(0.3, 0.0, 0.1),
-                  cast_shadow=False)
+    scene.remove_by_name("/robot")
+    scene.add_frame("/robot", show_axes=True, axes_length=0.5 * scale, axes_radius=0.03 * scale,
+                    position=(0, 0, _PATH_Z + 0.05), visible=False)  # `place_robot` shows it
+    scene.add_cylinder("/robot/body", radius=0.3 * scale, height=0.1, color=(250, 110, 20), cast_shadow=False)
+    scene.add_box("/robot/nose", color=(150, 30, 10), dimensions=(0.5 * scale, 0.14 * scale, 0.12),
+                  position=(0.3 * scale, 0.0, 0.1), cast_shadow=False)
 
 
 def place_robot(scene: SceneApi, x: float, y: float, theta: float, visible: bool = True) -> None:
@@ -201,14 +261,14 @@ def heading_quaternion(theta: float) -> tuple[float, float, float, float]:
     return (math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2))
 
 
-def draw_violations(scene: SceneApi, violations: Sequence[Violation]) -> None:
+def draw_violations(scene: SceneApi, violations: Sequence[Violation], scale: float = 1.0) -> None:
     """A red marker where each failing clause fails, labelled with the clause and the moment."""
     scene.remove_by_name("/violations")
     for i, violation in enumerate(violations):
-        scene.add_icosphere(f"/violations/{i}/marker", radius=0.2 if i == 0 else 0.14, color=(230, 20, 20),
+        scene.add_icosphere(f"/violations/{i}/marker", radius=(0.2 if i == 0 else 0.14) * scale, color=(230, 20, 20),
                             opacity=0.85, position=(violation.x, violation.y, _PATH_Z + 0.02), cast_shadow=False)
         scene.add_label(f"/violations/{i}/label", violation.label,
-                        position=(violation.x, violation.y + 0.25, _PATH_Z + 0.3), anchor="bottom-center")
+                        position=(violation.x, violation.y + 0.25 * scale, _PATH_Z + 0.3), anchor="bottom-center")
 
 
 # the side panel at viser's "large" control width (24 em of 16 px) and its margins, on the right

@@ -3,7 +3,10 @@
 viser is not an ASGI app: it runs beside the API on its own port. If the port is taken viser quietly
 takes the next one, so `.port` is read back after the start (port 0 picks a free one).
 Two threads of ours: the poller asks the `PlanSource` for changes every `poll_seconds` and hands them
-to every session (new attempts appear without a reload); the player advances the playing sessions.
+to every session (new attempts appear without a reload), counting its rounds in `poll_generation`;
+the player advances the playing sessions (and nudges freshly drawn labels, `ReplaySession.nudge_labels_if_due`).
+
+A plan's map comes from `scenario_for(plan)`, the one place the viewer resolves it.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from app.scenarios import Scenario, load_scenario
 from app.viewer.access import decide_access
 from app.viewer.scene import camera_for
 from app.viewer.session import ReplaySession
-from app.viewer.source import PlanSource
+from app.viewer.source import PlanRecord, PlanSource
 
 log = logging.getLogger(__name__)
 
@@ -45,6 +48,8 @@ class ViewerServer:
         self._sessions_lock = threading.Lock()
         self._stopping = threading.Event()
         self._threads: list[threading.Thread] = []
+        self._polled = threading.Condition()
+        self.poll_generation = 0  # poll rounds done (tests wait for rounds instead of sleeping)
         self._scenario = lru_cache(maxsize=16)(lambda name: load_scenario(name, scenarios_folder))
 
     # --- lifecycle -----------------------------------------------------------------------------------
@@ -127,15 +132,33 @@ class ViewerServer:
             time.sleep(0.05)
         raise TimeoutError(f"no browser connected to {self.url} within {timeout} s")
 
+    def wait_for_polls(self, rounds: int = 2, timeout: float = 10.0) -> None:
+        """Return once the poller has finished `rounds` more rounds (each round delivers what changed)."""
+        with self._polled:
+            target = self.poll_generation + rounds
+            if not self._polled.wait_for(lambda: self.poll_generation >= target, timeout):
+                raise TimeoutError(f"the viewer polled {self.poll_generation} times, not {target}, in {timeout} s")
+
     def scenario(self, name: str) -> Scenario:
+        """A scenario by name from the scenarios folder (the built-ins, or `T3_SCENARIOS_DIR`'s files)."""
         return self._scenario(name)
+
+    def scenario_for(self, plan: PlanRecord) -> Scenario:
+        """The map `plan` was planned on: the one place the page resolves a plan's scenario (by name now; a
+        plan that records its scenario's version resolves that version here). Raises `ScenarioError`."""
+        return self.scenario(plan.scenario)
 
     def _aim_initial_camera(self, server: viser.ViserServer) -> None:
         # What a new tab's camera starts from before its session aims it at its plan's map.
         newest = self.source.recent_plans(1)
+        if not newest:
+            return  # viser's default camera; the first plan's map aims it
+        plan = self.source.plan(newest[0].id)
         try:
-            scenario = self.scenario(newest[0].scenario if newest else "household")
-        except Exception:  # an unknown scenario name: leave viser's default camera
+            scenario = self.scenario_for(plan) if plan is not None else None
+        except Exception:  # an unknown scenario: leave viser's default camera
+            return
+        if scenario is None:
             return
         position, look_at = camera_for(scenario, width_px=1280, height_px=800)
         server.initial_camera.position = position
@@ -149,7 +172,7 @@ class ViewerServer:
             log.exception("replay page: could not open a session for client %s", client.client_id)
 
     def _open_session(self, client: viser.ClientHandle) -> None:
-        session = ReplaySession(client, self.source, self.scenario)  # it says "loading" until `open`
+        session = ReplaySession(client, self.source, self.scenario_for)  # it says "loading" until `open`
         with self._sessions_lock:
             self._sessions[client.client_id] = session
         # the link first: drawing the newest plan before knowing it would show a link the wrong plan
@@ -177,13 +200,17 @@ class ViewerServer:
                 cursor = changes.cursor
             except Exception:  # a database hiccup must not end live updates; try again next round
                 log.exception("replay page: polling for plan changes failed")
+            with self._polled:
+                self.poll_generation += 1
+                self._polled.notify_all()
             self._stopping.wait(self.poll_seconds)
 
     def _player_loop(self) -> None:
         while not self._stopping.wait(1.0 / _PLAYER_HZ):
             for session in self.sessions():
-                if session.playing:
-                    try:
+                try:
+                    session.nudge_labels_if_due()
+                    if session.playing:
                         session.advance()
-                    except Exception:
-                        log.exception("replay page: advancing the replay failed")
+                except Exception:
+                    log.exception("replay page: advancing the replay failed")

@@ -47,19 +47,28 @@ class Shown:
     violations: tuple[Violation, ...]
 
 
+# After a map is drawn, the labels' frame is nudged at these moments (seconds): each nudge makes the browser
+# draw frames, so labels whose glyphs were still being prepared show without a mouse move (`draw.nudge_labels`).
+LABEL_NUDGES_S = (0.3, 0.8, 1.5, 3.0, 6.0)
+
+
 class ReplaySession:
-    def __init__(self, client: viser.ClientHandle, source: PlanSource, scenario: Callable[[str], Scenario]) -> None:
+    def __init__(
+        self, client: viser.ClientHandle, source: PlanSource, scenario_for: Callable[[PlanRecord], Scenario],
+    ) -> None:
+        """`scenario_for` resolves the map a plan was planned on (`ViewerServer.scenario_for`)."""
         self.client = client
         self.scene = client.scene
         self.gui = client.gui
         self._source = source
-        self._scenario = scenario
+        self._scenario_for = scenario_for
         self._lock = threading.RLock()
         self._plans: dict[str, str] = {}  # dropdown label -> plan id
         self._attempt_options: dict[str, int | None] = {}
         self._plan: PlanRecord | None = None
         self._attempts: list[AttemptRecord] = []
-        self._map_of: str | None = None
+        self._map: Scenario | None = None  # the map drawn now
+        self._nudges: list[float] = []  # when (time.monotonic()) the labels are nudged next
         self._follow_newest = True  # until the user picks an attempt, live updates show the newest one
         self._follow_new_plans = False  # set by `open` for a tab without a ?plan= link
         self.access: Access | None = None  # decided by the server from the tab's link; nothing is listed before
@@ -71,7 +80,6 @@ class ReplaySession:
         self.opened = threading.Event()  # set once `open` has drawn the tab's first content
         self._build_gui()
         draw.draw_robot(self.scene)
-        draw.place_robot(self.scene, 0.0, 0.0, 0.0, visible=False)
 
     # --- GUI ---------------------------------------------------------------------------------------
 
@@ -219,15 +227,18 @@ class ReplaySession:
     def _load(self, plan: PlanRecord, attempts: list[AttemptRecord]) -> None:
         self._plan, self._attempts = plan, attempts
         try:
-            scenario = self._scenario(plan.scenario)
+            scenario = self._scenario_for(plan)
         except ScenarioError as exc:
             self._cannot_draw(plan, exc)
             return
-        if self._map_of != scenario.name:
+        if self._map is None or self._map != scenario:
             with self.client.atomic():
                 draw.draw_map(self.scene, scenario)
-            self._map_of = scenario.name
+                draw.draw_robot(self.scene, draw.marker_scale(scenario))
+            self._map = scenario
             self._aim_camera(scenario)
+            now = time.monotonic()
+            self._nudges = [now + delay for delay in LABEL_NUDGES_S]
         options: dict[str, int | None] = {}
         for attempt in attempts:
             options[attempt_label(attempt)] = attempt.seq
@@ -244,7 +255,7 @@ class ReplaySession:
         with self.client.atomic():
             for name in ("/map", "/path", "/violations"):
                 self.scene.remove_by_name(name)
-        self._map_of = None
+        self._map = None
         self.shown = Shown(plan.id, None, None, ())
         self._attempt_options = {}
         self._assign(self.attempt_dropdown, options=(NO_ATTEMPTS,))
@@ -256,23 +267,31 @@ class ReplaySession:
 
     def _newest_drawable(self) -> int | None:
         start = self._start()
-        for attempt in reversed(self._attempts):
-            if track_of(attempt, start, self._v_max()) is not None:
+        best = (self._plan.outcome or {}).get("best_attempt") if self._plan.status == "failed" else None
+        drawable = [a for a in self._attempts if track_of(a, start, self._v_max()) is not None]
+        # a failed plan: its best attempt (the one its reason names) when it has a path, else the newest path
+        for attempt in reversed(drawable):
+            if best is None or attempt.seq == best:
                 return attempt.seq
+        if drawable:
+            return drawable[-1].seq
         if OUTCOME in self._attempt_options:
             return None
         return self._attempts[-1].seq if self._attempts else None
 
     def _start(self):
-        return start_pose(self._plan, self._scenario(self._plan.scenario))
+        assert self._map is not None
+        return start_pose(self._plan, self._map)
 
     def _v_max(self) -> float:
-        return float(self._scenario(self._plan.scenario).robot.v_max)
+        assert self._map is not None
+        return float(self._map.robot.v_max)
 
     def _select(self, seq: int | None, plan_changed: bool = False) -> None:
         plan = self._plan
         assert plan is not None
-        scenario = self._scenario(plan.scenario)
+        scenario = self._map
+        assert scenario is not None
         attempt = next((a for a in self._attempts if a.seq == seq), None)
         if attempt is not None:
             track = track_of(attempt, self._start(), self._v_max())
@@ -284,8 +303,9 @@ class ReplaySession:
             or not _same_track(track, self.shown.track)
         if changed:
             with self.client.atomic():
-                draw.draw_track(self.scene, track)
-                draw.draw_violations(self.scene, violations)
+                scale = draw.marker_scale(scenario)
+                draw.draw_track(self.scene, track, scale)
+                draw.draw_violations(self.scene, violations, scale)
         self.shown = Shown(plan.id, attempt.seq if attempt else None, track, violations)
         label = next((lab for lab, s in self._attempt_options.items() if s == seq), None)
         options = tuple(self._attempt_options) or (NO_ATTEMPTS,)
@@ -295,7 +315,7 @@ class ReplaySession:
             self._assign(self.time_slider, max=max(duration, 0.05), value=0.0)
             self._set_playing(False)
             self._enable_player(duration > 0)
-            self.legend.content = legend_html(track)
+            self.legend.content = legend_html(track, scenario)
             self._show_time(0.0)
         self.details.content = details_markdown(plan, attempt, track, violations, scenario)
 
@@ -334,11 +354,24 @@ class ReplaySession:
             if t >= track.duration:
                 self._set_playing(False)
 
+    def nudge_labels_if_due(self) -> None:
+        """The player's tick: nudge the labels when the next moment in `LABEL_NUDGES_S` has come."""
+        with self._lock:
+            if self.closed or not self._nudges or time.monotonic() < self._nudges[0]:
+                return
+            self._nudges.pop(0)
+            draw.nudge_labels(self.scene, len(self._nudges))
+
     def _show_time(self, t: float) -> None:
         track = self.shown.track
         if track is None:
-            draw.place_robot(self.scene, 0.0, 0.0, 0.0, visible=False)
-            self.time_text.content = "Nothing to replay for this attempt."
+            if self._plan is not None and self._map is not None:  # no path: the robot where it starts
+                start = self._start()
+                draw.place_robot(self.scene, start.x, start.y, start.theta)
+                self.time_text.content = "Nothing to replay for this attempt; the robot is at its start."
+            else:
+                draw.place_robot(self.scene, 0.0, 0.0, 0.0, visible=False)
+                self.time_text.content = "Nothing to replay for this attempt."
             return
         x, y, theta = track.pose_at(track.t[0] + t)
         draw.place_robot(self.scene, x, y, theta)

@@ -124,9 +124,11 @@ def test_every_attempt_is_drawn_with_its_violations(viewer, stored, tab):
     session.show_attempt(3)  # accepted timing: no violation drawn
     assert scene.get_handle_by_name("/violations/0/marker") is None
 
-    session.show_attempt(4)  # a controller has no path of its own
-    assert scene.get_handle_by_name("/path/line") is None
-    assert not scene.get_handle_by_name("/robot").visible
+    session.show_attempt(4)  # a controller has no path of its own: the robot waits at its start
+    assert scene.get_handle_by_name("/path/line") is None and scene.get_handle_by_name("/path/start") is None
+    start = load_scenario("household").robot.start
+    robot = scene.get_handle_by_name("/robot")
+    assert robot.visible and np.allclose(robot.position[:2], (start.x, start.y))
     assert "12 cases passed" in session.details.content
 
 
@@ -199,7 +201,9 @@ def test_new_attempts_and_plans_appear_live(db, viewer):
 
         assert session.show_plan(other)  # queued: nothing to replay yet
         assert session.shown.track is None and session.scene.get_handle_by_name("/path/line") is None
-        assert not session.scene.get_handle_by_name("/robot").visible
+        start = load_scenario("navigation").robot.start
+        robot = session.scene.get_handle_by_name("/robot")
+        assert robot.visible and np.allclose(robot.position[:2], (start.x, start.y))  # waiting at its start
         assert session.scene.get_handle_by_name("/map/regions/G1") is not None
         assert session.attempt_dropdown.options == ("(no attempts yet)",)
 
@@ -284,7 +288,7 @@ def test_a_plan_link_draws_that_plan_first(db, stored):
     with ViewerServer(source, port=0, poll_seconds=0.2) as viewer, ProtocolTab(viewer.port, plan=stored["chip"]):
         session = viewer.wait_for_session()
         wait_for(lambda: session.shown.plan_id == stored["chip"], what="the linked (older) plan shown")
-        time.sleep(0.5)  # a poll round or two: nothing switches it to the newest
+        viewer.wait_for_polls(2)  # nothing switches it to the newest
         assert session.shown.plan_id == stored["chip"]
         assert set(source.loaded) == {stored["chip"]}, "another plan was loaded for the tab"
         assert "chip" in session.plan_dropdown.value and stored["chip"][:8] in session.plan_dropdown.value
@@ -298,7 +302,7 @@ def test_a_tab_says_loading_until_its_plan_is_known(db, stored, viewer):
         def __init__(self, server):
             self.scene, self.gui = server.scene, server.gui
 
-    session = ReplaySession(Client(viewer.viser), source, viewer.scenario)
+    session = ReplaySession(Client(viewer.viser), source, viewer.scenario_for)
     assert "Loading the plan" in session.details.content
     assert session.shown.plan_id is None and source.loaded == []
     assert session.play_button.disabled and session.time_slider.disabled
@@ -310,7 +314,7 @@ def test_an_unknown_plan_link_says_not_found(db, stored, viewer):
         session = viewer.wait_for_session()
         wait_for(lambda: "Plan not found" in session.details.content, what="the not-found notice")
         assert "doesnotexist" in session.details.content
-        time.sleep(0.5)
+        viewer.wait_for_polls(2)
         store_household = stored["household"]
         assert session.shown.plan_id is None and session.scene.get_handle_by_name("/map/ground") is None
         assert session.plan_dropdown.value == "(choose a plan)"
@@ -339,12 +343,14 @@ def test_a_failed_plan_without_a_track_cannot_be_played_and_says_its_reason_once
         assert session.details.content.count("cannot hold") == 1, session.details.content
 
 
-def test_the_page_has_a_time_legend_and_a_metre_scale(viewer, stored, tab):
+def test_the_page_has_a_progress_legend_and_a_metre_scale(viewer, stored, tab):
     session = viewer.wait_for_session()
     wait_for(lambda: session.shown.attempt_seq == 5, what="the trajectory shown")
     legend = session.legend.content
-    assert "Path colour = time" in legend and "0 s" in legend and "6.00 s" in legend
+    assert "Path colour = progress" in legend and "start" in legend
+    assert f"end ({session.shown.track.length:.1f} m)" in legend
     assert "rgb(68,1,84)" in legend and "rgb(253,231,37)" in legend  # the ramp the path is drawn with
+    assert "Grid: 0.5 m squares, bold lines every 1 m" in legend
     assert not session.play_button.disabled
     assert session.scene.get_handle_by_name("/map/scale/label").text == "1 m"
     bar = np.asarray(session.scene.get_handle_by_name("/map/scale/bar").points)
