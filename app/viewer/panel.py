@@ -125,7 +125,7 @@ def details_markdown(
         f"{data.get('completion_tokens', 0)}, LLM calls {len(data.get('calls') or [])}",
     ]
     if track is not None:
-        lines.append(f"- {len(track.xy)} points, {track.length:.2f} m, {track.duration:.2f} s; {_plain(end_text(track))}")
+        lines.append(f"- {len(track.xy)} points, {track.length:.2f} m, {track.duration:.2f} s; {end_text(track)}")
     elif verdict_tag(attempt) in _GAVE_UP.values():
         lines.append("- no path to draw: the solver proposed none (the robot is shown at its start)")
     elif attempt.stage == "translation" and isinstance(attempt.parsed, str):

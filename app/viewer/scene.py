@@ -36,7 +36,7 @@ SOLID_KINDS = frozenset({"wall", "obstacle"})
 GOAL_KINDS = frozenset({"goal", "key", "charger"})
 
 MAX_SOLID_LABELS = 12  # more walls and obstacles than this (a rocky field): their names would bury the map
-_MARKER_SPAN = 12.0  # markers have their base size on maps up to this span (metres), and grow with larger ones
+_MARKER_SPAN = 10.0  # markers have their base size on a map of this span (metres), in proportion on others
 
 _TILE = 0.02  # thickness of a floor tile (room, door, goal ...)
 _SOLID = 0.35  # height of a wall or obstacle block
@@ -71,8 +71,9 @@ def grid_steps(span: float) -> tuple[float, float]:
 
 
 def marker_scale(scenario: Scenario) -> float:
-    """How much larger than their base size (a 0.3 m robot disc) the markers are drawn on this map."""
-    return max(1.0, span_of(scenario) / _MARKER_SPAN)
+    """The markers' size on this map relative to their base size (a 0.3 m robot disc on a 10 m map): in
+    proportion to the map's span, so they stay visible on a 120 m campus and small on a 2 m table."""
+    return span_of(scenario) / _MARKER_SPAN
 
 
 def draw_map(scene: SceneApi, scenario: Scenario) -> None:

@@ -269,9 +269,10 @@ class ReplaySession:
         start = self._start()
         best = (self._plan.outcome or {}).get("best_attempt") if self._plan.status == "failed" else None
         drawable = [a for a in self._attempts if track_of(a, start, self._v_max()) is not None]
-        # a failed plan: its best attempt (the one its reason names) when it has a path, else the newest path
+        # a failed plan: its best attempt (the one its reason names; `index` counts within the newest run) when
+        # it has a path, else the newest path
         for attempt in reversed(drawable):
-            if best is None or attempt.seq == best:
+            if best is None or attempt.data.get("index", attempt.seq) == best:
                 return attempt.seq
         if drawable:
             return drawable[-1].seq

@@ -9,11 +9,19 @@ from __future__ import annotations
 
 import asyncio
 import math
+import shutil
 import uuid
 from datetime import datetime, timedelta, timezone
+from pathlib import Path
 
-from app.domain import Attempt, LlmCallRecord, PlanOutcome, PlanRequest, TrajectorySample
+from app.cascade import run_plan
+from app.composition.backend import make_planners
+from app.core.paths import SCENARIOS_DIR
+from app.domain import Attempt, Budgets, LlmCallRecord, PlanOutcome, PlanRequest, TrajectorySample
+from app.scenarios import Scenario
 from app.storage import Database, DatabaseSink, Plan, claim_next, finish_plan
+
+MAPS = Path(__file__).parent / "maps"  # the tests' own maps (campus: 120 m, polygons, trees; tabletop: 2 m)
 
 HOUSEHOLD_STL = "eventually[0,5] in(Kitchen) and eventually[0,12] in(Bedroom) and always not in(LivingRoom)"
 HOUSEHOLD_INSTRUCTION = "Go to the kitchen within 5 s, then the bedroom within 12 s; never enter the living room."
@@ -36,14 +44,14 @@ def queue_plan(db: Database, request: PlanRequest, created_at: datetime | None =
 
 
 def simulate(timed: list[list[float]], start=(1.0, 3.0, 1.0), dt: float = 0.1, v_max: float = 3.0,
-             w_max: float = 5.0) -> list[TrajectorySample]:
+             w_max: float = 5.0, horizon: float = 30.0, hold_to: float | None = None) -> list[TrajectorySample]:
     """A unicycle chasing the timed waypoints one after another (a stand-in for the verified controller)."""
     x, y, theta = start
     samples: list[TrajectorySample] = []
     t = 0.0
     goals = [(gx, gy, gt) for gx, gy, gt in timed]
     index = 0
-    while index < len(goals) and t < 30:
+    while index < len(goals) and t < horizon:
         gx, gy, gt = goals[index]
         distance = math.hypot(gx - x, gy - y)
         if distance < 0.15:
@@ -57,6 +65,9 @@ def simulate(timed: list[list[float]], start=(1.0, 3.0, 1.0), dt: float = 0.1, v
         x, y, theta = x + v * math.cos(theta) * dt, y + v * math.sin(theta) * dt, theta + w * dt
         t += dt
     samples.append(TrajectorySample(t=round(t, 6), x=x, y=y, theta=theta))
+    while hold_to is not None and t < hold_to - 1e-9:  # waiting where it arrived
+        t += dt
+        samples.append(TrajectorySample(t=round(t, 6), x=x, y=y, theta=theta))
     return samples
 
 
@@ -130,3 +141,45 @@ def give_to(db: Database, plan_id: str, key_id: str) -> str:
 
 def older(seconds: float) -> datetime:
     return datetime.now(timezone.utc) - timedelta(seconds=seconds)
+
+
+def scenarios_folder(target: Path) -> Path:
+    """A scenarios folder (for `T3_SCENARIOS_DIR` or the viewer's `scenarios_folder`) with the built-ins
+    and the tests' own maps."""
+    target.mkdir(parents=True, exist_ok=True)
+    for source in [*SCENARIOS_DIR.glob("*.yaml"), *MAPS.glob("*.yaml")]:
+        shutil.copy(source, target / source.name)
+    return target
+
+
+def store_trajectory_plan(db: Database, scenario: Scenario, stl: str, trajectory: list[TrajectorySample],
+                          created_at: datetime | None = None) -> str:
+    """A succeeded plan on `scenario` whose one attempt is `trajectory` (stored through the real queue and
+    sink)."""
+    plan_id = queue_plan(db, PlanRequest(scenario=scenario.name, stl=stl), created_at)
+    claimed = claim_next(db, "test-worker", lease_seconds=60)
+    assert claimed is not None and claimed.lease.plan_id == plan_id
+    attempt = _attempt("trajectory", "pass", 0.2, [s.model_dump() for s in trajectory], backend="reference")
+    asyncio.run(_record(db, claimed.lease, [attempt]))
+    finish_plan(db, claimed.lease, PlanOutcome(status="succeeded", stl=stl, trajectory=trajectory, rho=0.2, attempts=1))
+    return plan_id
+
+
+def store_solver_plan(db: Database, scenario: Scenario, stl: str, effort: int = 30,
+                      created_at: datetime | None = None) -> str:
+    """A plan run by the real cascade on the solver backend (as a worker runs it, attempts through the
+    database sink) and finished with its outcome; for specs the solver gives up on or refuses."""
+    request = PlanRequest(scenario=scenario.name, stl=stl, backend="solver",
+                          budgets=Budgets(solver_effort=effort, task_tries=1, restarts=0))
+    plan_id = queue_plan(db, request, created_at)
+    claimed = claim_next(db, "test-worker", lease_seconds=60)
+    assert claimed is not None and claimed.lease.plan_id == plan_id
+
+    async def run() -> PlanOutcome:
+        return await run_plan(request, scenario=scenario, planners=make_planners("solver", None),
+                              trajectory_stage=None, sink=DatabaseSink(db, claimed.lease))  # type: ignore[arg-type]
+
+    outcome = asyncio.run(run())
+    assert outcome.status == "failed", outcome  # a trajectory stage is never reached
+    finish_plan(db, claimed.lease, outcome)
+    return plan_id

@@ -22,7 +22,7 @@ from app.viewer import DatabasePlanSource, ViewerServer
 from app.viewer.scene import SOLID_KINDS
 from tests.utils.waiting import wait_for
 from tests.utils.viewer_tab import ProtocolTab
-from tests.viewer.plans import HOUSEHOLD_STL, REFUSED_TASK, household_attempts, queue_plan
+from tests.viewer.plans import HOUSEHOLD_STL, MAPS, REFUSED_TASK, household_attempts, queue_plan
 
 
 def _get(url: str) -> tuple[int, str]:
@@ -368,11 +368,11 @@ def test_walls_along_the_map_sides_have_no_labels(viewer, stored, tab):
 
 
 @pytest.mark.parametrize("width, height", [(1400, 800), (1280, 800), (1920, 1080), (900, 900)])
-@pytest.mark.parametrize("name", ["household", "chip", "navigation"])
+@pytest.mark.parametrize("name", ["household", "chip", "navigation", "campus", "tabletop"])
 def test_the_camera_fits_the_map_into_the_window_left_of_the_panel(name, width, height):
     from app.viewer.scene import PANEL_PX, camera_for
 
-    scenario = load_scenario(name)
+    scenario = load_scenario(name, MAPS if (MAPS / f"{name}.yaml").exists() else None)
     fov = np.radians(50)
     (px, py, pz), (lx, ly, _) = camera_for(scenario, width_px=width, height_px=height, fov=fov)
     metres_per_px = 2 * pz * np.tan(fov / 2) / height
