@@ -2,8 +2,8 @@
 
 Node names (stable, tests look them up): `/map/ground`, `/map/grid`, `/map/bounds`,
 `/map/regions/<Name>`, `/map/outlines/<Name>` (goal-type regions), `/map/labels` (a frame) with
-`/map/labels/<Name>` (not for walls along the map's sides, nor for walls and obstacles on a map with
-more than `MAX_SOLID_LABELS` of them), `/map/scale/bar` and `/map/scale/label` (a metre scale),
+`/map/labels/<Name>` (not for walls along the map's sides, nor, on a map with more than
+`MAX_SOLID_LABELS` walls and obstacles, for those smaller than a twentieth of the map), `/map/scale/bar` and `/map/scale/label` (a metre scale),
 `/path/line`, `/path/waypoints/<i>`, `/path/start` and `/path/end` (discs) with `/path/labels/start` and
 `/path/labels/end`, `/robot` (a frame; its x axis is the heading) with `/robot/body` and `/robot/nose`,
 `/violations/<i>/marker` and `/violations/<i>/label` (worst first).
@@ -94,16 +94,21 @@ def draw_map(scene: SceneApi, scenario: Scenario) -> None:
         shadow_opacity=0.0,
     )
     corners = np.array([[b.x_min, b.y_min], [b.x_max, b.y_min], [b.x_max, b.y_max], [b.x_min, b.y_max]])
+    scale = marker_scale(scenario)  # line widths are in metres: in proportion to the map, like the markers
     scene.add_line_segments(
-        "/map/bounds", _closed_segments(corners, 0.005), colors=(40, 40, 40), thickness=0.05,
+        "/map/bounds", _closed_segments(corners, 0.005), colors=(40, 40, 40), thickness=0.05 * scale,
     )
     scene.add_frame("/map/labels", show_axes=False)  # a handle of their own: `nudge_labels` moves it
     solids = [r for r in scenario.regions if r.kind in SOLID_KINDS and not _is_outer_wall(r, b)]
-    label_solids = len(solids) <= MAX_SOLID_LABELS
     for region in scenario.regions:
-        solid = region.kind in SOLID_KINDS
-        _draw_region(scene, region, labelled=not _is_outer_wall(region, b) and (label_solids or not solid))
-    _draw_scale_bar(scene, b.x_min, b.y_min, span)
+        named = region.kind not in SOLID_KINDS or len(solids) <= MAX_SOLID_LABELS or _extent(region) >= 0.05 * span
+        _draw_region(scene, region, scale, labelled=named and not _is_outer_wall(region, b))
+    _draw_scale_bar(scene, b.x_min, b.y_min, span, scale)
+
+
+def _extent(region: Region) -> float:
+    x0, y0, x1, y1 = region.geometry.bounds
+    return max(x1 - x0, y1 - y0)
 
 
 def nudge_labels(scene: SceneApi, step: int) -> None:
@@ -134,7 +139,7 @@ def scale_length(span: float) -> float:
     return next(step * power for step in (1, 2, 5, 10) if step * power >= span / 10)
 
 
-def _draw_scale_bar(scene: SceneApi, x0: float, y0: float, span: float) -> None:
+def _draw_scale_bar(scene: SceneApi, x0: float, y0: float, span: float, scale: float) -> None:
     """A bar of `scale_length` metres with end ticks just below the map's lower left corner."""
     length = scale_length(span)
     y = y0 - 0.04 * span
@@ -144,12 +149,12 @@ def _draw_scale_bar(scene: SceneApi, x0: float, y0: float, span: float) -> None:
         [[x0, y - tick, 0.0], [x0, y + tick, 0.0]],
         [[x0 + length, y - tick, 0.0], [x0 + length, y + tick, 0.0]],
     ])
-    scene.add_line_segments("/map/scale/bar", segments, colors=(30, 30, 30), thickness=0.06)
+    scene.add_line_segments("/map/scale/bar", segments, colors=(30, 30, 30), thickness=0.06 * scale)
     scene.add_label("/map/scale/label", f"{length:g} m", position=(x0 + length + 0.03 * span, y, 0.0),
-                    anchor="center-left", font_screen_scale=0.8)
+                    anchor="center-left", font_screen_scale=1.0)
 
 
-def _draw_region(scene: SceneApi, region: Region, labelled: bool = True) -> None:
+def _draw_region(scene: SceneApi, region: Region, scale: float, labelled: bool = True) -> None:
     rgb = colour_of(region)
     thickness, top = _tile_height(region)
     solid = region.kind in SOLID_KINDS
@@ -171,7 +176,7 @@ def _draw_region(scene: SceneApi, region: Region, labelled: bool = True) -> None
         darker = tuple(int(c * 0.7) for c in rgb)
         # a sibling, not a child: a child's points would be relative to the tile's centre
         scene.add_line_segments(f"/map/outlines/{region.name}", _closed_segments(outline, top + 0.005),
-                                colors=darker, thickness=0.06)
+                                colors=darker, thickness=0.06 * scale)
     if not labelled:
         return
     x, y = region.centre
@@ -214,7 +219,7 @@ def draw_track(scene: SceneApi, track: Track | None, scale: float = 1.0) -> None
     if len(track.xy) >= 2:
         segments = np.concatenate([track.segments(), np.full((len(track.xy) - 1, 2, 1), _PATH_Z)], axis=2)
         colours = np.repeat(track.segment_colours()[:, None, :], 2, axis=1)
-        scene.add_line_segments("/path/line", segments, colors=colours, thickness=0.13)
+        scene.add_line_segments("/path/line", segments, colors=colours, thickness=0.13 * scale)
     if track.kind != "trajectory":
         for i, (x, y) in enumerate(track.corners):
             scene.add_icosphere(f"/path/waypoints/{i}", radius=0.1 * scale, color=(30, 30, 30),

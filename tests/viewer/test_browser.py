@@ -16,7 +16,10 @@ from app.viewer import DatabasePlanSource, ViewerServer
 from tests.viewer.browser import (
     Browser, coloured_fraction, difference, find_chromium, magenta_fraction, virtual_time_screenshot,
 )
-from tests.viewer.plans import older, store_chip_plan, store_household_plan
+from tests.viewer.plans import (
+    MAPS, older, scenarios_folder, simulate, store_chip_plan, store_household_plan, store_trajectory_plan,
+)
+from app.scenarios import load_scenario
 
 CHROMIUM = find_chromium()
 pytestmark = pytest.mark.skipif(
@@ -28,11 +31,21 @@ MAP_AREA = (0, 0, 860, HEIGHT)  # left of the side panel
 
 @pytest.fixture(scope="module")
 def page(tmp_path_factory) -> Iterator[tuple[Browser, ViewerServer, dict[str, str]]]:
-    url = f"sqlite:///{tmp_path_factory.mktemp('viewer') / 't3.sqlite'}"
+    folder = tmp_path_factory.mktemp("viewer")
+    url = f"sqlite:///{folder / 't3.sqlite'}"
     upgrade(url)
     db = Database.from_url(url)
-    plans = {"chip": store_chip_plan(db, older(120)), "household": store_household_plan(db, older(60))}
-    viewer = ViewerServer(DatabasePlanSource(db), port=0, poll_seconds=0.3).start()
+    campus = load_scenario("campus", MAPS)
+    start = campus.robot.start
+    trajectory = simulate([[14, 40, 20], [62, 72, 60]], (start.x, start.y, start.theta), v_max=2.0, w_max=3.0,
+                          horizon=120)
+    plans = {
+        "campus": store_trajectory_plan(db, campus, "eventually in(Fountain)", trajectory, older(180)),
+        "chip": store_chip_plan(db, older(120)),
+        "household": store_household_plan(db, older(60)),
+    }
+    viewer = ViewerServer(DatabasePlanSource(db), port=0, poll_seconds=0.3,
+                          scenarios_folder=scenarios_folder(folder / "scenarios")).start()
     browser = Browser(CHROMIUM, WIDTH, HEIGHT)
     try:
         yield browser, viewer, plans
@@ -188,5 +201,65 @@ def test_an_unknown_plan_link_says_so_and_draws_nothing(page):
     browser.navigate(viewer.plan_url("doesnotexist"))
     browser.wait_for("!!document.body && document.body.innerText.includes('Plan not found')", timeout=30)
     assert "There is no plan doesnotexist" in browser.evaluate("document.body.innerText").replace("`", "")
-    time.sleep(1.5)  # a poll round: the page does not fall back to another plan
+    viewer.wait_for_polls(3)  # the page does not fall back to another plan
     assert coloured_fraction(browser.screenshot(), (320, 160, 860, HEIGHT)) < 0.01, "a map was drawn"
+
+
+def _screen(session, x: float, y: float) -> tuple[int, int]:
+    """Where the map point (x, y) is on the page: the top-down camera the tab reports (+y up on screen)."""
+    camera = session.client.camera
+    height = camera.position[2] - camera.look_at[2]
+    metres_per_px = 2 * height * np.tan(camera.fov / 2) / camera.image_height
+    return (int(round(camera.image_width / 2 + (x - camera.look_at[0]) / metres_per_px)),
+            int(round(camera.image_height / 2 - (y - camera.look_at[1]) / metres_per_px)))
+
+
+def _label_pixels(shot, centre: tuple[int, int], half_width: int = 40, half_height: int = 9) -> tuple[int, int]:
+    """(near-white, near-black) pixel counts around a label's place: its backing and its letters."""
+    x, y = centre
+    pixels = np.asarray(shot.crop((x - half_width, y - half_height, x + half_width, y + half_height)), dtype=int)
+    return int((pixels.min(axis=2) > 215).sum()), int((pixels.max(axis=2) < 100).sum())
+
+
+def _shows_label(shot, centre) -> bool:
+    white, black = _label_pixels(shot, centre)
+    return white > 120 and black > 15
+
+
+def test_a_polygon_map_is_drawn_and_labelled_without_a_mouse_move(page):
+    """The campus (120 m, polygon rooms, lake and wall, 18 trees): labels and the scale's label show with no
+    mouse event sent to the page at all, and they are labels (hiding the labels' frame takes them away);
+    the L-shaped lab is drawn as its polygon, not its bounding box."""
+    browser, viewer, plans = page
+    browser.navigate("about:blank")
+    browser.wait_for("document.URL === 'about:blank' && document.readyState === 'complete'")
+    session = _open(browser, viewer, viewer.plan_url(plans["campus"]), plans["campus"])
+    assert session.scene.get_handle_by_name("/map/regions/Lab").vertices is not None  # a mesh, not a box
+    drawn = _rendered(browser)
+    drawn_at = time.monotonic()
+    scenario = load_scenario("campus", MAPS)
+    library = _screen(session, *scenario.region("Library").centre)
+    lab = _screen(session, *scenario.region("Lab").centre)
+    while not (_shows_label(shot := browser.screenshot(), library) and _shows_label(shot, lab)):
+        assert time.monotonic() - drawn_at < 30, f"no room labels {time.monotonic() - drawn_at:.0f} s after the map"
+        time.sleep(0.3)
+    scale = session.scene.get_handle_by_name("/map/scale/label")
+    assert scale.text == "20 m"
+    scale_at = _screen(session, scale.position[0] + 4, scale.position[1])  # the text starts at the position
+    assert _label_pixels(shot, scale_at, 20, 9)[1] > 8, "no scale label"
+
+    inside, notch = _screen(session, 75, 35), _screen(session, 100, 35)  # in the L, and in its bounding box only
+    r, g, b = (int(c) for c in shot.getpixel(inside))
+    assert r - g > 40 and r - b > 40, f"the lab is not drawn red at {inside}: {(r, g, b)}"
+    r, g, b = (int(c) for c in shot.getpixel(notch))
+    assert max(r, g, b) - min(r, g, b) < 20, f"the lab's notch is coloured at {notch}: {(r, g, b)}"
+
+    labels = session.scene.get_handle_by_name("/map/labels")
+    labels.visible = False
+    try:
+        deadline = time.monotonic() + 20
+        while _shows_label(hidden := browser.screenshot(), library) and time.monotonic() < deadline:
+            time.sleep(0.3)
+        assert not _shows_label(hidden, library) and not _shows_label(hidden, lab)
+    finally:
+        labels.visible = True

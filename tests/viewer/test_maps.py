@@ -52,10 +52,10 @@ def test_any_map_is_drawn_with_its_polygons_labels_and_a_scale_of_its_size(db, m
             else:
                 assert np.allclose(handle.position[:2], region.box.centre)
             label = scene.get_handle_by_name(f"/map/labels/{region.name}")
-            if region.kind not in SOLID_KINDS or len(solids) <= MAX_SOLID_LABELS:
+            if region.name.startswith("Tree"):  # 18 trees of 1.2 m on 120 m: no names burying the campus
+                assert len(solids) > MAX_SOLID_LABELS and label is None, region.name
+            else:
                 assert label is not None and label.text == region.name, region.name
-            else:  # 18 trees and a lake: no names burying the campus
-                assert label is None, region.name
 
         span = span_of(scenario)
         _, _, bar_text, grid_text = ROUTES[name]
@@ -70,6 +70,7 @@ def test_any_map_is_drawn_with_its_polygons_labels_and_a_scale_of_its_size(db, m
 
         line = scene.get_handle_by_name("/path/line")
         assert line.points.shape == (len(trajectory) - 1, 2, 3)
+        assert np.isclose(line.thickness, 0.13 * marker_scale(scenario))  # metres: as wide on screen on any map
         first, last = trajectory[0], trajectory[-1]
         assert np.allclose(scene.get_handle_by_name("/path/start").position[:2], (first.x, first.y))
         assert np.allclose(scene.get_handle_by_name("/path/end").position[:2], (last.x, last.y))
