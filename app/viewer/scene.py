@@ -38,6 +38,8 @@ GOAL_KINDS = frozenset({"goal", "key", "charger"})
 MAX_SOLID_LABELS = 12  # more walls and obstacles than this (a rocky field): their names would bury the map
 _MARKER_SPAN = 10.0  # markers have their base size on a map of this span (metres), in proportion on others
 
+# Heights on a 10 m map; like the markers they scale with the map (`marker_scale`), so that the top-down
+# camera's parallax between the floor and the path stays as small on a 2 m table as on a 120 m campus.
 _TILE = 0.02  # thickness of a floor tile (room, door, goal ...)
 _SOLID = 0.35  # height of a wall or obstacle block
 _PATH_Z = 0.45  # paths float above the blocks so nothing hides them
@@ -50,12 +52,12 @@ def colour_of(region: Region) -> tuple[int, int, int]:
     return rgb
 
 
-def _tile_height(region: Region) -> tuple[float, float]:
+def _tile_height(region: Region, scale: float) -> tuple[float, float]:
     """(thickness, z of the top) by kind: doors over rooms, goal-type regions over doors, blocks tallest."""
     if region.kind in SOLID_KINDS:
-        return _SOLID, _SOLID
+        return _SOLID * scale, _SOLID * scale
     level = {"room": 1, "door": 2}.get(region.kind, 3)
-    return _TILE, level * _TILE
+    return _TILE * scale, level * _TILE * scale
 
 
 def span_of(scenario: Scenario) -> float:
@@ -83,9 +85,10 @@ def draw_map(scene: SceneApi, scenario: Scenario) -> None:
     width, height = b.x_max - b.x_min, b.y_max - b.y_min
     span = max(width, height)
     centre = ((b.x_min + b.x_max) / 2, (b.y_min + b.y_max) / 2)
+    scale = marker_scale(scenario)  # line widths are in metres: in proportion to the map, like the markers
     scene.add_box(
-        "/map/ground", color=(250, 250, 247), dimensions=(width, height, 0.01),
-        position=(centre[0], centre[1], -0.01), cast_shadow=False,
+        "/map/ground", color=(250, 250, 247), dimensions=(width, height, 0.01 * scale),
+        position=(centre[0], centre[1], -0.01 * scale), cast_shadow=False,
     )
     cell, section = grid_steps(span)
     scene.add_grid(
@@ -94,9 +97,8 @@ def draw_map(scene: SceneApi, scenario: Scenario) -> None:
         shadow_opacity=0.0,
     )
     corners = np.array([[b.x_min, b.y_min], [b.x_max, b.y_min], [b.x_max, b.y_max], [b.x_min, b.y_max]])
-    scale = marker_scale(scenario)  # line widths are in metres: in proportion to the map, like the markers
     scene.add_line_segments(
-        "/map/bounds", _closed_segments(corners, 0.005), colors=(40, 40, 40), thickness=0.05 * scale,
+        "/map/bounds", _closed_segments(corners, 0.005 * scale), colors=(40, 40, 40), thickness=0.05 * scale,
     )
     scene.add_frame("/map/labels", show_axes=False)  # a handle of their own: `nudge_labels` moves it
     solids = [r for r in scenario.regions if r.kind in SOLID_KINDS and not _is_outer_wall(r, b)]
@@ -156,7 +158,7 @@ def _draw_scale_bar(scene: SceneApi, x0: float, y0: float, span: float, scale: f
 
 def _draw_region(scene: SceneApi, region: Region, scale: float, labelled: bool = True) -> None:
     rgb = colour_of(region)
-    thickness, top = _tile_height(region)
+    thickness, top = _tile_height(region, scale)
     solid = region.kind in SOLID_KINDS
     opacity = None if solid else (0.45 if region.kind == "room" else 0.8)
     name = f"/map/regions/{region.name}"
@@ -175,13 +177,13 @@ def _draw_region(scene: SceneApi, region: Region, scale: float, labelled: bool =
     if region.kind in GOAL_KINDS:
         darker = tuple(int(c * 0.7) for c in rgb)
         # a sibling, not a child: a child's points would be relative to the tile's centre
-        scene.add_line_segments(f"/map/outlines/{region.name}", _closed_segments(outline, top + 0.005),
+        scene.add_line_segments(f"/map/outlines/{region.name}", _closed_segments(outline, top + 0.005 * scale),
                                 colors=darker, thickness=0.06 * scale)
     if not labelled:
         return
     x, y = region.centre
     scene.add_label(
-        f"/map/labels/{region.name}", region.name, position=(x, y, top + 0.05), anchor="center-center",
+        f"/map/labels/{region.name}", region.name, position=(x, y, top + 0.05 * scale), anchor="center-center",
         font_screen_scale=0.8 if solid else 1.0,
     )
 
@@ -217,21 +219,21 @@ def draw_track(scene: SceneApi, track: Track | None, scale: float = 1.0) -> None
     if track is None or len(track.xy) < 1:
         return
     if len(track.xy) >= 2:
-        segments = np.concatenate([track.segments(), np.full((len(track.xy) - 1, 2, 1), _PATH_Z)], axis=2)
+        segments = np.concatenate([track.segments(), np.full((len(track.xy) - 1, 2, 1), _PATH_Z * scale)], axis=2)
         colours = np.repeat(track.segment_colours()[:, None, :], 2, axis=1)
         scene.add_line_segments("/path/line", segments, colors=colours, thickness=0.13 * scale)
     if track.kind != "trajectory":
         for i, (x, y) in enumerate(track.corners):
             scene.add_icosphere(f"/path/waypoints/{i}", radius=0.1 * scale, color=(30, 30, 30),
-                                position=(float(x), float(y), _PATH_Z), cast_shadow=False)
+                                position=(float(x), float(y), _PATH_Z * scale), cast_shadow=False)
     (x0, y0), (x1, y1) = track.xy[0], track.xy[-1]
     for name, (x, y), colour, text in (
         ("start", (x0, y0), (40, 170, 70), "start"),
         ("end", (x1, y1), (200, 40, 40), end_text(track)),
     ):
-        scene.add_cylinder(f"/path/{name}", radius=0.22 * scale, height=0.04, color=colour, cast_shadow=False,
-                           position=(float(x), float(y), _PATH_Z - 0.02))
-        scene.add_label(f"/path/labels/{name}", text, position=(float(x), float(y) - 0.35 * scale, _PATH_Z + 0.1),
+        scene.add_cylinder(f"/path/{name}", radius=0.22 * scale, height=0.04 * scale, color=colour, cast_shadow=False,
+                           position=(float(x), float(y), (_PATH_Z - 0.02) * scale))
+        scene.add_label(f"/path/labels/{name}", text, position=(float(x), float(y) - 0.35 * scale, (_PATH_Z + 0.1) * scale),
                         anchor="top-center", font_screen_scale=0.8)
 
 
@@ -247,17 +249,17 @@ def draw_robot(scene: SceneApi, scale: float = 1.0) -> None:
     """The robot marker: a frame whose x axis is the heading, a disc and a nose pointing forward."""
     scene.remove_by_name("/robot")
     scene.add_frame("/robot", show_axes=True, axes_length=0.5 * scale, axes_radius=0.03 * scale,
-                    position=(0, 0, _PATH_Z + 0.05), visible=False)  # `place_robot` shows it
-    scene.add_cylinder("/robot/body", radius=0.3 * scale, height=0.1, color=(250, 110, 20), cast_shadow=False)
-    scene.add_box("/robot/nose", color=(150, 30, 10), dimensions=(0.5 * scale, 0.14 * scale, 0.12),
-                  position=(0.3 * scale, 0.0, 0.1), cast_shadow=False)
+                    position=(0, 0, (_PATH_Z + 0.05) * scale), visible=False)  # `place_robot` shows it
+    scene.add_cylinder("/robot/body", radius=0.3 * scale, height=0.1 * scale, color=(250, 110, 20), cast_shadow=False)
+    scene.add_box("/robot/nose", color=(150, 30, 10), dimensions=(0.5 * scale, 0.14 * scale, 0.12 * scale),
+                  position=(0.3 * scale, 0.0, 0.1 * scale), cast_shadow=False)
 
 
 def place_robot(scene: SceneApi, x: float, y: float, theta: float, visible: bool = True) -> None:
     robot = scene.get_handle_by_name("/robot")
     if robot is None:
         return
-    robot.position = (x, y, _PATH_Z + 0.05)
+    robot.position = (x, y, float(robot.position[2]))  # its height: as `draw_robot` set it for the map
     robot.wxyz = heading_quaternion(theta)
     robot.visible = visible
 
@@ -272,9 +274,9 @@ def draw_violations(scene: SceneApi, violations: Sequence[Violation], scale: flo
     scene.remove_by_name("/violations")
     for i, violation in enumerate(violations):
         scene.add_icosphere(f"/violations/{i}/marker", radius=(0.2 if i == 0 else 0.14) * scale, color=(230, 20, 20),
-                            opacity=0.85, position=(violation.x, violation.y, _PATH_Z + 0.02), cast_shadow=False)
+                            opacity=0.85, position=(violation.x, violation.y, (_PATH_Z + 0.02) * scale), cast_shadow=False)
         scene.add_label(f"/violations/{i}/label", violation.label,
-                        position=(violation.x, violation.y + 0.25 * scale, _PATH_Z + 0.3), anchor="bottom-center")
+                        position=(violation.x, violation.y + 0.25 * scale, (_PATH_Z + 0.3) * scale), anchor="bottom-center")
 
 
 # the side panel at viser's "large" control width (24 em of 16 px) and its margins, on the right

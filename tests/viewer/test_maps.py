@@ -71,6 +71,10 @@ def test_any_map_is_drawn_with_its_polygons_labels_and_a_scale_of_its_size(db, m
         line = scene.get_handle_by_name("/path/line")
         assert line.points.shape == (len(trajectory) - 1, 2, 3)
         assert np.isclose(line.thickness, 0.13 * marker_scale(scenario))  # metres: as wide on screen on any map
+        # above every block, and low enough for the top-down camera's parallax to stay small on any map
+        tops = [np.asarray(scene.get_handle_by_name(f"/map/regions/{r.name}").vertices)[:, 2].max()
+                for r in solids if r.polygon is not None]
+        assert max(tops) < line.points[0, 0, 2] < 0.06 * span
         first, last = trajectory[0], trajectory[-1]
         assert np.allclose(scene.get_handle_by_name("/path/start").position[:2], (first.x, first.y))
         assert np.allclose(scene.get_handle_by_name("/path/end").position[:2], (last.x, last.y))

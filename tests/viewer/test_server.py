@@ -242,9 +242,8 @@ def test_polygon_regions_are_drawn_as_meshes(db, tmp_path):
         pond = session.scene.get_handle_by_name("/map/regions/Pond")
         vertices = np.asarray(pond.vertices)
         assert np.allclose(vertices[:, :2].min(axis=0), (1.5, 2)) and np.allclose(vertices[:, :2].max(axis=0), (5, 5))
-        assert vertices[:, 2].max() > 0.3  # an obstacle stands up
         shed = session.scene.get_handle_by_name("/map/regions/Shed")
-        assert np.asarray(shed.vertices)[:, 2].max() < 0.1  # a goal lies flat
+        assert vertices[:, 2].max() > 5 * np.asarray(shed.vertices)[:, 2].max()  # an obstacle stands, a goal lies flat
         # the top and bottom caps each cover exactly the polygon
         faces = np.asarray(pond.faces)
         v = vertices[faces]
