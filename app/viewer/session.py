@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import viser
 
+from app.domain import Pose
 from app.scenarios import Scenario, ScenarioError
 from app.viewer import scene as draw
 from app.viewer.access import Access, KeyAccess, OpenAccess, PageLink, Refused
@@ -248,7 +249,7 @@ class ReplaySession:
         self._attempt_options = options
         keep = self.shown.attempt_seq if self.shown.plan_id == plan.id and not self._follow_newest else None
         if keep is None or keep not in options.values():
-            keep = self._newest_drawable()
+            keep = self._attempt_to_show()
         self._select(keep, plan_changed=self.shown.plan_id != plan.id)
 
     def _cannot_draw(self, plan: PlanRecord, problem: Exception) -> None:
@@ -265,9 +266,12 @@ class ReplaySession:
         self._show_time(0.0)
         self.details.content = cannot_draw_markdown(plan, problem)
 
-    def _newest_drawable(self) -> int | None:
+    def _attempt_to_show(self) -> int | None:
+        """What a plan opens on: the newest attempt with a path (a failed plan's best attempt when it has one)."""
+        plan = self._plan
+        assert plan is not None
         start = self._start()
-        best = (self._plan.outcome or {}).get("best_attempt") if self._plan.status == "failed" else None
+        best = (plan.outcome or {}).get("best_attempt") if plan.status == "failed" else None
         drawable = [a for a in self._attempts if track_of(a, start, self._v_max()) is not None]
         # a failed plan: its best attempt (the one its reason names; `index` counts within the newest run) when
         # it has a path, else the newest path
@@ -280,8 +284,8 @@ class ReplaySession:
             return None
         return self._attempts[-1].seq if self._attempts else None
 
-    def _start(self):
-        assert self._map is not None
+    def _start(self) -> Pose:
+        assert self._plan is not None and self._map is not None
         return start_pose(self._plan, self._map)
 
     def _v_max(self) -> float:
