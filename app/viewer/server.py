@@ -19,7 +19,7 @@ from pathlib import Path
 
 import viser
 
-from app.scenarios import Scenario, load_scenario
+from app.scenarios import Scenario, ScenarioError, load_scenario
 from app.viewer.access import decide_access
 from app.viewer.scene import camera_for
 from app.viewer.session import ReplaySession
@@ -50,6 +50,7 @@ class ViewerServer:
         self._threads: list[threading.Thread] = []
         self._polled = threading.Condition()
         self.poll_generation = 0  # poll rounds done (tests wait for rounds instead of sleeping)
+        self._scenarios_folder = scenarios_folder
         self._scenario = lru_cache(maxsize=16)(lambda name: load_scenario(name, scenarios_folder))
 
     # --- lifecycle -----------------------------------------------------------------------------------
@@ -144,9 +145,12 @@ class ViewerServer:
         return self._scenario(name)
 
     def scenario_for(self, plan: PlanRecord) -> Scenario:
-        """The map `plan` was planned on: the one place the page resolves a plan's scenario (by name now; a
-        plan that records its scenario's version resolves that version here). Raises `ScenarioError`."""
-        return self.scenario(plan.scenario)
+        """The map `plan` was planned on, never a later edit: the version of a user's map it recorded, or the
+        built-in of its name. The one place the page resolves a plan's scenario. Raises `ScenarioError`."""
+        scenario = self.source.scenario_of(plan.id, self._scenarios_folder)
+        if scenario is None:
+            raise ScenarioError(f"plan {plan.id} is no longer stored, so neither is its map")
+        return scenario
 
     def _aim_initial_camera(self, server: viser.ViserServer) -> None:
         # What a new tab's camera starts from before its session aims it at its plan's map.

@@ -10,12 +10,15 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import datetime
+from pathlib import Path
 from typing import Any, Protocol
 
 from sqlalchemy import func, select
 
 from app.domain import Check, Pose
+from app.scenarios import Scenario
 from app.storage import ApiKey, Database, Plan, PlanAttempt, PlanEvent
+from app.storage.scenarios import plan_scenario
 
 
 @dataclass(frozen=True)
@@ -124,6 +127,11 @@ class PlanSource(Protocol):
         """The ids of the API keys not revoked (while there is one, the page needs a plan link's token)."""
         ...
 
+    def scenario_of(self, plan_id: str, folder: Path | str | None) -> Scenario | None:
+        """The scenario the plan was planned on: the version it recorded of a user's map, or the built-in of
+        its name from `folder` (None: no such plan). Raises `ScenarioError` for a built-in that is gone."""
+        ...
+
 
 @dataclass(frozen=True)
 class _Cursor:
@@ -161,6 +169,11 @@ class DatabasePlanSource:
                 prompt_tokens=row.prompt_tokens, completion_tokens=row.completion_tokens,
                 started_at=row.started_at, finished_at=row.finished_at, owner_key_id=row.owner_key_id,
             )
+
+    def scenario_of(self, plan_id: str, folder: Path | str | None) -> Scenario | None:
+        with self.db.read() as session:
+            resolved = plan_scenario(session, plan_id, folder=folder)
+        return None if resolved is None else resolved.scenario
 
     def attempts(self, plan_id: str) -> list[AttemptRecord]:
         query = (
