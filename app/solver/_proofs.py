@@ -22,6 +22,11 @@ Necessary conditions, each derived syntactically from the formula and checked ge
    moment, conjunctions). One needed by `hi` whose every point lies farther from the start than
    v_max * hi, measured around the always-avoided regions (doors count as open, which only shortens
    the way), cannot be met by a robot that never exceeds v_max.
+7. The final position: the robot is held at its last pose for ever, so an open-ended `always[a,] f`
+   judges f on that standing robot too, where every window sees the same point: `always eventually
+   in(A)` (any window on the eventually) needs the plan to end in A. `final_requirements` collects
+   what must hold at the final position (through `and`, nested windows, `eventually always`); if no
+   point reachable from the start meets them all (a patrol between two disjoint rooms), no plan can.
 Every verdict judges the robot held at its final state (docs/stl.md, "Holding the final state"), so
 none of these reads a window that opens after the plan ends as met vacuously or as empty.
 The geometry is checked on a 5 cm grid, so "cut off" means: no trajectory with a robustness margin
@@ -278,7 +283,7 @@ def unsatisfiable_reason(info: SpecInfo, v_max: float = INF) -> str | None:
         found = _too_far(windows, grid, info, v_max)
         if found is not None:
             return found
-    for check in (_endless, _trapped):
+    for check in (_endless, _trapped, _cannot_end):
         found = check(root, requirements, grid, info.names)
         if found is not None:
             return found
@@ -383,6 +388,82 @@ def _trapped(root: Node, required: list[Node], grid: _Grid, names: dict[Shape, s
                         f"where it would also have to be {describe(goal, names)}"
                     )
     return None
+
+
+def final_requirements(node: Node) -> list[tuple[Node, str, Node]]:
+    """(state formula, prefix, part): what must hold at the plan's final position for `node` to hold at
+    some time, and the part of `node` that demands it (read as prefix + part in messages). An open-ended
+    `always[a,] f` covers the held tail, where f's value is `at_rest(f)`'s at the final position; an
+    `eventually`, `until` or bounded `always` that holds holds its operand at some time, whose own
+    final requirements follow."""
+    op = node.op
+    if op == "and":
+        return [r for a in node.args for r in final_requirements(a)]
+    if op == "alw" and node.hi == INF:
+        parts = conjuncts(node.args[0])
+        found = [(at_rest(p), "always ", p) for p in parts]
+        return [(rest, prefix, part) for rest, prefix, part in found if rest is not None]
+    if op in ("alw", "ev"):
+        return final_requirements(node.args[0])
+    if op == "until":
+        return final_requirements(node.args[1])
+    return []
+
+
+def at_rest(node: Node) -> Node | None:
+    """A state formula that holds at a point whenever `node` holds on a robot standing there for ever
+    (None: no claim). Exact for state formulas, `eventually`, `next`, `and` and `or`: on a constant
+    trace every window sees the same value. An `eventually` over a window holding no sample (-inf) and
+    an `until` (min(f, g) or g) are at most their goal, so the goal is a sound weakening; an `always`
+    over such a window is +inf, so a bounded one is read only when it surely holds a sample."""
+    if is_state(node):
+        return node if not _reads_time(node) else None
+    op = node.op
+    if op == "and":
+        parts = [p for p in (at_rest(a) for a in node.args) if p is not None]
+        return Node("and", parts) if parts else None
+    if op == "or":
+        parts = [at_rest(a) for a in node.args]
+        return None if any(p is None for p in parts) else Node("or", parts)
+    if op in ("ev", "next"):
+        return at_rest(node.args[0])
+    if op == "alw" and (node.lo == 0 or node.hi - node.lo >= 1.0):  # robots sample at dt <= 1 s
+        return at_rest(node.args[0])
+    if op == "until":
+        return at_rest(node.args[1])
+    return None
+
+
+def _cannot_end(root: Node, required: list[Node], grid: _Grid, names: dict[Shape, str]) -> str | None:
+    """The plan's final position must meet every final requirement at once (proof 7)."""
+    found = [(r, _quote(prefix, part, names)) for r, prefix, part in final_requirements(root)]
+    if not found or grid.reachable(Node("and", [r for r, _ in found])):
+        return None
+    held = "the plan ends with the robot held at its last pose for ever, so"
+    unmet = next(((r, source) for r, source in found if not grid.reachable(r)), None)
+    if unmet is not None:
+        requirement, source = unmet
+        return f"{held} {source} needs it to end {describe(requirement, names)}, and no point it can reach is"
+    for i, (first, first_source) in enumerate(found):
+        for second, second_source in found[i + 1 :]:
+            if not grid.reachable(Node("and", [first, second])):
+                return (
+                    f"{held} {first_source} needs it to end {describe(first, names)} and {second_source} needs it "
+                    f"to end {describe(second, names)}; no point it can reach is both, so it cannot end in both. "
+                    "For a patrol, write the visits as a sequence of eventuallies with windows (docs/formulas.md)"
+                )
+    listed = "; ".join(f"{source} needs it to end {describe(r, names)}" for r, source in found)
+    return f"{held} {listed}; no point it can reach meets them all at once"
+
+
+def _quote(prefix: str, node: Node, names: dict[Shape, str]) -> str:
+    """A short reading of a part for messages: 'always eventually in Kitchen'."""
+    words = [prefix.strip()] if prefix else []
+    while node.op in ("alw", "ev") and len(node.args) == 1:
+        words.append("always" if node.op == "alw" else "eventually")
+        node = node.args[0]
+    words.append(describe(node, names) if is_state(node) else "(...)")
+    return "'" + " ".join(words) + "'"
 
 
 def _covered_by_obstacle(requirement: Node, info: SpecInfo) -> Shape | None:

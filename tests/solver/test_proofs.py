@@ -164,3 +164,34 @@ def test_random_specs_that_a_random_path_satisfies_are_never_proved_unsatisfiabl
                 wrongly_proved.append(f"{stl}: {reason}")
     assert witnessed >= 100
     assert not wrongly_proved
+
+
+@pytest.mark.parametrize(
+    "stl",
+    [
+        "always eventually in(Kitchen) and always eventually in(ExerciseRoom)",
+        "always(eventually[0,20](in(Kitchen)) and eventually[0,20](in(ExerciseRoom)))",
+        "eventually[0,5] (always in(Kitchen)) and always eventually[2,4] in(ExerciseRoom)",
+        "always[3,] eventually in(Kitchen) and always eventually in(ExerciseRoom)",
+    ],
+)
+def test_a_patrol_between_disjoint_rooms_is_proved_in_words_about_the_final_pose(household, stl):
+    result = solve(household.spec(stl), household, effort=150_000)
+    assert result.status == "unsatisfiable", result.reason
+    assert "held at its last pose" in result.reason
+    assert "Kitchen" in result.reason and "ExerciseRoom" in result.reason and "cannot end in both" in result.reason
+    assert result.stats["time_s"] < 5  # a proof, not a search: no effort is spent
+
+
+@pytest.mark.parametrize(
+    "stl",
+    [
+        "always eventually in(Kitchen)",  # end in the Kitchen
+        "always eventually in(Kitchen) and eventually in(ExerciseRoom)",  # visit, then end in the Kitchen
+        "always (eventually[0,20] in(Kitchen) or eventually[0,20] in(ExerciseRoom))",
+        "always[0,30] eventually[0,20] in(Kitchen) and always[0,30] eventually[0,20] in(ExerciseRoom)",
+    ],
+)
+def test_recurrence_that_one_final_pose_can_meet_is_not_proved(household, stl):
+    assert proof(household, stl) is None
+
