@@ -126,6 +126,9 @@ class PlanRow(_PlanOutcome):
     runs: int
     failure_cause: str | None
     reason: str | None = Field(description="the plan's failure reason; None in a report that leaves row text out")
+    solver: str | None = Field(
+        None, description="how the solver's last search ended, in numbers only (no row text, so redacted reports keep it)"
+    )
 
 
 _UNPARSEABLE_PREFIX = "the STL formula does not parse"  # the cascade's reason for a request's STL that fails to parse
@@ -195,6 +198,42 @@ def failure_cause(record: PlanRecord) -> str | None:
             return f"{last.stage}: shown unsatisfiable"
         return f"{last.stage}: no usable answer"
     return f"{last.stage}: verification failed"
+
+
+def solver_summary(record: PlanRecord) -> str | None:
+    """The solver's own account of its last search on a plan that did not succeed, from its stats alone
+    (what stopped it, effort used of budget, what it tried, best rho): no formula or region text, so a
+    redacted report keeps it. None for a success or a plan the solver did not search."""
+    if record.status == "succeeded":
+        return None
+    searched = [a for a in record.attempts if _solver_status(a) in ("gave_up", "unsatisfiable")]
+    if not searched:
+        return None
+    last = searched[-1]
+    stats = last.solver_stats or {}
+    if stats.get("status") == "unsatisfiable":
+        return f"{last.stage}: proved unsatisfiable in {_number(stats.get('time_s'))} s"
+    stopped = {
+        "effort": "gave up at the effort budget",
+        "deadline": "stopped at the request's deadline",
+        "cancelled": "cancelled",
+    }.get(str(stats.get("stopped_by")), "gave up before searching")
+    parts = [f"{last.stage}: {stopped}"]
+    if stats.get("effort_budget") is not None:
+        parts.append(f"{_number(stats.get('effort_used'))} of {_number(stats.get('effort_budget'))} effort units")
+    if stats.get("evaluations") is not None:
+        parts.append(f"{_number(stats['evaluations'])} plans evaluated")
+    if stats.get("deadline_s") is not None and stats.get("stopped_by") == "deadline":
+        parts.append(f"deadline {_number(stats['deadline_s'])} s")
+    best = stats.get("best_rho", stats.get("rho"))
+    parts.append(f"best rho {_number(best)}" if best is not None else "no feasible plan")
+    return ", ".join(parts)
+
+
+def _number(value: object) -> str:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return "?"
+    return f"{value:g}" if isinstance(value, float) else str(value)
 
 
 def _mean(values: Sequence[float]) -> float | None:
@@ -322,7 +361,7 @@ def plan_rows(records: Iterable[PlanRecord], *, with_reasons: bool = True) -> li
             prompt_tokens=sum(a.prompt_tokens for a in record.attempts),
             completion_tokens=sum(a.completion_tokens for a in record.attempts),
             wall_s=record.wall_s, runs=record.runs, failure_cause=failure_cause(record),
-            reason=record.reason if with_reasons else None,
+            reason=record.reason if with_reasons else None, solver=solver_summary(record),
         )
         for record in records
     ]

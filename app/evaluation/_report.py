@@ -324,11 +324,11 @@ def render_markdown(report: EvalReport, paper: PaperRows | None, plots: Sequence
     if failed:
         add("## Plans that did not succeed")
         add("")
-        header = ["Row", "Difficulty", "Status", "Cause"] + ([] if report.redacted else ["Reason"])
+        header = ["Row", "Difficulty", "Status", "Cause", "Solver"] + ([] if report.redacted else ["Reason"])
         add("| " + " | ".join(header) + " |")
         add("|" + "---|" * len(header))
         for plan in failed:
-            cells = [_cell(plan.row_id), plan.difficulty, plan.status, _cell(plan.failure_cause)]
+            cells = [_cell(plan.row_id), plan.difficulty, plan.status, _cell(plan.failure_cause), _cell(plan.solver or "")]
             if not report.redacted:
                 text = " ".join((plan.reason or "").split())
                 cells.append(_cell(text[:160] + ("..." if len(text) > 160 else "")))

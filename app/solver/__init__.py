@@ -1,6 +1,6 @@
 """The LLM-free backend: a search over region visits verified by the STL engine.
 
-    result = solve(scenario.spec(stl), scenario, effort=40_000)   # budget_s: a wall-clock safety cap
+    result = solve(scenario.spec(stl), scenario, effort=40_000)   # budget_s: the caller's deadline, if any
     result.status            # "solved" | "unsatisfiable" | "gave_up"
     result.timed_waypoints   # after the start; rho >= 0 on the densified timed path when solved
 
@@ -10,7 +10,6 @@ cascade). Design: docs/solver.md.
 """
 
 from app.solver._solve import (
-    DEFAULT_BUDGET_S,
     DEFAULT_EFFORT,
     MAX_BUDGET_S,
     MAX_EFFORT,
@@ -24,7 +23,6 @@ from app.solver._solve import (
 from app.solver._tracking import reference_tracking, stage_acceptance
 
 __all__ = [
-    "DEFAULT_BUDGET_S",
     "DEFAULT_EFFORT",
     "MAX_BUDGET_S",
     "MAX_EFFORT",

@@ -22,7 +22,7 @@ from typing import Any
 
 from app.contracts import Feedback, PlanContext, Proposal
 from app.domain import Stage, TimedWaypoint, Waypoint
-from app.solver._solve import DEFAULT_BUDGET_S, DEFAULT_EFFORT, AcceptCheck, SolverResult, solve, solve_times
+from app.solver._solve import DEFAULT_EFFORT, AcceptCheck, SolverResult, solve, solve_times
 from app.solver._tracking import reference_tracking, stage_acceptance
 from app.stl import Formula
 
@@ -55,30 +55,34 @@ class SolvedTimes:
 
 @dataclass
 class _Budget:
-    """What one solver call may spend: effort (the real budget) and a wall-clock cap, with where the cap came from."""
+    """What one solver call may spend: effort (what decides the answer) and, when the request set one, a
+    deadline in seconds from now, with what it came from."""
 
     effort: int
-    wall_s: float
-    source: str
+    deadline_s: float | None
+    source: str | None
 
 
-def _budget(context: PlanContext, effort: int, wall_s: float) -> _Budget:
-    """The request's `budgets.solver_effort` / `solver_wall_s` (else the planner's), the cap cut to the plan's deadline."""
+def _budget(context: PlanContext, effort: int, wall_s: float | None) -> _Budget:
+    """The request's `budgets.solver_effort` (else the planner's), and the request's deadline: its
+    `solver_wall_s` per search, or what is left of the plan's `deadline_s`, whichever comes first."""
     budgets = context.budgets
     effort = budgets.solver_effort or effort
     wall_s = budgets.solver_wall_s or wall_s
+    named_by = "the request's solver_wall_s" if budgets.solver_wall_s else "the planner's deadline"
+    deadline = _Budget(effort, wall_s, f"{named_by} of {wall_s:g} s" if wall_s else None)
     try:
         left = context.time_left()
-    except RuntimeError:  # no running loop: no deadline to respect
-        return _Budget(effort, wall_s, "the solver's wall-clock cap")
+    except RuntimeError:  # no running loop: no plan deadline to respect
+        return deadline
     usable = max(0.0, left - min(_RESERVE_S, left / 4))
-    if usable < wall_s:
+    if wall_s is None or usable < wall_s:
         return _Budget(
             effort, usable,
-            f"the plan's deadline_s of {budgets.deadline_s:g} s ({left:.3g} s left, less "
+            f"the request's deadline_s of {budgets.deadline_s:g} s ({left:.3g} s left, less "
             f"{left - usable:.2g} s kept for the trajectory stage)",
         )
-    return _Budget(effort, wall_s, "the solver's wall-clock cap")
+    return deadline
 
 
 class _ProgressRelay:
@@ -164,12 +168,12 @@ def _stats(result: SolverResult) -> dict:
 
 def _proposal(result: SolverResult, started: float, budget: _Budget) -> Proposal:
     """A solver run as a proposal without output yet; unsolved, it gives up with the solver's reason."""
-    stats = {**_stats(result), "wall_cap_s": round(budget.wall_s, 3)}
+    stats = {**_stats(result), "deadline_s": None if budget.deadline_s is None else round(budget.deadline_s, 3)}
     proposal: Proposal = Proposal(output=None, backend="solver", solver_stats=stats, latency_s=time.perf_counter() - started)
     if not result.solved:
         reason = result.reason
-        if result.stats.get("stopped_by") == "wall cap":
-            reason = f"{reason}; the cap was set by {budget.source}"
+        if result.stats.get("stopped_by") == "deadline":
+            reason = f"{reason}; the deadline was {budget.source}"
         proposal.parse_error = f"solver: {result.status.replace('_', ' ')}: {reason}"
         proposal.give_up = True
     return proposal
@@ -191,9 +195,9 @@ class SolverTaskPlanner:
     """Waypoints from the solver; each refusal in `feedback` asks for a more robust, different plan."""
 
     def __init__(
-        self, budget_s: float = DEFAULT_BUDGET_S, effort: int = DEFAULT_EFFORT, *, solved: SolvedTimes | None = None
+        self, budget_s: float | None = None, effort: int = DEFAULT_EFFORT, *, solved: SolvedTimes | None = None
     ) -> None:
-        """`effort` / `budget_s` (the wall-clock cap): used when the request's budgets name none. The times of
+        """`effort` / `budget_s` (a deadline per search; None: none): used when the request's budgets name none. The times of
         each proposal go to `solved` (for the time stage that shares it)."""
         self.budget_s = budget_s
         self.effort = effort
@@ -204,7 +208,7 @@ class SolverTaskPlanner:
         spec, scenario, start = context.spec, context.scenario, context.start
         budget = _budget(context, self.effort, self.budget_s)
         result = await _in_thread(
-            solve, context, "task", spec, scenario, budget.wall_s, effort=budget.effort, start=start,
+            solve, context, "task", spec, scenario, budget.deadline_s, effort=budget.effort, start=start,
             accept=stage_acceptance(spec, scenario, start, context.logical_spec),
             seed=len(feedback), margin=0.25 + 0.15 * len(feedback), avoid=_refused(feedback),
         )
@@ -223,7 +227,7 @@ class SolverTimePlanner:
     search."""
 
     def __init__(
-        self, budget_s: float = DEFAULT_BUDGET_S, effort: int = DEFAULT_EFFORT, *, solved: SolvedTimes | None = None
+        self, budget_s: float | None = None, effort: int = DEFAULT_EFFORT, *, solved: SolvedTimes | None = None
     ) -> None:
         self.budget_s = budget_s
         self.effort = effort
@@ -242,7 +246,7 @@ class SolverTimePlanner:
         spec, scenario, start = context.spec, context.scenario, context.start
         budget = _budget(context, self.effort, self.budget_s)
         result = await _in_thread(
-            solve_times, context, "time", spec, scenario, list(waypoints), budget.wall_s, effort=budget.effort,
+            solve_times, context, "time", spec, scenario, list(waypoints), budget.deadline_s, effort=budget.effort,
             start=start, accept=reference_tracking(spec, scenario, start), seed=len(feedback), margin=0.25 + 0.15 * len(feedback),
         )
         proposal: Proposal[list[TimedWaypoint]] = _proposal(result, started, budget)
@@ -252,7 +256,7 @@ class SolverTimePlanner:
 
 
 def solver_planners(
-    budget_s: float = DEFAULT_BUDGET_S, effort: int = DEFAULT_EFFORT
+    budget_s: float | None = None, effort: int = DEFAULT_EFFORT
 ) -> tuple[SolverTaskPlanner, SolverTimePlanner]:
     """The solver's task and time stages for one plan, handing the task stage's times to the time stage."""
     solved = SolvedTimes()

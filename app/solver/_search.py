@@ -98,12 +98,14 @@ def temporal_work(root: Node) -> int:
 
 
 class Effort:
-    """A deterministic work budget with a wall-clock safety cap and a cancel check.
+    """A deterministic work budget, with the caller's deadline (a request's budget, if it set one) and a
+    cancel check.
 
-    `spend(n)` counts work; `exhausted()` is true once the units are spent, the cap has passed or
-    `should_stop()` says so; `stopped_by` names which ("effort", "wall cap", "cancelled")."""
+    `spend(n)` counts work; `exhausted()` is true once the units are spent, the caller's deadline has
+    passed or `should_stop()` says so; `stopped_by` names which ("effort", "deadline", "cancelled").
+    Without a deadline nothing reads the clock: the effort alone decides the answer."""
 
-    def __init__(self, units: int, wall_deadline: float, should_stop: Callable[[], bool] | None = None) -> None:
+    def __init__(self, units: int, wall_deadline: float | None, should_stop: Callable[[], bool] | None = None) -> None:
         self.units = units
         self.used = 0
         self.wall_deadline = wall_deadline
@@ -117,8 +119,8 @@ class Effort:
         if self.stopped_by is None:
             if self.used >= self.units:
                 self.stopped_by = "effort"
-            elif time.monotonic() >= self.wall_deadline:
-                self.stopped_by = "wall cap"
+            elif self.wall_deadline is not None and time.monotonic() >= self.wall_deadline:
+                self.stopped_by = "deadline"
             elif self.should_stop is not None and self.should_stop():
                 self.stopped_by = "cancelled"
         return self.stopped_by is not None

@@ -25,10 +25,10 @@ if TYPE_CHECKING:
 
 SolverStatus = Literal["solved", "unsatisfiable", "gave_up"]
 # The search's budget is effort (plan evaluations, paths planned, 25 per tracking check): the same spec
-# gets the same answer on any machine load. The wall clock is only a safety cap.
+# gets the same answer on any machine load. A deadline is the caller's (a request's budget), never the
+# solver's own: without one, nothing but the effort stops the search.
 DEFAULT_EFFORT = 150_000
 MAX_EFFORT = SOLVER_MAX_EFFORT  # the most a request may ask for (Budgets.solver_effort)
-DEFAULT_BUDGET_S = 300.0  # the wall-clock safety cap: well past what the default effort takes under load
 MAX_BUDGET_S = SOLVER_MAX_WALL_S
 ProgressCallback = Callable[[dict], None]
 
@@ -108,7 +108,7 @@ def path_rho(spec: Formula, scenario: Scenario, path: list[tuple[float, float, f
 def solve(
     spec: Formula,
     scenario: Scenario,
-    budget_s: float = DEFAULT_BUDGET_S,
+    budget_s: float | None = None,
     *,
     effort: int = DEFAULT_EFFORT,
     start: Pose | None = None,
@@ -123,13 +123,13 @@ def solve(
 
     Returns `solved` only for waypoints whose densified timed path has rho >= 0 and that `accept`
     (when given) scores >= 0; `unsatisfiable` with the reason when a necessary condition fails;
-    `gave_up` when the `effort` budget is spent, the `budget_s` wall-clock safety cap passes or
-    `should_stop()` turns true (with the best rho seen). `avoid` lists earlier answers a caller
+    `gave_up` when the `effort` budget is spent, the caller's deadline `budget_s` (seconds from now;
+    None: none) passes or `should_stop()` turns true (with the best rho seen). `avoid` lists earlier answers a caller
     refused (they are not returned again). `progress` gets {effort_used, effort_budget, best_rho} (the
     highest so far) at every search step.
     """
     started = time.monotonic()
-    budget = Effort(max(int(effort), 1), started + max(budget_s, 0.0), should_stop)
+    budget = Effort(max(int(effort), 1), _deadline(started, budget_s), should_stop)
     start = start or scenario.robot.start
     info = spec_view(spec, scenario, (start.x, start.y))
     stats: dict = {"targets": len(info.targets) - 1, "gates": len(info.gates), "hard_obstacles": len(info.hard)}
@@ -195,9 +195,10 @@ def solve(
     return finish(
         "gave_up",
         reason=(
-            f"no plan met the spec {_stopped_text(budget, budget_s)} (the best plan found has robustness "
-            f"{_fmt(best_rho)}{closest}); the spec may be unsatisfiable, e.g. through what it requires at the "
-            "end of the plan"
+            f"no plan met the spec: {_stopped_text(budget, budget_s)}, after {planner.stats.evaluations} plans "
+            f"evaluated in {planner.stats.steps} search steps and {planner.stats.kicks} restarts (the best plan "
+            f"found has robustness {_fmt(best_rho)}{closest}); the spec may be unsatisfiable, e.g. through what it "
+            "requires at the end of the plan"
         ),
         rho=best_rho,
     )
@@ -207,7 +208,7 @@ def solve_times(
     spec: Formula,
     scenario: Scenario,
     waypoints: Sequence[Waypoint],
-    budget_s: float = DEFAULT_BUDGET_S,
+    budget_s: float | None = None,
     *,
     effort: int = DEFAULT_EFFORT,
     start: Pose | None = None,
@@ -220,7 +221,7 @@ def solve_times(
     """One time per given waypoint (straight legs between them) so that the timed path satisfies `spec`
     (budgets as for `solve`)."""
     started = time.monotonic()
-    budget = Effort(max(int(effort), 1), started + max(budget_s, 0.0), should_stop)
+    budget = Effort(max(int(effort), 1), _deadline(started, budget_s), should_stop)
     start = start or scenario.robot.start
     info = spec_view(spec, scenario, (start.x, start.y))
     info.targets = [
@@ -265,7 +266,10 @@ def solve_times(
     best_rho = path_rho(spec, scenario, timed_path(start, times_of(best))) if best.timeline.feasible else None
     return SolverResult(
         "gave_up",
-        reason=f"no timing of these waypoints met the spec {_stopped_text(budget, budget_s)} (best robustness {_fmt(best_rho)})",
+        reason=(
+            f"no timing of these waypoints met the spec: {_stopped_text(budget, budget_s)}, after "
+            f"{planner.stats.evaluations} timings evaluated (best robustness {_fmt(best_rho)})"
+        ),
         rho=best_rho,
         stats=stats,
     )
@@ -284,12 +288,20 @@ def _effort_stats(budget: Effort) -> dict:
     return {"effort_used": budget.used, "effort_budget": budget.units, "stopped_by": budget.stopped_by}
 
 
-def _stopped_text(budget: Effort, budget_s: float) -> str:
+def _deadline(started: float, budget_s: float | None) -> float | None:
+    return None if budget_s is None else started + max(budget_s, 0.0)
+
+
+def _stopped_text(budget: Effort, budget_s: float | None) -> str:
+    spent = f"{budget.used} of {budget.units} effort units spent"
     if budget.stopped_by == "cancelled":
-        return f"before the solve was cancelled ({budget.used} of {budget.units} effort units spent)"
-    if budget.stopped_by == "wall cap":
-        return f"before its {budget_s:g} s wall-clock cap ({budget.used} of {budget.units} effort units spent)"
-    return f"within its effort budget of {budget.units} units (plan evaluations, paths, tracking checks)"
+        return f"the solve was cancelled ({spent})"
+    if budget.stopped_by == "deadline":
+        return f"stopped at the caller's deadline of {budget_s:g} s ({spent})"
+    return (
+        f"gave up at the effort budget of {budget.units} units ({budget.used} used: plan evaluations, paths, "
+        "tracking checks)"
+    )
 
 
 def _fmt(value: float | None) -> str:
@@ -301,7 +313,6 @@ def _fmt(value: float | None) -> str:
 
 
 __all__ = [
-    "DEFAULT_BUDGET_S",
     "DEFAULT_EFFORT",
     "MAX_BUDGET_S",
     "MAX_EFFORT",

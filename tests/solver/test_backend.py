@@ -75,7 +75,8 @@ async def test_the_plan_deadline_bounds_the_solver_and_its_message_says_so(house
         sink=MemorySink(),
     )
     assert outcome.status == "failed"
-    assert "wall-clock cap" in outcome.reason and "deadline_s of 2 s" in outcome.reason
+    assert "stopped at the caller's deadline" in outcome.reason
+    assert "the deadline was the request's deadline_s of 2 s" in outcome.reason
 
 
 async def test_the_request_sets_the_solver_effort_within_the_operator_maximum(household, controller_stage):
@@ -203,3 +204,30 @@ async def test_a_plan_on_a_map_of_the_tests_succeeds_offline(name, stl, controll
     assert outcome.status == "succeeded", outcome.reason
     assert outcome.rho >= 0 and outcome.llm_calls == 0
     assert [(a.stage, a.verdict) for a in sink.attempts][:2] == [("task", "pass"), ("time", "pass")]
+
+
+async def test_a_give_up_reaches_the_report_in_the_solvers_own_words(household, controller_stage):
+    """run_plan's reason carries what the solver tried and its effort; the evaluation report keeps a
+    numbers-only account even when it leaves the row's text out."""
+    from app.evaluation import PlanRecord
+    from app.evaluation._metrics import plan_rows
+
+    sink = MemorySink()
+    request = PlanRequest(scenario="household", stl=SEAM, backend="solver", budgets=Budgets(solver_effort=400))
+    outcome = await run_request(
+        request, scenario=household, llm_client=None, llm_settings=None, trajectory_stage=controller_stage, sink=sink
+    )
+    assert outcome.status == "failed"
+    assert "gave up at the effort budget of 400 units" in outcome.reason and "plans evaluated" in outcome.reason
+    assert "best plan found has robustness" in outcome.reason
+    record = PlanRecord(
+        row_id="seam", scenario="household", difficulty="hard", plan_id="p", status=outcome.status,
+        reason=outcome.reason, attempts=sink.attempts,
+    )
+    [row] = plan_rows([record], with_reasons=False)
+    assert row.reason is None and row.failure_cause == "task: planner gave up"
+    stats = sink.attempts[-1].solver_stats
+    assert row.solver == (
+        f"task: gave up at the effort budget, {stats['effort_used']} of 400 effort units, "
+        f"{stats['evaluations']} plans evaluated, best rho {stats['best_rho']:g}"
+    )

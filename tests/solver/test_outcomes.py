@@ -69,21 +69,24 @@ def test_a_response_that_can_end_is_not_claimed_impossible(household):
     assert solve(spec, household, budget_s=10).status == "solved"
 
 
-def test_the_wall_clock_cap_is_respected(household):
+def test_a_callers_deadline_is_respected_and_named_as_such(household):
     started = time.monotonic()
     result = solve(household.spec(SEAM), household, budget_s=0.3, effort=10**6)
     elapsed = time.monotonic() - started
     assert result.status == "gave_up"
     assert elapsed < 0.3 + 1.0
-    assert result.stats["stopped_by"] == "wall cap" and "0.3 s wall-clock cap" in result.reason
+    assert result.stats["stopped_by"] == "deadline" and "stopped at the caller's deadline of 0.3 s" in result.reason
     assert result.timed_waypoints == [] and result.stats["evaluations"] > 0
 
 
 def test_an_effort_budget_gives_the_same_answer_every_time(household):
-    first, second = (solve(household.spec(SEAM), household, budget_s=120, effort=1500) for _ in range(2))
+    """No deadline: nothing but the effort stops the search, so two runs agree on everything."""
+    first, second = (solve(household.spec(SEAM), household, effort=1500) for _ in range(2))
     for result in (first, second):
         assert result.status == "gave_up" and result.stats["stopped_by"] == "effort"
-        assert "effort budget of 1500 units" in result.reason
+        assert "gave up at the effort budget of 1500 units" in result.reason
+        assert f"after {result.stats['evaluations']} plans evaluated" in result.reason
+    assert first.reason == second.reason and first.stats["steps"] == second.stats["steps"]
     assert first.stats["effort_used"] == second.stats["effort_used"] >= 1500
     assert first.stats["evaluations"] == second.stats["evaluations"] and first.rho == second.rho
 
