@@ -6,7 +6,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.domain import Budgets, PlanRequest, Pose
 from app.resources import AttemptResource, PlanLinks, PlanResource
-from app.scenarios import Box, Region, RobotModel, Rule
+from app.scenarios import Box, ExampleFormula, Region, RobotModel, Rule
 
 _PUBLIC = ConfigDict(ser_json_inf_nan="strings")
 Item = TypeVar("Item")
@@ -99,6 +99,9 @@ class ScenarioPublic(BaseModel):
     regions: list[Region]
     rules: list[Rule]
     environment: str = Field(description="the scenario as the planner prompts describe it")
+    examples: list[ExampleFormula] = Field(
+        default_factory=list, description="formulas over this scenario's regions that plan as written (docs/formulas.md)"
+    )
 
 
 class ScenariosPublic(BaseModel):

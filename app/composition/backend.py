@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -9,6 +10,7 @@ from app.cascade import LlmTaskPlanner, LlmTimePlanner, LlmTranslator
 from app.contracts import Planners, PlanRefused
 from app.domain import FALLBACKS, Backend, PlanRequest
 from app.llm import LlmConfigError, LlmSettings, LlmStage
+from app.scenarios import GUIDE, Scenario, ScenarioError, example_formulas, load_scenario
 from app.solver import solver_planners
 
 @dataclass(frozen=True)
@@ -20,11 +22,22 @@ class Wording:
     leave_backend_out: str
 
 
+def example_stl(scenario: Scenario) -> str:
+    """A formula over `scenario`'s own regions that plans as written (its first example formula)."""
+    examples = example_formulas(scenario)
+    return examples[0].stl if examples else "eventually[0,20](x > 0)"
+
+
 def _api_send_stl(scenario: str) -> str:
+    try:
+        stl = example_stl(load_scenario(scenario))
+    except ScenarioError:  # an unknown scenario is refused on its own; the advice needs no example then
+        example = ""
+    else:
+        example = f', for example {{"scenario": {json.dumps(scenario)}, "stl": {json.dumps(stl)}}}'
     return (
-        f"send `stl` instead, a formula over the scenario's regions (`GET /scenarios/{scenario}` lists them), "
-        'for example {"scenario": "' + scenario + '", "stl": "eventually[0,20](in(<Region>))"}; '
-        "with `backend` left out it runs on the LLM-free solver backend"
+        f"send `stl` instead, a formula over the scenario's regions (`GET /scenarios/{scenario}` lists them, with "
+        f"examples; the language: {GUIDE}){example}; with `backend` left out it runs on the LLM-free solver backend"
     )
 
 

@@ -11,7 +11,6 @@ import sys
 from datetime import datetime, timezone
 from typing import Any, Optional
 
-import shapely
 import typer
 from pydantic import ValidationError
 from rich.console import Console
@@ -19,15 +18,15 @@ from rich.status import Status
 from rich.table import Table
 
 from app.cascade import run_plan
-from app.composition.backend import Wording, planners_for
+from app.composition.backend import Wording, example_stl, planners_for
 from app.composition.configuration import load_configuration
 from app.composition.runner import file_controller_cache, trajectory_stage
 from app.contracts import MemorySink, PlanRefused
-from app.contracts.admission import SOLID_KINDS, admit, with_operator_defaults, within_trajectory_cap
+from app.contracts.admission import admit, with_operator_defaults, within_trajectory_cap
 from app.domain import FALLBACKS, Attempt, Backend, Budgets, PlanOutcome, PlanRequest, Stage
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
-from app.scenarios import Scenario, ScenarioError, load_scenario
+from app.scenarios import GUIDE, Scenario, ScenarioError, load_scenario
 from app.stl import StlSyntaxError
 
 
@@ -107,24 +106,16 @@ def plan(
 
 def _cli_wording(scenario: Scenario) -> Wording:
     """The refusals' advice in this command's options: `--stl` over a region of `scenario`, `t3 scenarios`."""
-    region = _nearest_region(scenario)
+    example = example_stl(scenario)
 
     def send_stl(name: str) -> str:
         return (
-            f"pass --stl instead, a formula over the scenario's regions (`t3 scenarios {name}` lists them), for "
-            f"example --stl 'eventually[0,20](in({region}))'; with --backend left out it runs on the LLM-free "
-            "solver backend"
+            f"pass --stl instead, a formula over the scenario's regions (`t3 scenarios {name}` lists them, with "
+            f"examples; the language: {GUIDE}), for example --stl '{example}'; with --backend left out it runs "
+            "on the LLM-free solver backend"
         )
 
     return Wording(send_stl, lambda backend: f"--backend {backend}", "leave --backend out")
-
-
-def _nearest_region(scenario: Scenario) -> str:
-    """The region an example formula can send the robot to soonest: the nearest to the start that is
-    neither solid nor where the robot already stands (any region when there is no such one)."""
-    start = shapely.Point(scenario.robot.start.x, scenario.robot.start.y)
-    away = [r for r in scenario.regions if r.kind not in SOLID_KINDS and not r.geometry.covers(start)]
-    return min(away or scenario.regions, key=lambda region: region.geometry.distance(start)).name
 
 
 class _ProgressSink(MemorySink):

@@ -5,6 +5,7 @@ Scenario files live in `scenarios/` (or `$T3_SCENARIOS_DIR`, or a `folder` argum
 """
 
 from app.scenarios._errors import ScenarioError, UnknownScenario
+from app.scenarios._examples import GUIDE, ExampleFormula, example_formulas, nearest_region
 from app.scenarios._instructions import Difficulty, InstructionRow, load_instructions
 from app.scenarios._loader import list_scenarios, load_scenario, load_scenario_file, scenario_names, scenarios_dir
 from app.scenarios._predicates import signed_distance
@@ -14,6 +15,8 @@ from app.scenarios._schema import Box, PolygonShape, Region, RegionKind, RobotMo
 __all__ = [
     "Box",
     "Difficulty",
+    "ExampleFormula",
+    "GUIDE",
     "InstructionRow",
     "PolygonShape",
     "Region",
@@ -23,10 +26,12 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "UnknownScenario",
+    "example_formulas",
     "list_scenarios",
     "load_instructions",
     "load_scenario",
     "load_scenario_file",
+    "nearest_region",
     "scenario_names",
     "scenarios_dir",
     "signed_distance",

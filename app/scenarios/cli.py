@@ -9,6 +9,7 @@ from rich.console import Console
 from rich.table import Table
 
 from app.scenarios._errors import ScenarioError, UnknownScenario
+from app.scenarios._examples import GUIDE, example_formulas
 from app.scenarios._loader import list_scenarios, load_scenario
 from app.scenarios._scenario import Scenario
 from app.scenarios._schema import format_number
@@ -48,6 +49,10 @@ def _show(console: Console, scenario: Scenario) -> None:
         console.print(rules)
     else:
         console.print("standing rules: none")
+    examples = Table("example formula (runs as written: t3 plan --stl '...')", "meaning", title=f"examples ({GUIDE})")
+    for example in example_formulas(scenario):
+        examples.add_row(example.stl, example.meaning)
+    console.print(examples)
 
 
 def scenarios(

@@ -1,6 +1,9 @@
 """Without an LLM, a refused plan says what is true once: instructions need an LLM (how to set one up),
 or send `stl` over the scenario's regions; and the OpenAPI document's first example runs as it is."""
 
+import json
+import re
+
 from tests.utils.problems import assert_problem
 
 
@@ -10,8 +13,13 @@ def test_an_instruction_without_an_llm_says_how_to_configure_one_or_send_stl(ser
                               "llm-not-configured")
     detail = body["detail"]
     assert "An instruction needs an LLM" in detail and "T3_LLM_BASE_URL and T3_LLM_MODEL" in detail
-    assert "GET /scenarios/chip" in detail and '"stl": "eventually[0,20](in(<Region>))"' in detail
+    assert "GET /scenarios/chip" in detail and "docs/formulas.md" in detail and "<" not in detail
     assert "choose a backend that needs no LLM" not in detail  # there is none for an instruction
+    example = json.loads(re.search(r"for example (\{.*?\})", detail).group(1))  # pasted as it is, it runs
+    with server.client() as http:
+        created = http.post("/plans", json=example)
+    assert created.status_code == 202, created.text
+    assert example["scenario"] == "chip" and "in(key1)" in example["stl"]  # the nearest region a robot may enter
 
 
 def test_the_solver_backend_with_an_instruction_and_no_llm_does_not_send_you_to_another_backend_alone(server):

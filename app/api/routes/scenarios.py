@@ -5,7 +5,7 @@ from fastapi import APIRouter
 from app.api.deps import ApiKeyDep, ScenariosDep
 from app.api.problems import Problem, problem_responses
 from app.api.schemas import ScenarioPublic, ScenariosPublic
-from app.scenarios import Scenario, UnknownScenario
+from app.scenarios import Scenario, UnknownScenario, example_formulas
 
 router = APIRouter(prefix="/scenarios", tags=["scenarios"])
 
@@ -20,6 +20,7 @@ def _public(scenario: Scenario) -> ScenarioPublic:
         regions=scenario.regions,
         rules=scenario.rules,
         environment=scenario.describe(),
+        examples=example_formulas(scenario),
     )
 
 

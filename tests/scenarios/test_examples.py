@@ -1,0 +1,53 @@
+"""Example formulas made from a scenario's own regions plan as written on the LLM-free solver (built-in
+maps and maps the project was not built for), and reach users through `t3 scenarios NAME` (`GET /scenarios/{name}`:
+tests/api/test_scenario_examples.py)."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from app.scenarios import example_formulas, load_scenario, load_scenario_file, nearest_region
+from app.solver import solve, stage_acceptance
+from tests.utils.paths import REPO_ROOT
+
+MAPS = Path(__file__).resolve().parents[1] / "solver" / "maps"
+BUILTIN = ("household", "chip", "navigation")
+
+
+def _scenarios():
+    return [load_scenario(name) for name in BUILTIN] + [load_scenario_file(MAPS / "office.yaml")]
+
+
+@pytest.mark.parametrize("scenario", _scenarios(), ids=lambda s: s.name)
+def test_every_example_formula_plans_as_written(scenario):
+    examples = example_formulas(scenario)
+    assert len(examples) == 5 and len({e.stl for e in examples}) == 5
+    region = nearest_region(scenario)
+    assert f"in({region})" in examples[0].stl and "<" not in " ".join(e.stl for e in examples)
+    for example in examples:
+        spec = scenario.spec(example.stl)  # parses over the scenario's regions, standing rules added
+        start = scenario.robot.start
+        result = solve(spec, scenario, effort=20_000, accept=stage_acceptance(spec, scenario, start))
+        assert result.status == "solved", f"{example.stl}: {result.reason}"
+        assert result.tracked_rho is not None and result.tracked_rho >= 0
+
+
+def test_the_nearest_region_is_one_the_robot_may_enter_and_is_not_in():
+    chip = load_scenario("chip")
+    region = next(r for r in chip.regions if r.name == nearest_region(chip))
+    assert region.kind not in ("wall", "obstacle", "door")
+    household = load_scenario("household")
+    assert nearest_region(household) == "LivingRoom"  # the start (1, 3) lies in none; LivingRoom is the nearest
+
+
+def test_t3_scenarios_name_prints_the_examples():
+    result = subprocess.run([sys.executable, "-m", "app", "scenarios", "navigation"], capture_output=True, text=True,
+                            timeout=60, cwd=REPO_ROOT, env={**os.environ, "COLUMNS": "250"})
+    assert result.returncode == 0, result.stderr
+    assert "docs/formulas.md" in result.stdout
+    for example in example_formulas(load_scenario("navigation")):
+        assert example.stl in result.stdout
+
