@@ -51,3 +51,18 @@ def test_t3_scenarios_name_prints_the_examples():
     for example in example_formulas(load_scenario("navigation")):
         assert example.stl in result.stdout
 
+
+
+def test_the_guide_lists_the_generated_examples_and_its_patrol_plans():
+    guide = (REPO_ROOT / "docs" / "formulas.md").read_text()
+    for name in BUILTIN:
+        section = guide.split(f"### {name}\n", 1)[1].split("\n\n###", 1)[0]
+        listed = [line.split("`")[1] for line in section.splitlines() if line.startswith("| `")]
+        assert listed == [e.stl for e in example_formulas(load_scenario(name))], name
+    household = load_scenario("household")
+    patrol = next(line.strip() for line in guide.splitlines() if line.startswith("      eventually[0,20](in(LivingRoom)"))
+    spec = household.spec(patrol)
+    result = solve(spec, household, effort=20_000, accept=stage_acceptance(spec, household, household.robot.start))
+    assert result.status == "solved", result.reason
+    visits = result.stats["visits"]
+    assert visits.count("Kitchen") >= 2 and visits.count("LivingRoom") >= 2
