@@ -203,7 +203,7 @@ class Budgets(BaseModel):
         description="effort units per solver search (None: the solver's default); the same effort gives the same answer on any machine load",
     )
     solver_wall_s: float | None = Field(
-        None, gt=0, le=SOLVER_MAX_WALL_S, description="wall-clock safety cap per solver search, seconds (None: the default)"
+        None, gt=0, le=SOLVER_MAX_WALL_S, description="a deadline per solver search, seconds (None: none; the effort alone decides, within deadline_s)"
     )
 
 

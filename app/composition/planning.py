@@ -45,6 +45,10 @@ def plan(
     solver_effort: Optional[int] = typer.Option(
         None, "--solver-effort", min=1, help="effort units per solver search (default: the solver's own)"
     ),
+    deadline: Optional[float] = typer.Option(
+        None, "--deadline", help="seconds the whole plan may take (the request's budgets.deadline_s; default: the "
+        "service's); the solver's answer is otherwise decided by its effort alone"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print the plan resource as JSON"),
 ) -> None:
     """Plan one instruction or STL formula in-process and print the outcome and every attempt."""
@@ -56,12 +60,14 @@ def plan(
         _fail(f"--logical-mode must be relaxed or untimed, not {logical_mode!r}")
     if backend is not None and backend not in list(Backend):
         _fail(f"--backend must be one of {', '.join(Backend)}, not {backend!r}")
+    if deadline is not None and not deadline > 0:
+        _fail(f"--deadline must be a number of seconds above 0, not {deadline:g}")
     if fallback not in (None, *FALLBACKS):
         _fail(f"--fallback can only be {' or '.join(FALLBACKS)}, not {fallback!r}")
     try:
         request = PlanRequest(
             scenario=scenario, stl=stl, instruction=instruction, backend=backend, fallback=fallback, model=model,
-            budgets=Budgets(solver_effort=solver_effort),
+            budgets=Budgets(solver_effort=solver_effort, **({} if deadline is None else {"deadline_s": deadline})),
         )
     except ValidationError as exc:
         _fail("; ".join(f"--{'.'.join(map(str, error['loc'])).replace('_', '-')}: {error['msg']}" for error in exc.errors()))
