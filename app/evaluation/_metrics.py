@@ -212,12 +212,15 @@ def solver_summary(record: PlanRecord) -> str | None:
     last = searched[-1]
     stats = last.solver_stats or {}
     if stats.get("status") == "unsatisfiable":
-        return f"{last.stage}: proved unsatisfiable in {_number(stats.get('time_s'))} s"
+        took = f" in {_number(stats['time_s'])} s" if stats.get("time_s") is not None else ""
+        return f"{last.stage}: proved unsatisfiable{took}"
     stopped = {
         "effort": "gave up at the effort budget",
         "deadline": "stopped at the request's deadline",
         "cancelled": "cancelled",
-    }.get(str(stats.get("stopped_by")), "gave up before searching")
+    }.get(str(stats.get("stopped_by")))
+    if stopped is None:  # no search ran: the spec lies beyond what the solver plans, or it cannot evaluate it
+        return f"{last.stage}: gave up before searching"
     parts = [f"{last.stage}: {stopped}"]
     if stats.get("effort_budget") is not None:
         parts.append(f"{_number(stats.get('effort_used'))} of {_number(stats.get('effort_budget'))} effort units")

@@ -176,3 +176,24 @@ def test_t3_eval_prints_both_rates_and_the_counts(tmp_path):
     assert {plan.row_id: plan.failure_cause for plan in report.plans} == {
         "bad": "STL does not parse", "ok": None, "unsat": "task: shown unsatisfiable",
     }
+
+
+def test_the_solver_column_keeps_the_solvers_account_in_a_redacted_report():
+    searched = solver_attempt("task", "error", "gave_up", GAVE_UP)
+    searched.solver_stats.update(stopped_by="deadline", effort_used=812, effort_budget=150_000, evaluations=97,
+                                 deadline_s=1.5, best_rho=-0.25)
+    missed = record("e-late", "simple", "failed", [searched], reason=f"task planner (solver): {GAVE_UP}")
+    report = build_report(
+        [missed, PROVED], run="unit", dataset="d.jsonl", dataset_sha256="0" * 64, scenario="household",
+        backend="solver", model=None, concurrency=1, created_at=datetime(2026, 1, 1, tzinfo=timezone.utc),
+        eval_wall_s=2.0, difficulty_source="given", difficulty_note=None, rows_in_dataset=2, redacted=True,
+    )
+    rows = {plan.row_id: plan for plan in report.plans}
+    assert rows["e-late"].reason is None
+    assert rows["e-late"].solver == (
+        "task: stopped at the request's deadline, 812 of 150000 effort units, 97 plans evaluated, deadline 1.5 s, "
+        "best rho -0.25"
+    )
+    assert rows["b-unsat"].solver == "task: proved unsatisfiable"  # its reason (which names Kitchen) is left out
+    markdown = render_markdown(report, None)
+    assert "| Solver |" in markdown and "812 of 150000 effort units" in markdown and "Kitchen" not in markdown

@@ -45,7 +45,8 @@ def test_every_impossible_spec_of_the_table_is_proved_unsatisfiable(scenarios, r
 def test_the_table_covers_every_proof_class():
     assert len(IMPOSSIBLE) >= 15
     stls = " ".join(r["stl"] for r in IMPOSSIBLE)
-    for shape in ("always[1.5, 5]", "eventually[0, 1]", "always (not in(Kitchen))", "until", "implies"):
+    shapes = ("always[1.5, 5]", "eventually[0, 1]", "always (not in(Kitchen))", "until", "implies", "always eventually")
+    for shape in shapes:
         assert shape in stls, shape
 
 
