@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 from app.cascade import LlmTaskPlanner, LlmTimePlanner, LlmTranslator
 from app.contracts import Planners, PlanRefused
@@ -22,26 +24,34 @@ class Wording:
     leave_backend_out: str
 
 
-def example_stl(scenario: Scenario) -> str:
-    """A formula over `scenario`'s own regions that plans as written (its first example formula)."""
+def example_stl(scenario: Scenario) -> str | None:
+    """A formula over `scenario`'s own regions that plans as written (its first example formula); None for
+    a map without a region to go to."""
     examples = example_formulas(scenario)
-    return examples[0].stl if examples else "eventually[0,20](x > 0)"
+    return examples[0].stl if examples else None
 
 
-def _api_send_stl(scenario: str) -> str:
+def _api_send_stl(scenario: str, folder: Path | None = None) -> str:
     try:
-        stl = example_stl(load_scenario(scenario))
+        stl = example_stl(load_scenario(scenario, folder))
     except ScenarioError:  # an unknown scenario is refused on its own; the advice needs no example then
-        example = ""
-    else:
-        example = f', for example {{"scenario": {json.dumps(scenario)}, "stl": {json.dumps(stl)}}}'
+        stl = None
+    example = "" if stl is None else f', for example {{"scenario": {json.dumps(scenario)}, "stl": {json.dumps(stl)}}}'
     return (
         f"send `stl` instead, a formula over the scenario's regions (`GET /scenarios/{scenario}` lists them, with "
         f"examples; the language: {GUIDE}){example}; with `backend` left out it runs on the LLM-free solver backend"
     )
 
 
-API_WORDING = Wording(_api_send_stl, lambda backend: f"backend '{backend}'", "leave `backend` out")
+def api_wording(scenarios_folder: Path | None = None) -> Wording:
+    """The HTTP API's wording; its examples come from the scenarios in `scenarios_folder` (None: the default)."""
+    return Wording(
+        functools.partial(_api_send_stl, folder=scenarios_folder), lambda backend: f"backend '{backend}'",
+        "leave `backend` out",
+    )
+
+
+API_WORDING = api_wording()
 
 
 def choose_backend(request: PlanRequest, llm: LlmSettings, wording: Wording = API_WORDING) -> Backend:

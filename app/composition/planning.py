@@ -112,13 +112,14 @@ def plan(
 
 def _cli_wording(scenario: Scenario) -> Wording:
     """The refusals' advice in this command's options: `--stl` over a region of `scenario`, `t3 scenarios`."""
-    example = example_stl(scenario)
+    stl = example_stl(scenario)
+    example = "" if stl is None else f", for example --stl '{stl}'"
 
     def send_stl(name: str) -> str:
         return (
             f"pass --stl instead, a formula over the scenario's regions (`t3 scenarios {name}` lists them, with "
-            f"examples; the language: {GUIDE}), for example --stl '{example}'; with --backend left out it runs "
-            "on the LLM-free solver backend"
+            f"examples; the language: {GUIDE}){example}; with --backend left out it runs on the LLM-free solver "
+            "backend"
         )
 
     return Wording(send_stl, lambda backend: f"--backend {backend}", "leave --backend out")
