@@ -7,7 +7,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.domain import Budgets, PlanRequest, Pose
 from app.resources import AttemptResource, PlanLinks, PlanResource
-from app.scenarios import Box, Region, RobotModel, Rule
+from app.scenarios import Box, ExampleFormula, Region, RobotModel, Rule
 
 _PUBLIC = ConfigDict(ser_json_inf_nan="strings")
 Item = TypeVar("Item")
@@ -67,12 +67,6 @@ class PlanPublic(PlanResource):
 
     id: str
     links: PlanLinksPublic
-    scenario_version: int | None = Field(
-        None, description="the version of the user's scenario the plan was planned on (null: a built-in)"
-    )
-    scenario_hash: str | None = Field(
-        None, description="sha256 of the canonical scenario document the plan was planned on"
-    )
 
 
 class Page(BaseModel, Generic[Item]):
@@ -116,6 +110,9 @@ class ScenarioPublic(BaseModel):
     content_hash: str = Field(description="sha256 of the canonical scenario document; a plan records it")
     created_at: datetime | None = Field(description="when this version was made (null: a built-in)")
     archived: bool = Field(False, description="deleted by its owner: only its plans still read it, by version")
+    examples: list[ExampleFormula] = Field(
+        default_factory=list, description="formulas over this scenario's regions that plan as written (docs/formulas.md)"
+    )
 
 
 class ScenariosPublic(BaseModel):

@@ -12,7 +12,6 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, NoReturn, Optional
 
-import shapely
 import typer
 from pydantic import ValidationError
 from rich.console import Console
@@ -20,16 +19,26 @@ from rich.status import Status
 from rich.table import Table
 
 from app.cascade import run_plan
-from app.composition.backend import Wording, planners_for
+from app.composition.backend import Wording, example_stl, planners_for
 from app.composition.configuration import load_configuration
 from app.composition.runner import file_controller_cache, trajectory_stage
 from app.contracts import MemorySink, PlanRefused
-from app.contracts.admission import SOLID_KINDS, admit, with_operator_defaults, within_trajectory_cap
+from app.contracts.admission import admit, with_operator_defaults, within_trajectory_cap
 from app.domain import FALLBACKS, Attempt, Backend, Budgets, PlanOutcome, PlanRequest, Stage
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource
 from app.core.config import Settings
-from app.scenarios import Scenario, ScenarioError, ScenarioInvalid, ScenarioLimits, load_scenario, read_document_file
+from app.scenarios import (
+    GUIDE,
+    Scenario,
+    ScenarioError,
+    ScenarioInvalid,
+    ScenarioLimits,
+    canonical_document,
+    content_hash,
+    load_scenario,
+    read_document_file,
+)
 from app.stl import StlSyntaxError
 
 
@@ -52,6 +61,10 @@ def plan(
     solver_effort: Optional[int] = typer.Option(
         None, "--solver-effort", min=1, help="effort units per solver search (default: the solver's own)"
     ),
+    deadline: Optional[float] = typer.Option(
+        None, "--deadline", help="seconds the whole plan may take (the request's budgets.deadline_s; default: the "
+        "service's); the solver's answer is otherwise decided by its effort alone"
+    ),
     as_json: bool = typer.Option(False, "--json", help="print the plan resource as JSON"),
 ) -> None:
     """Plan one instruction or STL formula in-process and print the outcome and every attempt."""
@@ -65,6 +78,8 @@ def plan(
         _fail(f"--logical-mode must be relaxed or untimed, not {logical_mode!r}")
     if backend is not None and backend not in list(Backend):
         _fail(f"--backend must be one of {', '.join(Backend)}, not {backend!r}")
+    if deadline is not None and not deadline > 0:
+        _fail(f"--deadline must be a number of seconds above 0, not {deadline:g}")
     if fallback not in (None, *FALLBACKS):
         _fail(f"--fallback can only be {' or '.join(FALLBACKS)}, not {fallback!r}")
     configuration = load_configuration()
@@ -72,7 +87,7 @@ def plan(
     try:
         request = PlanRequest(
             scenario=loaded.name, stl=stl, instruction=instruction, backend=backend, fallback=fallback, model=model,
-            budgets=Budgets(solver_effort=solver_effort),
+            budgets=Budgets(solver_effort=solver_effort, **({} if deadline is None else {"deadline_s": deadline})),
         )
     except ValidationError as exc:
         _fail("; ".join(f"--{'.'.join(map(str, error['loc'])).replace('_', '-')}: {error['msg']}" for error in exc.errors()))
@@ -102,7 +117,10 @@ def plan(
         with Console(stderr=True).status("planning: starting", spinner="dots") as status:
             outcome, attempts = asyncio.run(go(_ProgressSink(status)))
     state = in_process_state(ran, outcome, attempts, started_at=started_at, finished_at=datetime.now(timezone.utc))
-    document = _plan_document(plan_resource(ran, outcome, state), attempts)
+    resource = plan_resource(ran, outcome, state).model_copy(
+        update={"scenario_hash": content_hash(canonical_document(loaded))}
+    )
+    document = _plan_document(resource, attempts)
     if as_json:
         typer.echo(json.dumps(document, indent=2))
     else:
@@ -112,24 +130,17 @@ def plan(
 
 def _cli_wording(scenario: Scenario) -> Wording:
     """The refusals' advice in this command's options: `--stl` over a region of `scenario`, `t3 scenarios`."""
-    region = _nearest_region(scenario)
+    stl = example_stl(scenario)
+    example = "" if stl is None else f", for example --stl '{stl}'"
 
     def send_stl(name: str) -> str:
         return (
-            f"pass --stl instead, a formula over the scenario's regions (`t3 scenarios {name}` lists them), for "
-            f"example --stl 'eventually[0,20](in({region}))'; with --backend left out it runs on the LLM-free "
-            "solver backend"
+            f"pass --stl instead, a formula over the scenario's regions (`t3 scenarios {name}` lists them, with "
+            f"examples; the language: {GUIDE}){example}; with --backend left out it runs on the LLM-free solver "
+            "backend"
         )
 
     return Wording(send_stl, lambda backend: f"--backend {backend}", "leave --backend out")
-
-
-def _nearest_region(scenario: Scenario) -> str:
-    """The region an example formula can send the robot to soonest: the nearest to the start that is
-    neither solid nor where the robot already stands (any region when there is no such one)."""
-    start = shapely.Point(scenario.robot.start.x, scenario.robot.start.y)
-    away = [r for r in scenario.regions if r.kind not in SOLID_KINDS and not r.geometry.covers(start)]
-    return min(away or scenario.regions, key=lambda region: region.geometry.distance(start)).name
 
 
 def _scenario(name: str | None, file: Path | None, settings: Settings) -> Scenario:

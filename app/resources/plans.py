@@ -53,6 +53,12 @@ class PlanResource(BaseModel):
     status: PlanStatus
     stage: str | None = Field(None, description="the stage running now, or the last one that ran")
     scenario: str
+    scenario_version: int | None = Field(
+        None, description="the version of the user's scenario the plan was planned on (null: a built-in or a file)"
+    )
+    scenario_hash: str | None = Field(
+        None, description="sha256 of the canonical scenario document the plan was planned on"
+    )
     instruction: str | None
     stl: str | None = Field(description="the formula given, or the one translated from the instruction")
     backend: Backend | None

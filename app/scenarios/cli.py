@@ -16,6 +16,7 @@ from typer.core import TyperGroup
 
 from app.core.config import Settings
 from app.scenarios._errors import ScenarioError, UnknownScenario
+from app.scenarios._examples import GUIDE, example_formulas
 from app.scenarios._loader import list_scenarios, load_scenario, scenario_names
 from app.scenarios._scenario import Scenario
 from app.scenarios._schema import format_number
@@ -63,6 +64,10 @@ def _show(console: Console, scenario: Scenario) -> None:
         console.print(rules)
     else:
         console.print("standing rules: none")
+    examples = Table("example formula (runs as written: t3 plan --stl '...')", "meaning", title=f"examples ({GUIDE})")
+    for example in example_formulas(scenario):
+        examples.add_row(example.stl, example.meaning)
+    console.print(examples)
 
 
 def scenarios(

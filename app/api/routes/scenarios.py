@@ -11,7 +11,15 @@ from app.api.catalog import ScenarioCatalog
 from app.api.deps import ApiKeyDep, DatabaseDep, ScenariosDep
 from app.api.problems import Problem, problem_responses
 from app.api.schemas import ScenarioPublic, ScenariosPublic
-from app.scenarios import Scenario, ScenarioInvalid, UnknownScenario, canonical_document, content_hash, read_document
+from app.scenarios import (
+    Scenario,
+    ScenarioInvalid,
+    UnknownScenario,
+    canonical_document,
+    content_hash,
+    example_formulas,
+    read_document,
+)
 from app.storage import scenarios as store
 from app.storage.scenarios import StoredScenario
 
@@ -51,6 +59,7 @@ def _public(
         content_hash=digest,
         created_at=created_at,
         archived=archived,
+        examples=example_formulas(scenario),
     )
 
 
