@@ -25,6 +25,8 @@ COMMANDS: dict[str, tuple[tuple[str, ...], str]] = {
              "worker; write the report."),
     "export-sft": (("app.evaluation.cli",), "Export verified LLM answers (prompt, reasoning, answer) as a "
                    "LLaMA-Factory SFT dataset."),
+    "dataset": (("app.dataset.cli",), "Training data from the solver: the task and time planners' own prompts "
+                "with verified answers, for any map."),
     "scenarios": (("app.scenarios.cli",), "List the scenarios, or show one: regions, robot and standing rules."),
     "migrate": (("app.storage.cli",), "Apply the database migrations (Alembic upgrade head)."),
     "verify": (("app.verification.cli",), "Verify a trajectory against an STL formula: prints rho and why it fails "
