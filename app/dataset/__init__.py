@@ -16,7 +16,7 @@ from app.dataset._build import (
     build_dataset,
     dataset_statistics,
     scenario_hash,
-    test_families,
+    held_out_families,
 )
 from app.dataset._examples import build_examples, plan_context
 from app.dataset._specgen import FAMILIES, SpecDraft, SpecGenerator
@@ -34,5 +34,5 @@ __all__ = [
     "dataset_statistics",
     "plan_context",
     "scenario_hash",
-    "test_families",
+    "held_out_families",
 ]

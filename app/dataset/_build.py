@@ -34,6 +34,7 @@ SPLITS = ("train", "test")
 TEST_FAMILY_SHARE = 0.2
 DEFAULT_EFFORT = 40_000
 CALIBRATION_EFFORT = 20_000
+MAX_REDRAWS = 20  # draws per spec index before a repeat of an earlier spec is given up on (small maps run out)
 MAX_SPECS = 1_000_000
 CHARS_PER_TOKEN = 3
 
@@ -63,7 +64,7 @@ def scenario_hash(scenario: Scenario) -> str:
     return hashlib.sha256(scenario.model_dump_json().encode()).hexdigest()
 
 
-def test_families(seed: int) -> list[str]:
+def held_out_families(seed: int) -> list[str]:
     """The families held out for the test split: drawn from the whole catalogue by seed, so the split is
     the same however many specs a run adds."""
     count = max(1, round(len(FAMILIES) * TEST_FAMILY_SHARE))
@@ -87,16 +88,17 @@ def calibrate(scenario: Scenario, effort: int, budget_s: float) -> dict[str, flo
 
 
 def solve_spec(
-    source: ScenarioSource, seed: int, index: int, effort: int, budget_s: float, reach_s: dict[str, float],
+    source: ScenarioSource, seed: int, index: int, redraw: int, effort: int, budget_s: float,
+    reach_s: dict[str, float],
 ) -> dict[str, Any]:
     """Spec `index`: solved and turned into examples, or left out and why (runs in a worker process)."""
     scenario = source.load()
     started, cpu = time.perf_counter(), time.process_time()
-    draft = SpecGenerator(scenario, seed, reach_s).draft(index)
+    draft = SpecGenerator(scenario, seed, reach_s).draft(index, redraw)
     spec = scenario.spec(draft.stl)
     result = solve(spec, scenario, budget_s, effort=effort, seed=index)
     line: dict[str, Any] = {
-        "index": index, "stl": draft.stl, "family": draft.family, "params": draft.params, "status": result.status,
+        "index": index, "redraw": redraw, "stl": draft.stl, "family": draft.family, "params": draft.params, "status": result.status,
         "solver_rho": result.rho, "effort_used": result.stats.get("effort_used"), "examples": [], "rejected": [],
     }
     if not result.solved:
@@ -184,18 +186,22 @@ def build_dataset(
     keys = {record["key"] for record in _read_jsonl(examples_path)}
     summary = BuildSummary(folder, specs_total=specs, specs_new=0, examples_new=0)
 
-    todo = []
+    todo: list[tuple[int, int]] = []  # (index, redraw)
     duplicates = []
     for index in range(specs):
         if index in done:
             continue
-        draft = generator.draft(index)
+        for redraw in range(MAX_REDRAWS):
+            draft = generator.draft(index, redraw)
+            if draft.stl not in seen_stl:
+                break
         if draft.stl in seen_stl:
-            duplicates.append({"index": index, "stl": draft.stl, "family": draft.family, "params": draft.params,
-                               "status": "duplicate", "why": "the same spec was drawn before"})
+            duplicates.append({"index": index, "redraw": redraw, "stl": draft.stl, "family": draft.family,
+                               "params": draft.params, "status": "duplicate",
+                               "why": f"every one of {MAX_REDRAWS} draws repeated an earlier spec"})
             continue
         seen_stl.add(draft.stl)
-        todo.append(index)
+        todo.append((index, redraw))
 
     with specs_path.open("a", encoding="utf-8") as spec_log, examples_path.open("a", encoding="utf-8") as example_log:
         def record(line: dict[str, Any]) -> None:
@@ -230,11 +236,12 @@ def build_dataset(
         for line in duplicates:
             record(line)
         if concurrency == 1 or len(todo) <= 1:
-            for index in todo:
-                record(solve_spec(source, seed, index, effort, budget_s, reach_s))
+            for index, redraw in todo:
+                record(solve_spec(source, seed, index, redraw, effort, budget_s, reach_s))
         else:
             with ProcessPoolExecutor(max_workers=min(concurrency, len(todo))) as pool:
-                futures = [pool.submit(solve_spec, source, seed, index, effort, budget_s, reach_s) for index in todo]
+                futures = [pool.submit(solve_spec, source, seed, index, redraw, effort, budget_s, reach_s)
+                           for index, redraw in todo]
                 for future in as_completed(futures):
                     record(future.result())
 
@@ -245,7 +252,7 @@ def build_dataset(
 
 def write_exports(folder: Path, seed: int) -> list[Path]:
     """train/ and test/ (split by family), each with alpaca, sharegpt and OpenAI chat files, and dataset_info.json."""
-    held_out = set(test_families(seed))
+    held_out = set(held_out_families(seed))
     handles = {}
     files = []
     for split in SPLITS:
@@ -293,7 +300,7 @@ def _quantiles(values: list[float]) -> tuple[float, float, float]:
 
 def dataset_statistics(folder: Path, seed: int) -> dict[str, Any]:
     """What the card reports, read from the folder's state files."""
-    held_out = set(test_families(seed))
+    held_out = set(held_out_families(seed))
     examples = {record["key"]: record for record in _read_jsonl(folder / "examples.jsonl")}.values()
     specs = list(_read_jsonl(folder / "specs.jsonl"))
     by_stage: Counter = Counter()
@@ -321,7 +328,7 @@ def dataset_statistics(folder: Path, seed: int) -> dict[str, Any]:
         "examples": sum(by_stage.values()),
         "by_stage": dict(by_stage),
         "by_family": {family: dict(counts) for family, counts in sorted(by_family.items())},
-        "test_families": sorted(held_out),
+        "held_out_families": sorted(held_out),
         "left_out": dict(left_out),
         "rho": {stage: dict(zip(("median", "p95", "max"), _quantiles(values)), min=min(values))
                 for stage, values in rho.items()},
@@ -335,7 +342,7 @@ def dataset_statistics(folder: Path, seed: int) -> dict[str, Any]:
 def write_card(folder: Path, manifest: dict[str, Any]) -> Path:
     """README.md: what the dataset holds and how it was made."""
     stats = dataset_statistics(folder, manifest["seed"])
-    held_out = set(stats["test_families"])
+    held_out = set(stats["held_out_families"])
     lines = [
         f"# T3 solver dataset: {manifest['scenario']}",
         "",
@@ -349,7 +356,7 @@ def write_card(folder: Path, manifest: dict[str, Any]) -> Path:
         f"- Seed {manifest['seed']}, solver effort {manifest['effort']:,} per spec",
         f"- Specs drawn: {stats['specs']}, solved: {stats['specs_solved']}; examples: {stats['examples']} "
         f"({', '.join(f'{stage} {count}' for stage, count in sorted(stats['by_stage'].items()))})",
-        f"- Split by spec family (no family in both): test = {', '.join(stats['test_families'])}; train = the rest",
+        f"- Split by spec family (no family in both): test = {', '.join(stats['held_out_families'])}; train = the rest",
         "- Files: `train/` and `test/`, each with LLaMA-Factory alpaca (`t3_sft_alpaca.jsonl`) and sharegpt "
         "(`t3_sft_sharegpt.jsonl`), described in `dataset_info.json`, and OpenAI chat (`t3_openai_chat.jsonl`); "
         "`examples.jsonl` holds every example with its metadata (spec, family, parameters, parsed answer, rho, "

@@ -94,7 +94,7 @@ def build_examples(
         return [], [Rejected("task", f"logical verification: {_first_line(verdict.explanation)}")]
     task = Example("task", task_messages(context, []), task_answer, [list(p) for p in points], verdict.rho, verdict.check)
 
-    times = _times(start, timed, waypoints)
+    times = _times(start, timed, waypoints, float(scenario.robot.v_max))
     time_answer = json.dumps(
         {"reasoning": time_reasoning(scenario, draft, start, waypoints, times, regions), "times": times},
         ensure_ascii=False,
@@ -118,14 +118,17 @@ def _first_line(text: str) -> str:
     return (text or "").strip().splitlines()[0] if (text or "").strip() else "refused"
 
 
-def _times(start: Pose, timed: Sequence[TimedWaypoint], waypoints: Sequence[Waypoint]) -> list[float]:
-    """The solver's times to TIME_DIGITS, each rounded up so that rounding never shortens a leg."""
+def _times(start: Pose, timed: Sequence[TimedWaypoint], waypoints: Sequence[Waypoint], v_max: float) -> list[float]:
+    """The solver's times to TIME_DIGITS, rounded up, and never a leg of the rounded waypoints shorter than
+    its drive at v_max (rounding a time or a coordinate could otherwise make a leg too fast)."""
     scale = 10**TIME_DIGITS
-    times, previous = [], 0.0
-    for point in timed:
-        t = max(math.ceil(point.t * scale - 1e-6) / scale, previous)
+    up = lambda t: math.ceil(t * scale - 1e-6) / scale  # noqa: E731
+    times, previous, here = [], 0.0, (start.x, start.y)
+    for point, waypoint in zip(timed, waypoints):
+        drive = math.dist(here, (waypoint.x, waypoint.y)) / v_max
+        t = max(up(point.t), up(previous + drive * (1 + 1e-9)) if drive > 0 else previous)
         times.append(t)
-        previous = t
+        previous, here = t, (waypoint.x, waypoint.y)
     return times
 
 

@@ -97,8 +97,9 @@ class SpecGenerator:
         self.speed = float(scenario.robot.v_max) * _PLANNING_SPEED_SHARE
         self.reach_s = dict(reach_s or {})  # measured seconds from the start into a region (see `calibrate`)
 
-    def draft(self, index: int) -> SpecDraft:
-        rng = random.Random(f"{self.seed}:{index}")
+    def draft(self, index: int, redraw: int = 0) -> SpecDraft:
+        """Spec `index` (its `redraw`-th alternative, for when the first repeats an earlier spec)."""
+        rng = random.Random(f"{self.seed}:{index}" + (f":{redraw}" if redraw else ""))
         family = FAMILIES[rng.randrange(len(FAMILIES))]
         picked = rng.sample(self.targets, min(3, len(self.targets)))
         names = [region.name for region in picked]
