@@ -23,13 +23,14 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from app.dataset._examples import build_examples, inside_intervals
+from app.dataset._examples import build_examples, inside_intervals, retry_examples
 from app.dataset._specgen import FAMILIES, SpecGenerator
 from app.evaluation._sft import ALPACA_FILE, SHAREGPT_FILE, SftExample, dataset_info
 from app.scenarios import Scenario, load_scenario, load_scenario_file
 from app.solver import MAX_EFFORT, solve
 
 OPENAI_FILE = "t3_openai_chat.jsonl"
+STAGES = ("task", "time", "task-retry", "time-retry")  # a retry: a wrong first answer, its feedback, the fix
 SPLITS = ("train", "test")
 TEST_FAMILY_SHARE = 0.2
 DEFAULT_EFFORT = 40_000
@@ -89,7 +90,7 @@ def calibrate(scenario: Scenario, effort: int, budget_s: float) -> dict[str, flo
 
 def solve_spec(
     source: ScenarioSource, seed: int, index: int, redraw: int, effort: int, budget_s: float,
-    reach_s: dict[str, float],
+    reach_s: dict[str, float], retries: bool = False,
 ) -> dict[str, Any]:
     """Spec `index`: solved and turned into examples, or left out and why (runs in a worker process)."""
     scenario = source.load()
@@ -105,12 +106,19 @@ def solve_spec(
         line["why"] = (result.reason or result.status).splitlines()[0][:300]
     else:
         examples, rejected = build_examples(scenario, draft, result.timed_waypoints)
+        if retries and examples:
+            task, time_example = examples[0], examples[1] if len(examples) > 1 else None
+            more, refused = retry_examples(scenario, draft, task, time_example)
+            examples, rejected = examples + more, rejected + refused
         line["rejected"] = [{"stage": r.stage, "why": r.why[:300]} for r in rejected]
         for example in examples:
-            system = example.messages[0]["content"] if example.messages[0]["role"] == "system" else None
+            turns = list(example.messages)
+            system = turns.pop(0)["content"] if turns[0]["role"] == "system" else None
+            history = [[turns[i]["content"], turns[i + 1]["content"]] for i in range(0, len(turns) - 1, 2)]
             line["examples"].append({
-                "stage": example.stage, "system": system, "prompt": example.messages[-1]["content"],
+                "stage": example.stage, "system": system, "history": history, "prompt": turns[-1]["content"],
                 "answer": example.answer, "parsed": example.parsed, "rho": example.rho, "check": example.check,
+                "mistake": example.mistake,
             })
     line["wall_s"] = round(time.perf_counter() - started, 4)
     line["cpu_s"] = round(time.process_time() - cpu, 4)
@@ -140,8 +148,8 @@ def _read_jsonl(path: Path) -> Iterator[dict[str, Any]]:
                 continue
 
 
-def _example_key(system: str | None, prompt: str, answer: str) -> str:
-    return SftExample(system, [], prompt, answer, {}).key()
+def _example_key(system: str | None, history: list[list[str]], prompt: str, answer: str) -> str:
+    return SftExample(system, [(user, assistant) for user, assistant in history], prompt, answer, {}).key()
 
 
 def _check_manifest(folder: Path, manifest: dict[str, Any]) -> dict[str, float] | None:
@@ -153,8 +161,8 @@ def _check_manifest(folder: Path, manifest: dict[str, Any]) -> dict[str, float] 
         stored = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:
         raise DatasetError(f"{path}: not valid JSON ({exc.msg}); move the folder away or fix it") from None
-    for key in ("scenario", "scenario_sha256", "seed", "effort"):
-        if stored.get(key) != manifest[key]:
+    for key in ("scenario", "scenario_sha256", "seed", "effort", "retries"):
+        if stored.get(key, False if key == "retries" else None) != manifest[key]:
             raise DatasetError(
                 f"{folder} holds a build with {key} {stored.get(key)!r}, not {manifest[key]!r}: resume it with the "
                 "same settings or choose another --out folder"
@@ -164,7 +172,8 @@ def _check_manifest(folder: Path, manifest: dict[str, Any]) -> dict[str, float] 
 
 def build_dataset(
     source: ScenarioSource, specs: int, folder: Path, *, seed: int = 0, concurrency: int = 1,
-    effort: int = DEFAULT_EFFORT, budget_s: float = 120.0, progress: Callable[[int, int], None] | None = None,
+    effort: int = DEFAULT_EFFORT, budget_s: float = 120.0, retries: bool = False,
+    progress: Callable[[int, int], None] | None = None,
 ) -> BuildSummary:
     """Bring `folder` to `specs` specs for the scenario (adding only those missing) and rewrite the exports."""
     if not 1 <= specs <= MAX_SPECS:
@@ -176,7 +185,7 @@ def build_dataset(
     scenario = source.load()
     folder.mkdir(parents=True, exist_ok=True)
     manifest: dict[str, Any] = {"scenario": scenario.name, "scenario_sha256": scenario_hash(scenario), "seed": seed, "effort": effort,
-                "source": source.file or source.name}
+                "source": source.file or source.name, "retries": retries}
     reach_s = _check_manifest(folder, manifest) or calibrate(scenario, min(effort, CALIBRATION_EFFORT), budget_s)
     (folder / "build.json").write_text(json.dumps({**manifest, "reach_s": reach_s}, indent=2) + "\n", encoding="utf-8")
     generator = SpecGenerator(scenario, seed, reach_s)
@@ -206,7 +215,7 @@ def build_dataset(
     with specs_path.open("a", encoding="utf-8") as spec_log, examples_path.open("a", encoding="utf-8") as example_log:
         def record(line: dict[str, Any]) -> None:
             for example in line.pop("examples", []):
-                key = _example_key(example["system"], example["prompt"], example["answer"])
+                key = _example_key(example["system"], example["history"], example["prompt"], example["answer"])
                 if key in keys:
                     continue
                 keys.add(key)
@@ -217,9 +226,12 @@ def build_dataset(
                     "params": line["params"], "stage": example["stage"], "answer": example["parsed"],
                     "rho": example["rho"], "check": example["check"], "solver_rho": line["solver_rho"],
                     "solver_effort": effort, "solver_effort_used": line["effort_used"], "seed": seed,
+                    **({"mistake": example["mistake"]} if example["mistake"] else {}),
                 }
-                example_log.write(json.dumps({"key": key, "system": example["system"], "prompt": example["prompt"],
-                                              "answer": example["answer"], "t3": meta}, ensure_ascii=False) + "\n")
+                example_log.write(json.dumps({
+                    "key": key, "system": example["system"], "history": example["history"], "prompt": example["prompt"],
+                    "answer": example["answer"], "t3": meta,
+                }, ensure_ascii=False) + "\n")
                 summary.examples_new += 1
                 summary.by_stage[example["stage"]] += 1
             example_log.flush()
@@ -237,10 +249,10 @@ def build_dataset(
             record(line)
         if concurrency == 1 or len(todo) <= 1:
             for index, redraw in todo:
-                record(solve_spec(source, seed, index, redraw, effort, budget_s, reach_s))
+                record(solve_spec(source, seed, index, redraw, effort, budget_s, reach_s, retries))
         else:
             with ProcessPoolExecutor(max_workers=min(concurrency, len(todo))) as pool:
-                futures = [pool.submit(solve_spec, source, seed, index, redraw, effort, budget_s, reach_s)
+                futures = [pool.submit(solve_spec, source, seed, index, redraw, effort, budget_s, reach_s, retries)
                            for index, redraw in todo]
                 for future in as_completed(futures):
                     record(future.result())
@@ -269,11 +281,14 @@ def write_exports(folder: Path, seed: int) -> list[Path]:
             seen.add(record["key"])
             split = "test" if record["t3"]["family"] in held_out else "train"
             meta = {k: record["t3"][k] for k in ("scenario", "spec_id", "stage", "family")}
-            example = SftExample(record["system"], [], record["prompt"], record["answer"], meta)
+            history = [(user, assistant) for user, assistant in record.get("history", [])]
+            example = SftExample(record["system"], history, record["prompt"], record["answer"], meta)
             handles[(split, ALPACA_FILE)].write(json.dumps(example.alpaca(), ensure_ascii=False) + "\n")
             handles[(split, SHAREGPT_FILE)].write(json.dumps(example.sharegpt(), ensure_ascii=False) + "\n")
-            messages = ([{"role": "system", "content": record["system"]}] if record["system"] else []) + [
-                {"role": "user", "content": record["prompt"]}, {"role": "assistant", "content": record["answer"]}]
+            messages = [{"role": "system", "content": record["system"]}] if record["system"] else []
+            for user, assistant in history:
+                messages += [{"role": "user", "content": user}, {"role": "assistant", "content": assistant}]
+            messages += [{"role": "user", "content": record["prompt"]}, {"role": "assistant", "content": record["answer"]}]
             handles[(split, OPENAI_FILE)].write(json.dumps({"messages": messages}, ensure_ascii=False) + "\n")
     finally:
         for handle in handles.values():
@@ -312,7 +327,8 @@ def dataset_statistics(folder: Path, seed: int) -> dict[str, Any]:
         by_stage[meta["stage"]] += 1
         by_family.setdefault(meta["family"], Counter())[meta["stage"]] += 1
         rho.setdefault(meta["stage"], []).append(float(meta["rho"]))
-        prompt_chars = len(record["prompt"]) + len(record["system"] or "")
+        prompt_chars = len(record["prompt"]) + len(record["system"] or "") + sum(
+            len(user) + len(assistant) for user, assistant in record.get("history", []))
         lengths = tokens.setdefault(meta["stage"], {"prompt": [], "answer": []})
         lengths["prompt"].append(prompt_chars / CHARS_PER_TOKEN)
         lengths["answer"].append(len(record["answer"]) / CHARS_PER_TOKEN)
@@ -364,12 +380,12 @@ def write_card(folder: Path, manifest: dict[str, Any]) -> Path:
         "",
         "## Examples per family and stage",
         "",
-        "| family | split | task | time |",
-        "|---|---|---:|---:|",
+        f"| family | split | {' | '.join(STAGES)} |",
+        f"|---|---|{'---:|' * len(STAGES)}",
     ]
     for family, counts in stats["by_family"].items():
         split = "test" if family in held_out else "train"
-        lines.append(f"| {family} | {split} | {counts.get('task', 0)} | {counts.get('time', 0)} |")
+        lines.append(f"| {family} | {split} | {' | '.join(str(counts.get(stage, 0)) for stage in STAGES)} |")
     lines += ["", "## Left out", ""]
     lines += [f"- {why}: {count}" for why, count in sorted(stats["left_out"].items())] or ["- nothing"]
     lines += ["", "## Robustness (rho of the stage's verifier)", "", "| stage | min | median | p95 | max |", "|---|---:|---:|---:|---:|"]

@@ -63,6 +63,7 @@ class Example:
     parsed: Any  # the waypoints [[x, y], ...] or the times [t, ...]
     rho: float
     check: str
+    mistake: str | None = None  # a retry example's mistake class
 
 
 @dataclass
@@ -319,3 +320,97 @@ def time_reasoning(
     if timed_checks:
         lines.append("Against the windows: " + "; ".join(timed_checks) + ".")
     return "\n".join(lines)
+
+
+def _wrong_task(scenario: Scenario, draft: SpecDraft, points: Sequence[tuple[float, float]],
+                regions: list[list[str]]) -> tuple[str, list[tuple[float, float]], str] | None:
+    """(mistake class, wrong waypoints, the wrong answer's own account of them), or None when none fits."""
+    order = list(dict.fromkeys(draft.order))
+    if len(order) >= 2:
+        wrong = [scenario.region(name).centre for name in reversed(order)]
+        return "wrong order", wrong, "Visit " + ", then ".join(reversed(order)) + "."
+    wanted = [name for clause in draft.clauses if not clause.avoid for name in clause.regions]
+    if not wanted:
+        return None
+    missed = wanted[-1]
+    kept = [point for point, inside in zip(points, regions) if missed not in inside]
+    if not kept or len(kept) == len(points):
+        return None
+    visits = [name for inside in regions for name in inside if name != missed]
+    account = ("Visit " + ", then ".join(dict.fromkeys(visits)) + ".") if visits else "Go by the via points."
+    return "missed visit", kept, account
+
+
+def _wrong_times(scenario: Scenario, draft: SpecDraft, start: Pose, waypoints: Sequence[Waypoint],
+                 times: Sequence[float]) -> tuple[str, list[float], str] | None:
+    robot = scenario.robot
+    shortest = [leg.shortest_s for leg in legs(start, waypoints, float(robot.v_max), float(robot.w_max))]
+    if any(clause.dwell_s for clause in draft.clauses):
+        wrong, previous_t, shift = [], 0.0, 0.0
+        for i, t in enumerate(times):
+            hold = t - previous_t
+            same = i > 0 and math.dist((waypoints[i].x, waypoints[i].y), (waypoints[i - 1].x, waypoints[i - 1].y)) < _SAME_PLACE_M
+            if same and hold > 0.2:
+                shift += hold - 0.1
+            wrong.append(round(t - shift, TIME_DIGITS))
+            previous_t = t
+        return "missed dwell", wrong, "Each waypoint at the times the legs need; a repeated waypoint 0.1 s after the one before."
+    if any(clause.window and clause.window[0] > 0 or clause.avoid and clause.window for clause in draft.clauses):
+        wrong, t = [], 0.0
+        for seconds in shortest:
+            t += max(seconds * 1.1, seconds + 0.3) if seconds > 0 else 0.1
+            wrong.append(round(t, TIME_DIGITS))
+        return "too-early arrival", wrong, "Each leg at its shortest time plus the margin, as early as possible."
+    return None
+
+
+def retry_examples(
+    scenario: Scenario, draft: SpecDraft, task: Example, time: Example | None,
+) -> tuple[list[Example], list[Rejected]]:
+    """A wrong first answer of a known mistake class, the verifier's real feedback on it (rendered as the
+    cascade renders a retry), and the verified answer as the second reply; a wrong answer the verifier
+    would not refuse is counted and left out."""
+    from app.contracts import Feedback
+
+    context = plan_context(scenario, draft.stl)
+    start = context.start
+    points = [tuple(p) for p in task.parsed]
+    regions = _regions_at(scenario, points)
+    made: list[Example] = []
+    rejected: list[Rejected] = []
+    wrong_task = _wrong_task(scenario, draft, points, regions)
+    if wrong_task is not None:
+        mistake, wrong, account = wrong_task
+        wrong = [(round(x, COORD_DIGITS), round(y, COORD_DIGITS)) for x, y in wrong]
+        assert context.logical_spec is not None
+        verdict = logical_verification(context.logical_spec, scenario, start, [Waypoint(x=x, y=y) for x, y in wrong])
+        if verdict.passed:
+            rejected.append(Rejected("task-retry", f"the {mistake} answer passes logical verification"))
+        else:
+            reply = json.dumps({"reasoning": account, "waypoints": [list(p) for p in wrong]}, ensure_ascii=False)
+            messages = task_messages(context, [Feedback("task", [list(p) for p in wrong], verdict.explanation, verdict.rho, reply=reply)])
+            made.append(_corrected("task-retry", messages, task, verdict.explanation, mistake))
+    if time is not None:
+        waypoints = [Waypoint(x=x, y=y) for x, y in points]
+        wrong_times = _wrong_times(scenario, draft, start, waypoints, time.parsed)
+        if wrong_times is not None:
+            mistake, wrong_t, account = wrong_times
+            assert context.spec is not None
+            timed = [TimedWaypoint(x=p.x, y=p.y, t=t) for p, t in zip(waypoints, wrong_t)]
+            verdict = temporal_verification(context.spec, scenario, start, timed)
+            if verdict.passed:
+                rejected.append(Rejected("time-retry", f"the {mistake} answer passes temporal verification"))
+            else:
+                reply = json.dumps({"reasoning": account, "times": wrong_t}, ensure_ascii=False)
+                feedback = Feedback("time", [[p.x, p.y, p.t] for p in timed], verdict.explanation, verdict.rho, reply=reply)
+                messages = time_messages(context, waypoints, [feedback])
+                made.append(_corrected("time-retry", messages, time, verdict.explanation, mistake))
+    return made, rejected
+
+
+def _corrected(stage: str, messages: list[dict[str, str]], right: Example, explanation: str, mistake: str) -> Example:
+    answer = json.loads(right.answer)
+    clauses = [line[2:] for line in (explanation or "").splitlines() if line.startswith("- ")]
+    why = clauses[0] if clauses else _first_line(explanation)
+    answer["reasoning"] = f"The first answer was refused ({mistake}): {why}\n{answer['reasoning']}"
+    return Example(stage, messages, json.dumps(answer, ensure_ascii=False), right.parsed, right.rho, right.check, mistake)

@@ -32,6 +32,7 @@ def build_command(
     seed: int = typer.Option(0, "--seed", metavar="S", help="Seed of the spec draws and of the family split."),
     concurrency: Optional[int] = typer.Option(None, "--concurrency", metavar="K", help="Worker processes solving specs (default: CPUs - 1)."),
     effort: Optional[int] = typer.Option(None, "--effort", metavar="UNITS", help="Solver effort per spec (default 40,000)."),
+    retries: bool = typer.Option(False, "--retries", help="Also write retry examples: a wrong first answer of a known mistake class, the verifier's feedback on it, the corrected answer."),
 ) -> None:
     """Draw N specs over the scenario's regions, solve each, write verified task and time examples.
 
@@ -61,7 +62,7 @@ def build_command(
         try:
             summary = build_dataset(
                 source, specs, out, seed=seed, concurrency=concurrency or default_concurrency(),
-                effort=effort or DEFAULT_EFFORT,
+                effort=effort or DEFAULT_EFFORT, retries=retries,
                 progress=lambda done, total: bar.update(task, completed=done, total=total),
             )
         except (DatasetError, ValueError) as exc:

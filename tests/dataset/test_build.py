@@ -10,6 +10,7 @@ from typer.testing import CliRunner
 
 from app.cascade._prompts import task_messages, time_messages
 from app.cli import cli
+from app.contracts import Feedback
 from app.dataset import DatasetError, ScenarioSource, SpecGenerator, build_dataset, build_examples, plan_context, held_out_families
 from app.dataset._build import ALPACA_FILE, OPENAI_FILE, SHAREGPT_FILE
 from app.domain import TimedWaypoint, Waypoint
@@ -39,19 +40,35 @@ def assert_every_example_verifies(folder: Path, source: ScenarioSource) -> list[
         context = plan_context(scenario, meta["stl"])
         answer = json.loads(record["answer"])
         assert list(answer)[0] == "reasoning" and answer["reasoning"].strip()
-        if meta["stage"] == "task":
+        feedback = []
+        if meta["stage"].startswith("task"):
+            if meta["stage"] == "task-retry":  # the wrong first answer must be one the verifier refuses
+                wrong_reply = record["history"][0][1]
+                wrong = json.loads(wrong_reply)["waypoints"]
+                refused = logical_verification(context.logical_spec, scenario, context.start,
+                                               [Waypoint(x=x, y=y) for x, y in wrong])
+                assert not refused.passed and meta["mistake"]
+                feedback = [Feedback("task", wrong, refused.explanation, refused.rho, reply=wrong_reply)]
             points = [Waypoint(x=x, y=y) for x, y in answer["waypoints"]]
             assert answer["waypoints"] == meta["answer"]
-            messages = task_messages(context, [])
+            messages = task_messages(context, feedback)
             verdict = logical_verification(context.logical_spec, scenario, context.start, points)
             waypoints_of[meta["spec_id"]] = points
         else:
             points = waypoints_of[meta["spec_id"]]  # a time example follows its spec's task example
+            if meta["stage"] == "time-retry":
+                wrong_reply = record["history"][0][1]
+                wrong = [TimedWaypoint(x=p.x, y=p.y, t=t) for p, t in zip(points, json.loads(wrong_reply)["times"])]
+                refused = temporal_verification(context.spec, scenario, context.start, wrong)
+                assert not refused.passed and meta["mistake"]
+                feedback = [Feedback("time", [[p.x, p.y, p.t] for p in wrong], refused.explanation, refused.rho,
+                                     reply=wrong_reply)]
             assert answer["times"] == meta["answer"] and len(answer["times"]) == len(points)
-            messages = time_messages(context, points, [])
+            messages = time_messages(context, points, feedback)
             timed = [TimedWaypoint(x=p.x, y=p.y, t=t) for p, t in zip(points, answer["times"])]
             verdict = temporal_verification(context.spec, scenario, context.start, timed)
-        assert [record["system"], record["prompt"]] == [m["content"] for m in messages]
+        turns = [record["system"]] + [text for pair in record.get("history", []) for text in pair] + [record["prompt"]]
+        assert turns == [m["content"] for m in messages]
         assert verdict.passed, (meta["stl"], meta["stage"], verdict.explanation)
     return records
 
@@ -150,3 +167,16 @@ def test_the_cli_builds_a_dataset_and_names_bad_input(tmp_path):
     assert both.exit_code == 2 and "exactly one of --scenario" in both.output
     unknown = runner.invoke(cli, ["dataset", "build", "--scenario", "nowhere", "--specs", "3", "--out", str(tmp_path)])
     assert unknown.exit_code == 2 and "nowhere" in unknown.output
+
+
+def test_retry_examples_hold_a_refused_first_answer_its_real_feedback_and_the_fix(tmp_path):
+    source = ScenarioSource(file=str(GREENHOUSE))
+    summary = _build(source, 12, tmp_path, retries=True)
+    assert summary.by_stage["task-retry"] > 0 and summary.by_stage["time-retry"] > 0
+    records = assert_every_example_verifies(tmp_path, source)
+    retries = [r for r in records if r["t3"]["stage"].endswith("retry")]
+    assert all(json.loads(r["answer"])["reasoning"].startswith("The first answer was refused") for r in retries)
+    sharegpt = [row for split in ("train", "test") for row in _lines(tmp_path / split / SHAREGPT_FILE)]
+    assert max(len(row["conversations"]) for row in sharegpt) == 4  # prompt, wrong answer, feedback, fix
+    with pytest.raises(DatasetError, match="retries"):
+        _build(source, 12, tmp_path, retries=False)
