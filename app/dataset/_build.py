@@ -241,7 +241,7 @@ def build_dataset(
             if line["status"] != "solved":
                 summary.left_out[f"spec {line['status']}"] += 1
             for rejected in line.get("rejected", []):
-                summary.left_out[f"{rejected['stage']} refused"] += 1
+                summary.left_out[f"{rejected['stage']}: {rejected['why'].split(':')[0]}"] += 1
             if progress is not None:
                 progress(summary.specs_new, len(todo) + len(duplicates))
 
@@ -337,7 +337,7 @@ def dataset_statistics(folder: Path, seed: int) -> dict[str, Any]:
         if line["status"] != "solved":
             left_out[f"spec {line['status']}"] += 1
         for rejected in line.get("rejected", []):
-            left_out[f"{rejected['stage']} refused: {rejected['why'].split(':')[0]}"] += 1
+            left_out[f"{rejected['stage']}: {rejected['why'].split(':')[0]}"] += 1
     return {
         "specs": len(specs),
         "specs_solved": sum(line["status"] == "solved" for line in specs),
