@@ -167,6 +167,8 @@ def test_the_cli_builds_a_dataset_and_names_bad_input(tmp_path):
     assert both.exit_code == 2 and "exactly one of --scenario" in both.output
     unknown = runner.invoke(cli, ["dataset", "build", "--scenario", "nowhere", "--specs", "3", "--out", str(tmp_path)])
     assert unknown.exit_code == 2 and "nowhere" in unknown.output
+    none = runner.invoke(cli, ["dataset", "build", "--scenario", "chip", "--specs", "0", "--out", str(tmp_path / "x")])
+    assert none.exit_code == 2 and "--specs must be between 1" in none.output and not (tmp_path / "x").exists()
 
 
 def test_retry_examples_hold_a_refused_first_answer_its_real_feedback_and_the_fix(tmp_path):
