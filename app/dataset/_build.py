@@ -251,11 +251,16 @@ def build_dataset(
             for index, redraw in todo:
                 record(solve_spec(source, seed, index, redraw, effort, budget_s, reach_s, retries))
         else:
-            with ProcessPoolExecutor(max_workers=min(concurrency, len(todo))) as pool:
+            pool = ProcessPoolExecutor(max_workers=min(concurrency, len(todo)))
+            try:
                 futures = [pool.submit(solve_spec, source, seed, index, redraw, effort, budget_s, reach_s, retries)
                            for index, redraw in todo]
                 for future in as_completed(futures):
                     record(future.result())
+            except BaseException:  # Ctrl-C: what finished is kept, what is queued is dropped (a resume redoes it)
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+            pool.shutdown()
 
     summary.files = write_exports(folder, seed)
     summary.files.append(write_card(folder, manifest))
