@@ -27,7 +27,8 @@ COMMANDS: dict[str, tuple[tuple[str, ...], str]] = {
                    "LLaMA-Factory SFT dataset."),
     "dataset": (("app.dataset.cli",), "Training data from the solver: the task and time planners' own prompts "
                 "with verified answers, for any map."),
-    "scenarios": (("app.scenarios.cli",), "List the scenarios, or show one: regions, robot and standing rules."),
+    "scenarios": (("app.scenarios.cli",), "The scenarios: `t3 scenarios [NAME]` lists them or shows one (as `show`); "
+                  "`validate` checks a file as the service would, `create` sends one to it."),
     "migrate": (("app.storage.cli",), "Apply the database migrations (Alembic upgrade head)."),
     "verify": (("app.verification.cli",), "Verify a trajectory against an STL formula: prints rho and why it fails "
                "(exit 0 ok, 1 violated, 2 bad input)."),

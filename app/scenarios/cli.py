@@ -116,12 +116,13 @@ class _ShowUnlessSubcommand(TyperGroup):
 
 group = typer.Typer(
     cls=_ShowUnlessSubcommand,
+    rich_markup_mode=None,
     help="The scenarios: `t3 scenarios [NAME]` lists them or shows one (as `show`); `validate` checks a file "
     "as the service would, `create` sends one to it.",
 )
 group.command("show")(scenarios)
 
-FileArgument = Annotated[Path, typer.Argument(help="a scenario file: YAML, or JSON when it ends in .json")]
+FileArgument = Annotated[Path, typer.Argument(metavar="FILE", help="a scenario file: YAML, or JSON when it ends in .json")]
 
 
 @group.command("validate")

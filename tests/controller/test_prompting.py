@@ -59,10 +59,11 @@ def test_a_refused_reply_comes_back_as_the_assistant_turn_and_old_ones_are_summa
 
     replies = [RefusedController(f"Motional verification failed on {n} of 12 cases:", reply="x" * 8000) for n in range(5)]
     bounded = controller_messages(library, replies)
-    assert [m["role"] for m in bounded][2:] == ["assistant", "user"] * 3  # what fits in HISTORY_TOKENS
+    assert [m["role"] for m in bounded][2:] == ["assistant", "user"] * 2  # what fits in HISTORY_TOKENS (3 chars a token)
     assert sum(estimate_tokens(m["content"]) for m in bounded[2:]) <= HISTORY_TOKENS
     assert bounded[1]["content"].endswith(
-        "Your 2 earliest answers to this request were refused (summarised; the latest ones follow in full):\n"
+        "Your 3 earliest answers to this request were refused (summarised; the latest ones follow in full):\n"
         "- A refused controller: Motional verification failed on 0 of 12 cases:\n"
         "- A refused controller: Motional verification failed on 1 of 12 cases:\n"
+        "- A refused controller: Motional verification failed on 2 of 12 cases:\n"
     )

@@ -103,8 +103,9 @@ def test_a_hold_at_the_goal_is_shown_apart_and_the_movement_spans_the_colours(db
 
 
 @pytest.mark.parametrize("stl, tag, words", [
-    ("always eventually in(Kitchen) and always eventually in(ExerciseRoom)", "GAVE UP", "gave up"),
+    ("always[45,inf](in(Kitchen)) and always(in(Kitchen) implies eventually in(DiningRoom))", "GAVE UP", "gave up"),
     ("always in(Kitchen) and eventually in(Bedroom)", "UNSATISFIABLE", "unsatisfiable"),
+    ("always eventually in(Kitchen) and always eventually in(ExerciseRoom)", "UNSATISFIABLE", "unsatisfiable"),
 ])
 def test_a_solver_give_up_is_tagged_as_such_with_its_reason_and_the_robot_waits_at_its_start(db, viewer, stl, tag, words):
     household = load_scenario("household")
