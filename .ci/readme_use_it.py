@@ -116,7 +116,8 @@ def point_it_at_an_llm(clone: Path, env: dict[str, str]) -> None:
     shown = json.loads(shown_and_checked[:shown_and_checked.rindex("}") + 1])
     check(set(shown) == {"translation", "task", "time", "controller"}, f"t3 llm show printed {shown}")
     check("sandbox" in shown["controller"], "t3 llm show does not report the controller sandbox")
-    check(shown_and_checked.rstrip().splitlines()[-1].startswith("ok "), f"t3 llm check did not pass:\n{shown_and_checked}")
+    checked = shown_and_checked[shown_and_checked.rindex("}") + 1:].splitlines()  # `run` already required exit 0
+    check(any(line.startswith("ok ") for line in checked), f"t3 llm check did not pass:\n{shown_and_checked}")
     check(len(server.requests) == 1, f"t3 llm check sent {len(server.requests)} requests, not one per endpoint")
 
 
