@@ -78,12 +78,17 @@ def off_the_map(scenario: Scenario, points: Sequence[tuple[float, float]]) -> st
     ]
     if not off:
         return None
-    more = f" and {len(off) - _MAX_ERRORS_NAMED} more" if len(off) > _MAX_ERRORS_NAMED else ""
     return (
-        f"{', '.join(off[:_MAX_ERRORS_NAMED])}{more} of your answer {'lies' if len(off) == 1 else 'lie'} off the map: "
+        f"{_listed(off)} of your answer {'lies' if len(off) == 1 else 'lie'} off the map: "
         f"it spans x from {bounds.x_min:g} to {bounds.x_max:g} m and y from {bounds.y_min:g} to {bounds.y_max:g} m. "
         "Every waypoint must lie on the map."
     )
+
+
+def _listed(culprits: list[str]) -> str:
+    """The first `_MAX_ERRORS_NAMED` culprits by name and how many more there are."""
+    more = f" and {len(culprits) - _MAX_ERRORS_NAMED} more" if len(culprits) > _MAX_ERRORS_NAMED else ""
+    return ", ".join(culprits[:_MAX_ERRORS_NAMED]) + more
 
 
 def times_out_of_range(times: Sequence[float]) -> str | None:
@@ -95,9 +100,8 @@ def times_out_of_range(times: Sequence[float]) -> str | None:
     ]
     if not bad:
         return None
-    more = f" and {len(bad) - _MAX_ERRORS_NAMED} more" if len(bad) > _MAX_ERRORS_NAMED else ""
     return (
-        f"{', '.join(bad[:_MAX_ERRORS_NAMED])}{more} of your answer {'is' if len(bad) == 1 else 'are'} outside "
+        f"{_listed(bad)} of your answer {'is' if len(bad) == 1 else 'are'} outside "
         f"0 to {MAX_PLAN_S:g} s, the longest plan this service makes: give each waypoint's arrival time in "
         "seconds from the start."
     )
