@@ -14,12 +14,11 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from functools import lru_cache
 from pathlib import Path
 
 import viser
 
-from app.scenarios import Scenario, ScenarioError, load_scenario
+from app.scenarios import Scenario, ScenarioError
 from app.viewer.access import decide_access
 from app.viewer.scene import camera_for
 from app.viewer.session import ReplaySession
@@ -51,7 +50,6 @@ class ViewerServer:
         self._polled = threading.Condition()
         self.poll_generation = 0  # poll rounds done (tests wait for rounds instead of sleeping)
         self._scenarios_folder = scenarios_folder
-        self._scenario = lru_cache(maxsize=16)(lambda name: load_scenario(name, scenarios_folder))
 
     # --- lifecycle -----------------------------------------------------------------------------------
 
@@ -139,10 +137,6 @@ class ViewerServer:
             target = self.poll_generation + rounds
             if not self._polled.wait_for(lambda: self.poll_generation >= target, timeout):
                 raise TimeoutError(f"the viewer polled {self.poll_generation} times, not {target}, in {timeout} s")
-
-    def scenario(self, name: str) -> Scenario:
-        """A scenario by name from the scenarios folder (the built-ins, or `T3_SCENARIOS_DIR`'s files)."""
-        return self._scenario(name)
 
     def scenario_for(self, plan: PlanRecord) -> Scenario:
         """The map `plan` was planned on, never a later edit: the version of a user's map it recorded, or the
