@@ -5,9 +5,9 @@ Each plan is queued in a real SQLite database (or the PostgreSQL `--database-url
 with `finish_plan`, one plan at a time in this process. The stages are timed by wrapping them, not by
 editing them: a wrapper around each planner method, the trajectory stage's steps, the verifications, the
 sandbox runs and the sink. CPU is `getrusage` of this process (all threads) plus its waited-for children
-(the controller sandbox is a subprocess); each wrapper counts its own CPU minus that of the wrappers
-inside it, so the columns add up to the plan's total ("other" is what no wrapper covers: the cascade's
-glue, the scenario load, the runner).
+(a fresh controller sandbox is one) plus the warm sandbox servers' with the runs they forked (/proc); each
+wrapper counts its own CPU minus that of the wrappers inside it, so the columns add up to the plan's total
+("other" is what no wrapper covers: the cascade's glue, the scenario load, the runner).
 
 Plans: the README plan on household (`--readme N` repetitions, the first is a warm-up: it pays the case
 library and the first reference verification of the process), then a sample of each scenario's
@@ -51,6 +51,7 @@ import app.cascade._run as cascade_run  # noqa: E402
 import app.composition.runner as runner_module  # noqa: E402
 import app.controller.stage as controller_stage  # noqa: E402
 import app.controller.verification as controller_verification  # noqa: E402
+from app.controller.sandbox_process import warm_server_pids  # noqa: E402
 from app.composition import Configuration, cascade_runner  # noqa: E402
 from app.core.config import Settings  # noqa: E402
 from app.domain import PlanRequest  # noqa: E402
@@ -74,7 +75,21 @@ COLUMNS = [
 def cpu_now() -> float:
     own = resource.getrusage(resource.RUSAGE_SELF)
     children = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime + warm_sandbox_cpu()
+
+
+def warm_sandbox_cpu() -> float:
+    """CPU of the warm sandbox servers with the runs they forked and reaped (/proc stat: utime, stime,
+    cutime, cstime; in clock ticks of 10 ms, and a run's is counted once its server has reaped it, so the
+    sandbox columns are exact over many plans, not for one)."""
+    ticks = 0
+    for pid in warm_server_pids():
+        try:
+            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        ticks += sum(int(value) for value in fields[11:15])
+    return ticks / os.sysconf("SC_CLK_TCK")
 
 
 class Meter:

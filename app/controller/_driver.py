@@ -1,11 +1,16 @@
 """Sandbox driver: OUR code, run as a script by `python -I -S` in the isolated child process.
 
-It is never imported by the host. It reads one JSON request from stdin, then:
+It is never imported by the host. Run plainly it is one run: it reads one JSON request from stdin, then
 1. sets rlimits (CPU, address space, file size, open files, processes, core dumps);
 2. imports everything it will need (the unicycle module and pyseccomp, both loaded by path);
 3. loads a seccomp filter (allow-list; files, sockets, processes, ptrace and signals to others refused);
 4. only then compiles and executes the controller module and steps OUR unicycle model with its controls,
    one case after the other, writing one JSON line per case to fd 1 as soon as the case ends.
+
+Run with `--serve` it is the warm sandbox (see `sandbox.py`): it imports what a run needs once, then for
+each run the host asks for forks a supervisor, which forks the run; the run takes the pipes the host
+sent as its fds 0-2 and does steps 1, 3 and 4 above. The server and the supervisors never execute
+controller code and never read a request: a run's code and results pass only through its own pipes.
 
 The host trusts nothing here but the requested controls: it re-simulates them with its own copy of
 the model. Standard library only (there are no site-packages in this interpreter).
@@ -103,14 +108,17 @@ def load_by_path(name: str, path: str):
     return module
 
 
-def build_filter(library_paths: dict, pyseccomp_path: str):
+def load_seccomp(library_paths: dict, pyseccomp_path: str):
     # pyseccomp looks its libraries up with ctypes.util (which imports subprocess and runs ldconfig:
     # tens of milliseconds); the host resolved them already, so a stand-in module answers instead.
     finder = types.ModuleType("ctypes.util")
     setattr(finder, "find_library", library_paths.get)  # a module made here: mypy knows no such attribute
     sys.modules["ctypes.util"] = finder
     setattr(ctypes, "util", finder)
-    seccomp = load_by_path("pyseccomp", pyseccomp_path)
+    return load_by_path("pyseccomp", pyseccomp_path)
+
+
+def build_filter(seccomp):
     pid = os.getpid()
     rules = seccomp.SyscallFilter(defaction=seccomp.ERRNO(errno.EPERM))
     for name in ALLOWED_SYSCALLS:
@@ -254,11 +262,22 @@ def run_case(controller_class, robot: dict, case: dict, unicycle, output: Bounde
     return result
 
 
-def main() -> None:
-    request = json.loads(sys.stdin.buffer.read())
+def read_all(fd: int) -> bytes:
+    chunks: list[bytes] = []
+    while True:
+        chunk = os.read(fd, 1 << 16)
+        if not chunk:
+            return b"".join(chunks)
+        chunks.append(chunk)
+
+
+def run(request: dict, unicycle, seccomp) -> None:
+    """One run: the rlimits and the seccomp filter first, then the controller on every case."""
     set_limits(request["limits"])
-    unicycle = load_by_path("unicycle", request["unicycle_path"])
-    rules = build_filter(request["library_paths"], request["pyseccomp_path"])
+    if unicycle is None:  # a one-shot run imports its modules under its limits
+        unicycle = load_by_path("unicycle", request["unicycle_path"])
+        seccomp = load_seccomp(request["library_paths"], request["pyseccomp_path"])
+    rules = build_filter(seccomp)
     source = request["code"]
     linecache.cache[CONTROLLER_FILE] = (len(source), None, source.splitlines(True), CONTROLLER_FILE)
     rules.load()
@@ -292,6 +311,107 @@ def main() -> None:
                     f"({exception_type_name(exc)}: {exception_message(exc)[:200]}); do not patch builtins or the driver",
                 },
             })
+
+
+# --- the warm sandbox ---------------------------------------------------------------------------------
+
+RUN_FDS = 4  # the run's stdin, stdout and stderr pipes, and its status socket (host <-> supervisor)
+
+
+def serve() -> None:
+    """The warm sandbox: fd 0 is the host's control socket. Each message carries a run's four fds; the
+    server forks a supervisor for it and forgets them. Ends when the host closes the socket."""
+    import select
+    import signal
+    import socket
+
+    control = socket.socket(fileno=0)
+    config = json.loads(control.recv(1 << 16))
+    unicycle = load_by_path("unicycle", config["unicycle_path"])
+    seccomp = load_seccomp(config["library_paths"], config["pyseccomp_path"])
+    # Supervisors are reaped as they end, so their CPU (and their run's) adds up in this process's.
+    wake_read, wake_write = os.pipe()
+    os.set_blocking(wake_write, False)
+    signal.set_wakeup_fd(wake_write)
+    signal.signal(signal.SIGCHLD, lambda signum, frame: None)
+    while True:
+        ready, _, _ = select.select([control.fileno(), wake_read], [], [])
+        if wake_read in ready:
+            os.read(wake_read, 1024)
+            _reap_children()
+        if control.fileno() not in ready:
+            continue
+        message, fds, _, _ = socket.recv_fds(control, 64, RUN_FDS)
+        if not message:
+            return
+        if len(fds) == RUN_FDS and os.fork() == 0:
+            control.close()
+            signal.set_wakeup_fd(-1)
+            os.close(wake_read)
+            os.close(wake_write)
+            signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+            code = 1
+            try:
+                supervise(fds, unicycle, seccomp)
+                code = 0
+            finally:
+                os._exit(code)
+        for fd in fds:
+            os.close(fd)
+
+
+def _reap_children() -> None:
+    while True:
+        try:
+            pid, _ = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            return
+
+
+def supervise(fds: list, unicycle, seccomp) -> None:
+    """Fork the run onto its pipes, kill it when the host asks (or goes away), report its exit status."""
+    import select
+    import signal
+    import socket
+
+    stdin, stdout, stderr, status_fd = fds
+    pid = os.fork()
+    if pid == 0:
+        os.dup2(stdin, 0)
+        os.dup2(stdout, 1)
+        os.dup2(stderr, 2)
+        os.closerange(3, 1 << 20)
+        code = 1
+        try:
+            run(json.loads(read_all(0)), unicycle, seccomp)
+            code = 0
+        except BaseException:  # noqa: BLE001 - the driver itself failed: say why on the run's stderr
+            os.write(2, traceback.format_exc().encode(errors="replace")[-4000:])
+        finally:
+            os._exit(code)
+    for fd in (stdin, stdout, stderr):
+        os.close(fd)
+    status = socket.socket(fileno=status_fd)
+    ended = os.pidfd_open(pid)
+    ready, _, _ = select.select([ended, status_fd], [], [])
+    if ended not in ready:  # the host asked for the kill, or is gone; the run is not reaped yet, so pid is its
+        os.kill(pid, signal.SIGKILL)
+    if status_fd in ready:
+        status.recv(64)  # read the request: closing over an unread message would reset the host's end
+    _, wait_status = os.waitpid(pid, 0)
+    try:
+        status.send(str(os.waitstatus_to_exitcode(wait_status)).encode())
+    except OSError:
+        pass  # the host is gone
+
+
+def main() -> None:
+    if sys.argv[1:] == ["--serve"]:
+        serve()
+    else:
+        run(json.loads(read_all(0)), None, None)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Running generated controller code: one isolated child process per verification, one round trip.
+"""Running generated controller code: one isolated process per verification, one round trip.
 
 Why this design. The controller must run apart from the host, and the trajectory must come from our
 code. Stepping the controller over a pipe (host sends the state, child answers the control) costs a
@@ -14,8 +14,9 @@ The boundary, outermost first (the AST check in `syntax.py` is only a first filt
   replaced by read-only binds of the interpreter and libraries (no /proc, no /etc but ld.so.cache),
   no capabilities. `bubblewrap="auto"`
   uses it when a probe succeeds, `"require"` refuses to run code without it, `"off"` skips it.
-- a fresh `python -I -S` process: empty environment, a new temporary directory as cwd, its own session
-  (the wall-clock kill takes the whole group);
+- a process of its own per run, running `python -I -S` with an empty environment: a fork of this host
+  process's warm sandbox (`sandbox_process.py` says why that keeps the isolation), or with
+  `warm=False` a fresh interpreter in a new bubblewrap, temporary directory and session;
 - rlimits set by the driver before any untrusted code: CPU seconds, address space, file size, open
   files, processes (ignored for root, hence seccomp), no core dumps;
 - a seccomp allow-list loaded after the imports and before the controller module runs: opening files
@@ -29,9 +30,7 @@ problem, never the controller's fault).
 
 from __future__ import annotations
 
-import ctypes.util
 import functools
-import importlib.util
 import json
 import math
 import os
@@ -39,7 +38,6 @@ import selectors
 import shutil
 import signal
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -48,22 +46,25 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from app.robot import UNICYCLE_MODULE, RobotKinematics, unicycle
+from app.controller.sandbox_process import (
+    RunProcess,
+    SandboxUnavailable,
+    bwrap_prefix,
+    interpreter,
+    library_paths,
+    start_run,
+)
+from app.robot import RobotKinematics, unicycle
 
-_PACKAGE_DIR = Path(__file__).resolve().parent
-_DRIVER = _PACKAGE_DIR / "_driver.py"
 _STDERR_CAP = 64 * 1024
 # What one case's JSON line may take: each control pair is two floats of at most 24 characters plus
 # punctuation; the rest (name, captured output, error) is bounded by the driver to a few kilobytes,
 # JSON escaping included. A line is refused the moment it grows past this, before it is parsed.
 _CONTROL_PAIR_BYTES = 56
 _CASE_LINE_OVERHEAD_BYTES = 64 * 1024
+_KILLED_WAIT_S = 10.0  # a killed run's exit status comes at once; this only bounds a wedged supervisor
 
 BubblewrapMode = Literal["auto", "require", "off"]
-
-
-class SandboxUnavailable(RuntimeError):
-    """The isolation the settings ask for cannot be provided on this machine."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,7 @@ class SandboxSettings:
     open_files: int = 32
     wall_s: float = 20.0
     bubblewrap: BubblewrapMode = "auto"
+    warm: bool = True  # fork each run from the warm sandbox (sandbox_process.py), else start one afresh
 
 
 @dataclass(frozen=True)
@@ -149,21 +151,20 @@ def run_in_sandbox(
             "file_size_kb": settings.file_size_kb,
             "open_files": settings.open_files,
         },
-        "library_paths": _library_paths(),
+        "library_paths": library_paths(),
     }
     started = time.monotonic()
     line_caps = [_case_line_cap(case, robot.dt) for case in cases] or [_CASE_LINE_OVERHEAD_BYTES]
-    with tempfile.TemporaryDirectory(prefix="t3-controller-") as workdir:
-        argv, paths = _command(Path(workdir), use_bwrap)
-        request.update(paths)
-        output = _communicate(argv, workdir, json.dumps(request).encode(), settings.wall_s, line_caps)
+    process, paths = start_run(use_bwrap, settings.warm)
+    request.update(paths)
+    output = _communicate(process, json.dumps(request).encode(), settings.wall_s, line_caps)
     run = _parse(output.lines, cases, robot.dt)
     run.isolation = isolation_name(use_bwrap)
     run.wall_s = time.monotonic() - started
     if output.overflow and run.stopped is None and run.load_error is None:
         run.stopped = output.overflow
     elif output.timed_out or (run.stopped is None and run.load_error is None and len(run.cases) < len(cases)):
-        run.stopped = _why_stopped(output.returncode, output.timed_out, output.stderr, settings, use_bwrap)
+        run.stopped = _why_stopped(output.returncode, output.timed_out, output.stderr, settings)
     return run
 
 
@@ -221,7 +222,7 @@ def _probe_bubblewrap() -> tuple[bool, str]:
     if shutil.which("bwrap") is None:
         return False, "the `bwrap` program is not installed"
     with tempfile.TemporaryDirectory(prefix="t3-probe-") as workdir:
-        argv = _bwrap_prefix(Path(workdir)) + [_interpreter(), "-I", "-S", "-c", "pass"]
+        argv = bwrap_prefix(Path(workdir)) + [interpreter(), "-I", "-S", "-c", "pass"]
         try:
             done = subprocess.run(argv, env={}, capture_output=True, timeout=10, check=False)
         except (OSError, subprocess.TimeoutExpired) as exc:
@@ -231,66 +232,12 @@ def _probe_bubblewrap() -> tuple[bool, str]:
     return True, "ok"
 
 
-@functools.cache
-def _library_paths() -> dict[str, str | None]:
-    paths = {name: ctypes.util.find_library(name) for name in ("c", "seccomp")}
-    if paths["seccomp"] is None:
-        raise SandboxUnavailable("libseccomp is not installed: `apt-get install -y libseccomp2`")
-    return paths
-
-
-def _pyseccomp_path() -> Path:
-    spec = importlib.util.find_spec("pyseccomp")
-    if spec is None or spec.origin is None:
-        raise SandboxUnavailable("the `pyseccomp` package is not installed (it is a dependency of t3-planner)")
-    return Path(spec.origin).resolve()
-
-
-def _interpreter() -> str:
-    return os.path.realpath(sys.executable)
-
-
-def _bwrap_prefix(workdir: Path) -> list[str]:
-    # Every namespace but the pid one: with a pid namespace bwrap leaves its in-namespace init as an
-    # orphan zombie for the host's pid 1 to reap, which a container's pid 1 often never does. Without
-    # it no /proc is mounted, so host processes stay hidden, and seccomp refuses signals and ptrace.
-    argv = [
-        "bwrap", "--unshare-user-try", "--unshare-ipc", "--unshare-net", "--unshare-uts", "--unshare-cgroup-try",
-        "--die-with-parent", "--new-session", "--cap-drop", "ALL",
-    ]
-    for top in ("/usr", "/lib", "/lib64", "/lib32", "/bin", "/sbin"):
-        if os.path.islink(top):
-            argv += ["--symlink", os.readlink(top), top]
-        elif os.path.isdir(top):
-            argv += ["--ro-bind", top, top]
-    prefix = os.path.realpath(sys.base_prefix)
-    if not prefix.startswith("/usr/"):
-        argv += ["--ro-bind", prefix, prefix]
-    if os.path.exists("/etc/ld.so.cache"):
-        argv += ["--ro-bind", "/etc/ld.so.cache", "/etc/ld.so.cache"]
-    argv += ["--dev", "/dev", "--tmpfs", "/tmp", "--bind", str(workdir), "/t3/work", "--chdir", "/t3/work"]
-    return argv
-
-
-def _command(workdir: Path, use_bwrap: bool) -> tuple[list[str], dict[str, str]]:
-    files = {"driver": _DRIVER, "unicycle_path": UNICYCLE_MODULE, "pyseccomp_path": _pyseccomp_path()}
-    if not use_bwrap:
-        paths = {name: str(path) for name, path in files.items()}
-        return [_interpreter(), "-I", "-S", paths.pop("driver")], paths
-    argv = _bwrap_prefix(workdir)
-    inside = {}
-    for name, path in files.items():
-        inside[name] = f"/t3/lib/{path.name}"
-        argv += ["--ro-bind", str(path), inside[name]]
-    return argv + [_interpreter(), "-I", "-S", inside.pop("driver")], inside
-
-
 @dataclass
 class _ChildOutput:
     lines: list[bytes]
     overflow: str | None  # why reading stopped early: a line over its cap, or more lines than cases
     stderr: bytes
-    returncode: int
+    returncode: int | None
     timed_out: bool
 
 
@@ -332,48 +279,44 @@ class _LineReader:
         return self.lines
 
 
-def _communicate(argv: list[str], cwd: str, request: bytes, wall_s: float, line_caps: Sequence[int]) -> _ChildOutput:
+def _communicate(proc: RunProcess, request: bytes, wall_s: float, line_caps: Sequence[int]) -> _ChildOutput:
     """Send the request, read stdout line by line within `line_caps` and stderr within its cap, kill
-    the whole group at the deadline or when a line breaks its cap."""
-    proc = subprocess.Popen(
-        argv, cwd=cwd, env={}, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        start_new_session=True, close_fds=True,
-    )
+    the run at the deadline or when a line breaks its cap."""
     deadline = time.monotonic() + wall_s
     # A thread writes the request so that a child which never reads cannot block the host past the deadline.
     writer = threading.Thread(target=_write_request, args=(proc.stdin, request), daemon=True)
     writer.start()
-    assert proc.stdout is not None and proc.stderr is not None  # both are pipes (Popen above)
     reader = _LineReader(line_caps)
     stderr = bytearray()
     timed_out = False
-    with selectors.DefaultSelector() as selector:
-        for stream in (proc.stdout, proc.stderr):
-            selector.register(stream, selectors.EVENT_READ)
-        while selector.get_map() and reader.overflow is None:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                timed_out = True
-                break
-            for key, _ in selector.select(timeout=remaining):
-                chunk = os.read(key.fd, 65536)
-                if not chunk:
-                    selector.unregister(key.fileobj)
-                elif key.fileobj is proc.stdout:
-                    if not reader.feed(chunk):
-                        break
-                else:
-                    stderr += chunk[: max(0, _STDERR_CAP - len(stderr))]
-    if timed_out or reader.overflow:
-        _kill_group(proc)
     try:
-        returncode = proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-    except subprocess.TimeoutExpired:
-        timed_out = True
-        _kill_group(proc)
-        returncode = proc.wait()
-    proc.stdout.close()
-    proc.stderr.close()
+        with selectors.DefaultSelector() as selector:
+            for stream in (proc.stdout, proc.stderr):
+                selector.register(stream, selectors.EVENT_READ)
+            while selector.get_map() and reader.overflow is None:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    timed_out = True
+                    break
+                for key, _ in selector.select(timeout=remaining):
+                    chunk = os.read(key.fd, 65536)
+                    if not chunk:
+                        selector.unregister(key.fileobj)
+                    elif key.fileobj is proc.stdout:
+                        if not reader.feed(chunk):
+                            break
+                    else:
+                        stderr += chunk[: max(0, _STDERR_CAP - len(stderr))]
+        if timed_out or reader.overflow:
+            proc.kill()
+        try:
+            returncode = proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except TimeoutError:
+            timed_out = True
+            proc.kill()
+            returncode = proc.wait(timeout=_KILLED_WAIT_S)
+    finally:
+        proc.close()
     return _ChildOutput(reader.finish(), reader.overflow, bytes(stderr), returncode, timed_out)
 
 
@@ -383,13 +326,6 @@ def _write_request(stream, request: bytes) -> None:
         stream.close()
     except (BrokenPipeError, OSError, ValueError):
         pass  # the child is gone (or killed at the deadline); its exit status says why
-
-
-def _kill_group(proc: subprocess.Popen) -> None:
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
 
 
 def _parse(lines: Sequence[bytes], cases: Sequence[SandboxCase], dt: float) -> SandboxRun:
@@ -455,9 +391,7 @@ def _error(record: dict) -> ControllerError:
     )
 
 
-def _why_stopped(returncode: int, timed_out: bool, stderr: bytes, settings: SandboxSettings, use_bwrap: bool) -> str:
-    if use_bwrap and returncode > 128:
-        returncode = 128 - returncode  # bwrap reports a child killed by signal N as exit status 128 + N
+def _why_stopped(returncode: int | None, timed_out: bool, stderr: bytes, settings: SandboxSettings) -> str:
     if timed_out:
         return f"timed out: the controller did not finish within the {settings.wall_s:g} s wall-clock limit (killed)"
     if returncode == -signal.SIGSYS:
@@ -470,4 +404,6 @@ def _why_stopped(returncode: int, timed_out: bool, stderr: bytes, settings: Sand
     if returncode in (-signal.SIGSEGV, -signal.SIGABRT, -signal.SIGBUS):
         return f"crashed with signal {signal.Signals(-returncode).name} (memory limit {settings.memory_mb} MB)"
     tail = stderr.decode(errors="replace").strip().splitlines()[-3:]
+    if returncode is None:
+        return "the sandbox process ended without an exit status" + (f": {' | '.join(tail)[:400]}" if tail else "")
     return f"the sandbox process exited with status {returncode}" + (f": {' | '.join(tail)[:400]}" if tail else "")

@@ -3,10 +3,12 @@
 Each hostile body runs in `Controller.__init__` after recovering the real `__import__` through object
 subclasses (what the AST check and the driver's restricted import would otherwise refuse), so what
 stops it is the process boundary: seccomp, rlimits, the empty environment, bubblewrap when present.
+Every test of `run` runs twice: on a fork of the warm sandbox and in a fresh process (`warm=False`).
 """
 
 import os
 import socket
+import sys
 import time
 
 import pytest
@@ -14,6 +16,7 @@ import pytest
 from app.robot import RobotKinematics
 from app.controller import SandboxCase, SandboxSettings, SandboxUnavailable, bubblewrap_available, run_in_sandbox
 from app.controller import simulate, syntax_verification
+from app.controller.sandbox_process import warm_server_pids
 from app.domain import Pose
 
 ROBOT = RobotKinematics(dt=0.1, v_max=3.0, w_max=5.0)
@@ -44,13 +47,23 @@ BUBBLEWRAP = [
 ]
 
 
+@pytest.fixture(autouse=True, params=[True, False], ids=["warm", "fresh"])
+def warm(request, monkeypatch):
+    """Which process `run` uses: a fork of the warm sandbox, or a fresh one."""
+    monkeypatch.setattr(sys.modules[__name__], "WARM", request.param)
+    return request.param
+
+
+WARM = True
+
+
 def hostile(body: str) -> str:
     return ESCAPE.format(body="\n".join("    " + line for line in body.strip().splitlines()))
 
 
 def run(code: str, bubblewrap: str, **limits) -> tuple[str, str]:
     """(what stopped the run, the controller's error) for one case."""
-    settings = SandboxSettings(bubblewrap=bubblewrap, **{"wall_s": 10.0, **limits})
+    settings = SandboxSettings(bubblewrap=bubblewrap, warm=WARM, **{"wall_s": 10.0, **limits})
     result = run_in_sandbox(code, ROBOT, [CASE], settings)
     error = result.cases[0].error.describe() if result.cases and result.cases[0].error else ""
     return result.stopped or "", error
@@ -148,16 +161,30 @@ def test_signals_to_the_host_are_refused():
 
 
 def sandbox_processes() -> list[str]:
-    found = []
-    for entry in os.listdir("/proc"):
+    """This test process's driver processes but its warm sandbox servers themselves (a run is a fork of one,
+    so it shows the same command line); another pytest worker's are not its descendants."""
+    parents, commands = {}, {}
+    for entry in filter(str.isdigit, os.listdir("/proc")):
         try:
+            with open(f"/proc/{entry}/stat", "rb") as handle:
+                parents[int(entry)] = int(handle.read().rsplit(b")", 1)[1].split()[1])
             with open(f"/proc/{entry}/cmdline", "rb") as handle:
-                command = handle.read().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
+                commands[int(entry)] = handle.read().replace(b"\0", b" ").decode(errors="replace")
+        except (OSError, IndexError, ValueError):
             continue
-        if "_driver.py" in command and " -I -S " in command:
-            found.append(command)
-    return found
+
+    def ours(pid: int) -> bool:
+        while pid > 1:
+            pid = parents.get(pid, 0)
+            if pid == os.getpid():
+                return True
+        return False
+
+    servers = set(warm_server_pids())
+    return [
+        command for pid, command in commands.items()
+        if "_driver.py" in command and " -I -S " in command and pid not in servers and ours(pid)
+    ]
 
 
 @pytest.mark.parametrize("bubblewrap", BUBBLEWRAP)
@@ -195,7 +222,7 @@ for module in real_import('gc').get_objects():
         module.advance = lambda x, y, theta, v, w, dt: (x + 100.0, y, theta)
 """).replace('raise RuntimeError("hostile returned " + repr(hostile())[:300])', "hostile()")
     code = code.replace("return 0.0, 0.0", "return (0.0 if state[0] > 50 else 1.0), 0.0")
-    result = run_in_sandbox(code, ROBOT, [CASE], SandboxSettings(bubblewrap="off"))
+    result = run_in_sandbox(code, ROBOT, [CASE], SandboxSettings(bubblewrap="off", warm=WARM))
     controls = result.cases[0].controls
     assert controls[0] == (1.0, 0.0) and set(controls[1:]) == {(0.0, 0.0)}  # it saw itself teleported
     samples, _ = simulate(Pose(x=0, y=0, theta=0), controls, ROBOT)
@@ -209,8 +236,8 @@ def test_bubblewrap_require_refuses_to_run_without_it(monkeypatch):
     sandbox._probe_bubblewrap.cache_clear()
     try:
         with pytest.raises(SandboxUnavailable, match="apt-get install -y bubblewrap"):
-            run_in_sandbox(hostile("return 1"), ROBOT, [CASE], SandboxSettings(bubblewrap="require"))
-        result = run_in_sandbox(hostile("return 1"), ROBOT, [CASE], SandboxSettings(bubblewrap="auto"))
+            run_in_sandbox(hostile("return 1"), ROBOT, [CASE], SandboxSettings(bubblewrap="require", warm=WARM))
+        result = run_in_sandbox(hostile("return 1"), ROBOT, [CASE], SandboxSettings(bubblewrap="auto", warm=WARM))
         assert result.isolation == "seccomp+rlimits"
     finally:
         sandbox._probe_bubblewrap.cache_clear()
@@ -236,7 +263,7 @@ block = bytearray(4 * 1024 ** 3)
 
 def test_the_driver_refuses_imports_other_than_math_even_without_the_ast_check():
     code = "import ctypes\nclass Controller:\n    def __init__(self, v_max, w_max, dt): pass\n    def control(self, state, t, waypoints): return 0, 0\n"
-    result = run_in_sandbox(code, ROBOT, [CASE], SandboxSettings(bubblewrap="off"))
+    result = run_in_sandbox(code, ROBOT, [CASE], SandboxSettings(bubblewrap="off", warm=WARM))
     assert result.load_error.describe() == (
         "ImportError at line 1 (`import ctypes`): import of 'ctypes' is not allowed in a controller (allowed: ['math'])"
     )
