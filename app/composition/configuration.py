@@ -15,7 +15,8 @@ class Configuration:
     """Everything a T3 process is configured with; built once per process by `load_configuration`.
 
     `service` holds the `T3_*` service settings, `llm` the `T3_LLM_*` endpoints per stage, `sandbox` the
-    limits and isolation for LLM-written controllers (its bubblewrap mode from `T3_SANDBOX_BUBBLEWRAP`).
+    limits and isolation for LLM-written controllers (its bubblewrap mode from `T3_SANDBOX_BUBBLEWRAP`,
+    warm or fresh processes from `T3_SANDBOX_WARM`).
     """
 
     service: Settings
@@ -25,7 +26,7 @@ class Configuration:
     @classmethod
     def of(cls, service: Settings, llm: LlmSettings) -> Configuration:
         """The configuration of these service and LLM settings; the sandbox follows the service's."""
-        return cls(service, llm, SandboxSettings(bubblewrap=service.sandbox_bubblewrap))
+        return cls(service, llm, SandboxSettings(bubblewrap=service.sandbox_bubblewrap, warm=service.sandbox_warm))
 
     def with_service(self, **changes: Any) -> Configuration:
         """The same configuration with some service settings changed (the LLM settings kept)."""

@@ -33,6 +33,11 @@ class Settings(BaseSettings):
         description="bubblewrap isolation of LLM-written controllers: auto (when it works here), require "
         "(refuse to run them without it) or off (resource limits only)",
     )
+    sandbox_warm: bool = Field(
+        True,
+        description="fork each controller run from a warm sandbox process (the same isolation, about 50 ms "
+        "less CPU per run); false: a fresh bubblewrap and interpreter per run",
+    )
 
     worker_concurrency: int = Field(4, ge=1, le=256, description="plans one worker process runs at once")
     lease_seconds: float = Field(60.0, gt=0, description="how long a claim stays valid without a heartbeat")

@@ -10,7 +10,7 @@ import os
 import pytest
 from sqlalchemy import select
 
-from app.controller import bubblewrap_available
+from app.controller import bubblewrap_available, sandbox_process
 from app.core.config import Settings
 from app.domain import PlanRequest
 from app.storage import FINAL_STATUSES, Plan, PlanAttempt
@@ -71,6 +71,15 @@ def test_cascade_runner_sandboxes_controllers_as_the_bubblewrap_setting_says(db,
     assert plans[plan_id].status == "succeeded", plans[plan_id].reason
     with_bubblewrap = mode == "auto" and bubblewrap_available()[0]
     assert _controller_isolation(db, plan_id) == ("bubblewrap+" if with_bubblewrap else "") + "seccomp+rlimits"
+
+
+@pytest.mark.parametrize("warm", [True, False])
+def test_cascade_runner_forks_controller_runs_from_a_warm_sandbox_as_the_setting_says(db, database_url, warm):
+    sandbox_process._close_servers()  # earlier tests' servers
+    (plan_id,) = add_plans(db, [PlanRequest(scenario="household", stl=KITCHEN, backend="solver")])
+    plans = _work(db, Settings(database_url=database_url, sandbox_bubblewrap="off", sandbox_warm=warm, **FAST))
+    assert plans[plan_id].status == "succeeded", plans[plan_id].reason
+    assert bool(sandbox_process.warm_server_pids()) is warm
 
 
 @pytest.mark.timeout(90)
