@@ -20,7 +20,7 @@ from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
-from sqlalchemy import and_, func, insert, literal, or_, select, update
+from sqlalchemy import Float, String, Text, Update, and_, bindparam, func, insert, or_, select, update
 from sqlalchemy.orm import Session
 
 from app.domain import PlanOutcome, PlanRequest
@@ -75,9 +75,10 @@ def announce(session: Session, plan_id: str, kind: str, data: dict, *, at: datet
     transactions, so its event ids commit in increasing order and resuming after Last-Event-ID
     never skips one (ids of different plans may interleave; streams are per plan).
     """
-    session.execute(
-        insert(PlanEvent).values(plan_id=plan_id, kind=kind, data=jsonable(data), created_at=at or utcnow())
-    )
+    session.execute(_INSERT_EVENT, {"plan_id": plan_id, "kind": kind, "data": jsonable(data), "created_at": at or utcnow()})
+
+
+_INSERT_EVENT = insert(PlanEvent.__table__)  # built once: a statement built per event cost more than the write
 
 
 def held_by(lease: Lease):
@@ -85,34 +86,41 @@ def held_by(lease: Lease):
     return and_(Plan.id == lease.plan_id, Plan.lease_token == lease.token, Plan.status == "running")
 
 
+_PLANS = Plan.__table__
+_NOW = bindparam("now", type_=UtcDateTime())
+_OLDEST_QUEUED = (
+    select(_PLANS.c.id)
+    .where(_PLANS.c.status == "queued")
+    .order_by(_PLANS.c.created_at, _PLANS.c.id)
+    .limit(1)
+    .with_for_update(skip_locked=True)  # PostgreSQL only; SQLite's BEGIN IMMEDIATE already serialises
+    .scalar_subquery()
+)
+# Built once, run with the claim's values as parameters (building it per claim cost more than running it).
+_CLAIM = (
+    update(_PLANS)
+    .where(_PLANS.c.id == _OLDEST_QUEUED, _PLANS.c.status == "queued")
+    .values(
+        status="running",
+        lease_owner=bindparam("owner", type_=String()),
+        lease_token=_PLANS.c.lease_token + 1,
+        lease_expires_at=bindparam("expires", type_=UtcDateTime()),
+        claims=_PLANS.c.claims + 1,
+        started_at=func.coalesce(_PLANS.c.started_at, _NOW),
+        updated_at=_NOW,
+    )
+    .returning(
+        _PLANS.c.id, _PLANS.c.lease_token, _PLANS.c.request, _PLANS.c.claims, _PLANS.c.attempts_count,
+        _PLANS.c.cancel_requested,
+    )
+)
+
+
 def claim_next(db: Database, owner: str, lease_seconds: float) -> ClaimedPlan | None:
     """Claim the oldest queued plan for `owner`, or None when the queue is empty."""
     now = utcnow()
-    oldest_queued = (
-        select(Plan.id)
-        .where(Plan.status == "queued")
-        .order_by(Plan.created_at, Plan.id)
-        .limit(1)
-        .with_for_update(skip_locked=True)  # PostgreSQL only; SQLite's BEGIN IMMEDIATE already serialises
-        .scalar_subquery()
-    )
-    statement = (
-        update(Plan)
-        .where(Plan.id == oldest_queued, Plan.status == "queued")
-        .values(
-            status="running",
-            lease_owner=owner,
-            lease_token=Plan.lease_token + 1,
-            lease_expires_at=now + timedelta(seconds=lease_seconds),
-            claims=Plan.claims + 1,
-            started_at=func.coalesce(Plan.started_at, literal(now, UtcDateTime())),
-            updated_at=now,
-        )
-        .returning(Plan.id, Plan.lease_token, Plan.request, Plan.claims, Plan.attempts_count, Plan.cancel_requested)
-        .execution_options(synchronize_session=False)
-    )
     with db.write() as session:
-        row = session.execute(statement).first()
+        row = session.execute(_CLAIM, {"owner": owner, "expires": now + timedelta(seconds=lease_seconds), "now": now}).first()
         if row is None:
             return None
         announce(session, row.id, "status", {"status": "running", "run": row.lease_token, "claims": row.claims}, at=now)
@@ -150,7 +158,7 @@ def finish_plan(db: Database, lease: Lease, outcome: PlanOutcome) -> str:
     """
     now = utcnow()
     with db.write() as session:
-        if _end_run(session, held_by(lease) & ~Plan.cancel_requested, outcome, now):
+        if _end_run(session, lease, False, outcome, now):
             return outcome.status
         cancelled = outcome if outcome.status == "cancelled" else outcome.model_copy(
             update=dict(
@@ -159,27 +167,44 @@ def finish_plan(db: Database, lease: Lease, outcome: PlanOutcome) -> str:
                 waypoints=None, timed_waypoints=None, trajectory=None, rho=None, explanation=None,
             )
         )
-        if _end_run(session, held_by(lease) & Plan.cancel_requested, cancelled, now):
+        if _end_run(session, lease, True, cancelled, now):
             return "cancelled"
     raise LeaseLost(lease, f"finish the plan as {outcome.status}")
 
 
-def _end_run(session: Session, where, outcome: PlanOutcome, now: datetime) -> bool:
-    values = dict(
-        status=outcome.status,
-        outcome=json.loads(outcome.model_dump_json()),
-        rho=outcome.rho,
-        reason=clean_text(outcome.reason),
-        finished_at=now,
-        updated_at=now,
-        lease_owner=None,
-        lease_expires_at=None,
+def _end_run_statement(cancel_requested: bool) -> Update:
+    held = (
+        (_PLANS.c.id == bindparam("held_plan_id")) & (_PLANS.c.lease_token == bindparam("held_token"))
+        & (_PLANS.c.status == "running") & (_PLANS.c.cancel_requested == cancel_requested)
     )
-    if outcome.stl is not None:
-        values["stl"] = clean_text(outcome.stl)
-    plan_id = session.execute(
-        update(Plan).where(where).values(**values).returning(Plan.id).execution_options(synchronize_session=False)
-    ).scalar()
+    return (
+        update(_PLANS)
+        .where(held)
+        .values(
+            status=bindparam("new_status", type_=String()),
+            outcome=bindparam("new_outcome", type_=_PLANS.c.outcome.type),
+            rho=bindparam("new_rho", type_=Float()),
+            reason=bindparam("new_reason", type_=Text()),
+            stl=func.coalesce(bindparam("new_stl", type_=Text()), _PLANS.c.stl),
+            finished_at=_NOW,
+            updated_at=_NOW,
+            lease_owner=None,
+            lease_expires_at=None,
+        )
+        .returning(_PLANS.c.id)
+    )
+
+
+# Ending a run whose plan has no cancel request, and one whose plan has: built once each.
+_END_RUN = {cancel_requested: _end_run_statement(cancel_requested) for cancel_requested in (False, True)}
+
+
+def _end_run(session: Session, lease: Lease, cancel_requested: bool, outcome: PlanOutcome, now: datetime) -> bool:
+    plan_id = session.execute(_END_RUN[cancel_requested], {
+        "held_plan_id": lease.plan_id, "held_token": lease.token, "now": now,
+        "new_status": outcome.status, "new_outcome": json.loads(outcome.model_dump_json()), "new_rho": outcome.rho,
+        "new_reason": clean_text(outcome.reason), "new_stl": clean_text(outcome.stl),
+    }).scalar()
     if plan_id is None:
         return False
     announce(session, plan_id, "finished", {"status": outcome.status, "reason": outcome.reason, "rho": outcome.rho}, at=now)
@@ -203,7 +228,7 @@ def release_plan(db: Database, lease: Lease, why: str) -> str:
             announce(session, lease.plan_id, "status", {"status": "queued", "reason": why}, at=now)
             return "queued"
         reason = f"cancelled by request (the run was stopped: {why})"
-        if _end_run(session, held_by(lease) & Plan.cancel_requested, PlanOutcome(status="cancelled", reason=reason), now):
+        if _end_run(session, lease, True, PlanOutcome(status="cancelled", reason=reason), now):
             return "cancelled"
     raise LeaseLost(lease, "release the plan")
 

@@ -19,13 +19,13 @@ from concurrent.futures import Executor
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import insert, update
+from sqlalchemy import Integer, String, Update, and_, bindparam, insert, update
 from sqlalchemy.orm import Session
 
 from app.domain import Attempt, Stage
 from app.storage.db import Database, clean_text
-from app.storage.models import LlmCall, Plan, PlanAttempt, utcnow
-from app.storage.queue import Lease, LeaseLost, held_by, announce
+from app.storage.models import LlmCall, Plan, PlanAttempt, UtcDateTime, utcnow
+from app.storage.queue import Lease, LeaseLost, announce
 
 
 PROGRESS_INTERVAL_S = 1.0
@@ -33,12 +33,40 @@ PROGRESS_INTERVAL_S = 1.0
 Progress = tuple[Stage, dict[str, Any]]
 
 
-def _update_held_plan(session: Session, lease: Lease, doing: str, **values: Any) -> None:
-    """Set `values` on the plan while the run holding `lease` still holds it; LeaseLost (naming `doing`) if not."""
-    updated = session.execute(
-        update(Plan).where(held_by(lease)).values(**values).execution_options(synchronize_session=False)
-    ).rowcount
-    if not updated:
+# The statements of these writes, built once (building one per write cost more than running it):
+# executed with the values of the write as parameters.
+_PLANS = Plan.__table__
+_HELD = and_(
+    _PLANS.c.id == bindparam("held_plan_id"), _PLANS.c.lease_token == bindparam("held_token"),
+    _PLANS.c.status == "running",
+)
+_NOW = bindparam("now", type_=UtcDateTime())
+_TOUCH_PLAN = update(_PLANS).where(_HELD).values(updated_at=_NOW)
+_START_STAGE = update(_PLANS).where(_HELD).values(stage=bindparam("new_stage", type_=String()), updated_at=_NOW)
+_COUNT_ATTEMPT = (
+    update(_PLANS)
+    .where(_HELD)
+    .values(
+        attempts_count=_PLANS.c.attempts_count + 1,
+        llm_calls=_PLANS.c.llm_calls + bindparam("added_calls", type_=Integer()),
+        prompt_tokens=_PLANS.c.prompt_tokens + bindparam("added_prompt_tokens", type_=Integer()),
+        completion_tokens=_PLANS.c.completion_tokens + bindparam("added_completion_tokens", type_=Integer()),
+        stage=bindparam("new_stage", type_=String()),
+        updated_at=_NOW,
+    )
+    .returning(_PLANS.c.attempts_count)
+)
+_INSERT_ATTEMPT = insert(PlanAttempt.__table__).returning(PlanAttempt.__table__.c.id)
+_INSERT_LLM_CALLS = insert(LlmCall.__table__)
+
+
+def _held(lease: Lease, now: datetime, **values: Any) -> dict[str, Any]:
+    return {"held_plan_id": lease.plan_id, "held_token": lease.token, "now": now, **values}
+
+
+def _update_held_plan(session: Session, statement: Update, lease: Lease, doing: str, params: dict[str, Any]) -> None:
+    """Run `statement` on the plan while the run holding `lease` still holds it; LeaseLost (naming `doing`) if not."""
+    if not session.execute(statement, params).rowcount:
         raise LeaseLost(lease, doing)
 
 
@@ -51,7 +79,7 @@ def record_progress(db: Database, lease: Lease, progress: Progress) -> None:
     """Announce a `progress` event of the run holding `lease`. Raises LeaseLost."""
     now = utcnow()
     with db.write() as session:
-        _update_held_plan(session, lease, f"report the {progress[0]} stage's progress", updated_at=now)
+        _update_held_plan(session, _TOUCH_PLAN, lease, f"report the {progress[0]} stage's progress", _held(lease, now))
         _announce_progress(session, lease, progress, now)
 
 
@@ -63,36 +91,22 @@ def record_attempt(
     now = utcnow()
     data = json.loads(attempt.model_dump_json())  # +-inf robustness as "Infinity" strings
     with db.write() as session:
-        count = session.execute(
-            update(Plan)
-            .where(held_by(lease))
-            .values(
-                attempts_count=Plan.attempts_count + 1,
-                llm_calls=Plan.llm_calls + len(attempt.calls),
-                prompt_tokens=Plan.prompt_tokens + attempt.prompt_tokens,
-                completion_tokens=Plan.completion_tokens + attempt.completion_tokens,
-                stage=attempt.stage,
-                updated_at=now,
-            )
-            .returning(Plan.attempts_count)
-            .execution_options(synchronize_session=False)
-        ).scalar()
+        count = session.execute(_COUNT_ATTEMPT, _held(
+            lease, now, added_calls=len(attempt.calls), added_prompt_tokens=attempt.prompt_tokens,
+            added_completion_tokens=attempt.completion_tokens, new_stage=attempt.stage,
+        )).scalar()
         if count is None:
             raise LeaseLost(lease, f"record a {attempt.stage} attempt")
         seq = count - 1
         if progress is not None:
             _announce_progress(session, lease, progress, now)
-        attempt_id = session.execute(
-            insert(PlanAttempt)
-            .values(
-                plan_id=lease.plan_id, seq=seq, run=lease.token, stage=attempt.stage,
-                verdict=attempt.verdict, rho=attempt.rho, data=data, created_at=now,
-            )
-            .returning(PlanAttempt.id)
-        ).scalar_one()
+        attempt_id = session.execute(_INSERT_ATTEMPT, dict(
+            plan_id=lease.plan_id, seq=seq, run=lease.token, stage=attempt.stage,
+            verdict=attempt.verdict, rho=attempt.rho, data=data, created_at=now,
+        )).scalar_one()
         if attempt.calls:
             session.execute(
-                insert(LlmCall),
+                _INSERT_LLM_CALLS,
                 [
                     dict(
                         plan_id=lease.plan_id, attempt_id=attempt_id, created_at=now,
@@ -116,7 +130,7 @@ def record_stage(db: Database, lease: Lease, stage: Stage, *, progress: Progress
     a `stage` event says so."""
     now = utcnow()
     with db.write() as session:
-        _update_held_plan(session, lease, f"start the {stage} stage", stage=stage, updated_at=now)
+        _update_held_plan(session, _START_STAGE, lease, f"start the {stage} stage", _held(lease, now, new_stage=stage))
         if progress is not None:
             _announce_progress(session, lease, progress, now)
         announce(session, lease.plan_id, "stage", {"stage": stage, "run": lease.token}, at=now)
