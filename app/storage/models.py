@@ -12,7 +12,7 @@ Conventions
 
 import uuid
 from datetime import datetime, timezone
-from typing import Any
+from typing import Any, cast
 
 from sqlalchemy import (
     JSON,
@@ -25,6 +25,7 @@ from sqlalchemy import (
     Integer,
     MetaData,
     String,
+    Table,
     Text,
     TypeDecorator,
     UniqueConstraint,
@@ -78,6 +79,11 @@ class Base(DeclarativeBase):
         }
     )
     type_annotation_map = {datetime: UtcDateTime, dict[str, Any]: JSON(none_as_null=True)}
+
+
+def table_of(model: type[Base]) -> Table:
+    """The model's table: for statements built once and run with parameters on the session's connection."""
+    return cast(Table, model.__table__)
 
 
 def _in(column: str, values: tuple[str, ...]) -> str:

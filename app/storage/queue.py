@@ -25,7 +25,7 @@ from sqlalchemy.orm import Session
 
 from app.domain import PlanOutcome, PlanRequest
 from app.storage.db import Database, clean_text, jsonable
-from app.storage.models import Plan, PlanEvent, UtcDateTime, utcnow
+from app.storage.models import Plan, PlanEvent, UtcDateTime, table_of, utcnow
 
 
 class LeaseLost(Exception):
@@ -75,10 +75,10 @@ def announce(session: Session, plan_id: str, kind: str, data: dict, *, at: datet
     transactions, so its event ids commit in increasing order and resuming after Last-Event-ID
     never skips one (ids of different plans may interleave; streams are per plan).
     """
-    session.execute(_INSERT_EVENT, {"plan_id": plan_id, "kind": kind, "data": jsonable(data), "created_at": at or utcnow()})
+    session.connection().execute(_INSERT_EVENT, {"plan_id": plan_id, "kind": kind, "data": jsonable(data), "created_at": at or utcnow()})
 
 
-_INSERT_EVENT = insert(PlanEvent.__table__)  # built once: a statement built per event cost more than the write
+_INSERT_EVENT = insert(table_of(PlanEvent))  # built once: a statement built per event cost more than the write
 
 
 def held_by(lease: Lease):
@@ -86,7 +86,7 @@ def held_by(lease: Lease):
     return and_(Plan.id == lease.plan_id, Plan.lease_token == lease.token, Plan.status == "running")
 
 
-_PLANS = Plan.__table__
+_PLANS = table_of(Plan)
 _NOW = bindparam("now", type_=UtcDateTime())
 _OLDEST_QUEUED = (
     select(_PLANS.c.id)
@@ -120,7 +120,7 @@ def claim_next(db: Database, owner: str, lease_seconds: float) -> ClaimedPlan | 
     """Claim the oldest queued plan for `owner`, or None when the queue is empty."""
     now = utcnow()
     with db.write() as session:
-        row = session.execute(_CLAIM, {"owner": owner, "expires": now + timedelta(seconds=lease_seconds), "now": now}).first()
+        row = session.connection().execute(_CLAIM, {"owner": owner, "expires": now + timedelta(seconds=lease_seconds), "now": now}).first()
         if row is None:
             return None
         announce(session, row.id, "status", {"status": "running", "run": row.lease_token, "claims": row.claims}, at=now)
@@ -200,7 +200,7 @@ _END_RUN = {cancel_requested: _end_run_statement(cancel_requested) for cancel_re
 
 
 def _end_run(session: Session, lease: Lease, cancel_requested: bool, outcome: PlanOutcome, now: datetime) -> bool:
-    plan_id = session.execute(_END_RUN[cancel_requested], {
+    plan_id = session.connection().execute(_END_RUN[cancel_requested], {
         "held_plan_id": lease.plan_id, "held_token": lease.token, "now": now,
         "new_status": outcome.status, "new_outcome": json.loads(outcome.model_dump_json()), "new_rho": outcome.rho,
         "new_reason": clean_text(outcome.reason), "new_stl": clean_text(outcome.stl),

@@ -24,7 +24,7 @@ from sqlalchemy.orm import Session
 
 from app.domain import Attempt, Stage
 from app.storage.db import Database, clean_text
-from app.storage.models import LlmCall, Plan, PlanAttempt, UtcDateTime, utcnow
+from app.storage.models import LlmCall, Plan, PlanAttempt, UtcDateTime, table_of, utcnow
 from app.storage.queue import Lease, LeaseLost, announce
 
 
@@ -35,7 +35,7 @@ Progress = tuple[Stage, dict[str, Any]]
 
 # The statements of these writes, built once (building one per write cost more than running it):
 # executed with the values of the write as parameters.
-_PLANS = Plan.__table__
+_PLANS = table_of(Plan)
 _HELD = and_(
     _PLANS.c.id == bindparam("held_plan_id"), _PLANS.c.lease_token == bindparam("held_token"),
     _PLANS.c.status == "running",
@@ -56,8 +56,8 @@ _COUNT_ATTEMPT = (
     )
     .returning(_PLANS.c.attempts_count)
 )
-_INSERT_ATTEMPT = insert(PlanAttempt.__table__).returning(PlanAttempt.__table__.c.id)
-_INSERT_LLM_CALLS = insert(LlmCall.__table__)
+_INSERT_ATTEMPT = insert(table_of(PlanAttempt)).returning(table_of(PlanAttempt).c.id)
+_INSERT_LLM_CALLS = insert(table_of(LlmCall))
 
 
 def _held(lease: Lease, now: datetime, **values: Any) -> dict[str, Any]:
@@ -66,7 +66,7 @@ def _held(lease: Lease, now: datetime, **values: Any) -> dict[str, Any]:
 
 def _update_held_plan(session: Session, statement: Update, lease: Lease, doing: str, params: dict[str, Any]) -> None:
     """Run `statement` on the plan while the run holding `lease` still holds it; LeaseLost (naming `doing`) if not."""
-    if not session.execute(statement, params).rowcount:
+    if not session.connection().execute(statement, params).rowcount:
         raise LeaseLost(lease, doing)
 
 
@@ -91,7 +91,7 @@ def record_attempt(
     now = utcnow()
     data = json.loads(attempt.model_dump_json())  # +-inf robustness as "Infinity" strings
     with db.write() as session:
-        count = session.execute(_COUNT_ATTEMPT, _held(
+        count = session.connection().execute(_COUNT_ATTEMPT, _held(
             lease, now, added_calls=len(attempt.calls), added_prompt_tokens=attempt.prompt_tokens,
             added_completion_tokens=attempt.completion_tokens, new_stage=attempt.stage,
         )).scalar()
@@ -100,12 +100,12 @@ def record_attempt(
         seq = count - 1
         if progress is not None:
             _announce_progress(session, lease, progress, now)
-        attempt_id = session.execute(_INSERT_ATTEMPT, dict(
+        attempt_id = session.connection().execute(_INSERT_ATTEMPT, dict(
             plan_id=lease.plan_id, seq=seq, run=lease.token, stage=attempt.stage,
             verdict=attempt.verdict, rho=attempt.rho, data=data, created_at=now,
         )).scalar_one()
         if attempt.calls:
-            session.execute(
+            session.connection().execute(
                 _INSERT_LLM_CALLS,
                 [
                     dict(
