@@ -1,8 +1,8 @@
 """A plan's CPU, stage by stage, on the solver backend (no LLM), through the worker's real code path.
 
 Each plan is queued in a real SQLite database (or the PostgreSQL `--database-url` names), claimed with
-`claim_next`, run by `cascade_runner` (the runner `t3 worker` uses) with a `DatabaseSink`, and finished
-with `finish_plan`, one plan at a time in this process. The stages are timed by wrapping them, not by
+`claim_next`, run by `cascade_runner` (the runner `t3 worker` uses) with a `DatabaseSink` batching as the
+worker's does (`T3_WRITE_BATCH_SECONDS`), and finished through it, one plan at a time in this process. The stages are timed by wrapping them, not by
 editing them: a wrapper around each planner method, the trajectory stage's steps, the verifications, the
 sandbox runs and the sink. CPU is `getrusage` of this process (all threads) plus its waited-for children
 (a fresh controller sandbox is one) plus the warm sandbox servers' with the runs they forked (/proc); each
@@ -36,6 +36,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import uuid
 from collections import defaultdict
@@ -59,7 +60,8 @@ from app.llm import LlmSettings  # noqa: E402
 from app.storage import Database, DatabaseSink  # noqa: E402
 from app.storage.migrate import upgrade  # noqa: E402
 from app.storage.plans import create_plan  # noqa: E402
-from app.storage.queue import claim_next, finish_plan  # noqa: E402
+from app.storage.queue import claim_next  # noqa: E402
+import app.storage.sink as sink_module  # noqa: E402
 
 README_STL = "eventually[0,10](in(Kitchen)) and eventually[0,25](in(Bedroom)) and always(not in(LivingRoom))"
 INSTRUCTIONS = REPO_ROOT / "app" / "scenarios" / "builtin" / "instructions"
@@ -93,22 +95,43 @@ def warm_sandbox_cpu() -> float:
 
 
 class Meter:
-    """Exclusive CPU per label: a wrapper's CPU minus that of the wrappers that ran inside it."""
+    """Exclusive CPU per label: a wrapper's CPU minus that of the wrappers that ran inside it.
+
+    The sink's transactions run in its executor's threads, some in the background while a stage runs:
+    each is counted by its thread's own CPU (`thread`), as storage, and taken out of the wrapper open then.
+    """
 
     def __init__(self) -> None:
         self.totals: dict[str, float] = defaultdict(float)
         self._inner: list[float] = []  # CPU of nested wrappers, per open wrapper
+        self._lock = threading.Lock()
+
+    def thread(self, label: str, function: Callable) -> Callable:
+        @functools.wraps(function)
+        def timed(*args, **kwargs):
+            started = time.thread_time()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                spent = time.thread_time() - started
+                with self._lock:
+                    self.totals[label] += spent
+                    if self._inner:
+                        self._inner[-1] += spent
+        return timed
 
     def _enter(self) -> float:
-        self._inner.append(0.0)
+        with self._lock:
+            self._inner.append(0.0)
         return cpu_now()
 
     def _exit(self, label: str, started: float) -> None:
         spent = cpu_now() - started
-        inner = self._inner.pop()
-        self.totals[label] += spent - inner
-        if self._inner:
-            self._inner[-1] += spent
+        with self._lock:
+            inner = self._inner.pop()
+            self.totals[label] += spent - inner
+            if self._inner:
+                self._inner[-1] += spent
 
     def sync(self, label: str | Callable[[], str], function: Callable) -> Callable:
         @functools.wraps(function)
@@ -198,8 +221,9 @@ def instrument(meter: Meter, runner) -> None:
 
     stage._controller = meter.coroutine("controller: other", in_part("controller", stage._controller))
     stage._final_trajectory = meter.coroutine("trajectory: other", in_part("trajectory", stage._final_trajectory))
-    for name in ("record", "stage_started", "progress"):
+    for name in ("record", "stage_started", "progress", "finish"):
         setattr(DatabaseSink, name, meter.coroutine("storage", getattr(DatabaseSink, name)))
+    sink_module._write_all = meter.thread("storage", sink_module._write_all)
 
 
 def plan_rows(step: int, readme: int) -> list[tuple[str, PlanRequest]]:
@@ -215,7 +239,6 @@ async def run_all(db: Database, settings: Settings, rows, meter: Meter) -> list[
     runner = cascade_runner(Configuration.of(settings, NO_LLM), db)
     instrument(meter, runner)
     timed_claim = meter.sync("storage", claim_next)
-    timed_finish = meter.sync("storage", finish_plan)
     results = []
     for group, request in rows:
         with db.write() as session:
@@ -224,9 +247,9 @@ async def run_all(db: Database, settings: Settings, rows, meter: Meter) -> list[
         wall = time.perf_counter()
         started = meter._enter()
         plan = timed_claim(db, "bench", 60.0)
-        sink = DatabaseSink(db, plan.lease)
+        sink = DatabaseSink(db, plan.lease, batch_window_s=settings.write_batch_seconds)
         outcome = await runner(plan, sink=sink, cancel_event=asyncio.Event())
-        timed_finish(db, plan.lease, outcome)
+        await sink.finish(outcome)
         meter._exit("other", started)
         totals = meter.take()
         results.append({

@@ -10,6 +10,8 @@ One asyncio process runs up to `concurrency` plans at once. Per plan:
 - A cancel request sets the runner's `cancel_event` within `cancel_poll_seconds` (one query per poll
   for all of this worker's plans); a runner that has not returned `cancel_grace_seconds` later is
   stopped. Either way the plan ends `cancelled` (`finish_plan` lets a requested cancel win).
+- The sink holds a plan's stage, attempt and progress writes up to `write_batch_seconds` and stores
+  those of that window in one transaction; the finish (or release) goes in one with what it still holds.
 - LeaseLost (from the heartbeat, the sink or finish) means another worker owns the plan now: the
   runner is stopped and nothing more is written.
 - A runner crash fails the plan with the error as its reason; the worker goes on. An outcome whose
@@ -39,11 +41,9 @@ from app.storage import (
     LeaseLost,
     cancels_requested,
     claim_next,
-    finish_plan,
     local_process_domain,
     reap_expired_leases,
     release_dead_local_leases,
-    release_plan,
     renew_lease,
 )
 from workers.runner import PlanRunner
@@ -65,6 +65,7 @@ def default_worker_id() -> str:
 @dataclass
 class _Run:
     plan: ClaimedPlan
+    sink: DatabaseSink
     cancel_event: asyncio.Event = field(default_factory=asyncio.Event)
     runner_task: asyncio.Task | None = None
     lease_lost: bool = False
@@ -198,24 +199,25 @@ class Worker:
 
     async def _run_plan(self, plan: ClaimedPlan) -> None:
         lease = plan.lease
-        run = _Run(plan)
+        sink = DatabaseSink(self.db, lease, executor=self._db_threads, batch_window_s=self.settings.write_batch_seconds)
+        run = _Run(plan, sink)
         if plan.cancel_requested:
             self._cancel(run)
         self._runs[lease.plan_id] = run
-        sink = DatabaseSink(self.db, lease, executor=self._db_threads)
         run.runner_task = asyncio.create_task(self.runner(plan, sink=sink, cancel_event=run.cancel_event))
         heartbeat = asyncio.create_task(self._heartbeat(run))
         try:
             outcome = await self._outcome(run)
             if outcome is not None:
                 outcome = within_trajectory_cap(outcome, self.settings)
-                stored = await self._db_call(finish_plan, self.db, lease, outcome)
+                stored = await sink.finish(outcome)  # with the writes the sink still holds
                 log.info("plan %s %s (run %d): %s", lease.plan_id, stored, lease.token, outcome.reason or "")
         except LeaseLost as lost:
             log.warning("%s", lost)
         except Exception:
             log.exception("plan %s: storing the outcome failed; its lease will expire and it will be re-run", lease.plan_id)
         finally:
+            sink.discard()  # anything still held: its lease is gone, or storing it failed
             heartbeat.cancel()
             await asyncio.gather(heartbeat, return_exceptions=True)
             self._runs.pop(lease.plan_id, None)
@@ -248,7 +250,7 @@ class Worker:
     async def _release(self, run: _Run, why: str) -> None:
         lease = run.plan.lease
         try:
-            await self._db_call(release_plan, self.db, lease, why)
+            await run.sink.release(why)  # with the writes the sink still holds
             log.info("plan %s released (run %d): %s", lease.plan_id, lease.token, why)
         except LeaseLost as lost:
             log.warning("%s", lost)

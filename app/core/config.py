@@ -46,6 +46,11 @@ class Settings(BaseSettings):
     reaper_interval_seconds: float = Field(15.0, gt=0, description="how often a worker re-queues plans with expired leases")
     max_claims: int = Field(3, ge=1, description="a plan whose worker was lost this many times fails instead of re-queueing")
     idle_poll_max_seconds: float = Field(2.0, gt=0, description="longest wait between claims when the queue is empty")
+    write_batch_seconds: float = Field(
+        0.1, ge=0, le=5.0,
+        description="a worker holds a plan's stage, attempt and progress writes up to this long and stores them "
+        "in one transaction (0: each at once); a follower sees them that much later",
+    )
 
     api_host: str = Field("127.0.0.1", description="address `t3 serve` binds the API to")
     api_port: int = Field(8000, ge=0, le=65535, description="port of the API (0: any free port)")

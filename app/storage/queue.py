@@ -156,19 +156,24 @@ def finish_plan(db: Database, lease: Lease, outcome: PlanOutcome) -> str:
     A cancel requested before this write wins: the plan ends `cancelled` whatever the runner returned,
     so a client that was told its cancel was accepted (202) never sees the plan succeed.
     """
-    now = utcnow()
     with db.write() as session:
-        if _end_run(session, lease, False, outcome, now):
-            return outcome.status
-        cancelled = outcome if outcome.status == "cancelled" else outcome.model_copy(
-            update=dict(
-                status="cancelled",
-                reason=f"cancelled by request (the run ended as {outcome.status} after the cancel was requested)",
-                waypoints=None, timed_waypoints=None, trajectory=None, rho=None, explanation=None,
-            )
+        return finish_run(session, lease, outcome)
+
+
+def finish_run(session: Session, lease: Lease, outcome: PlanOutcome) -> str:
+    """`finish_plan` in the caller's transaction (a sink's held writes go first in it). Raises LeaseLost."""
+    now = utcnow()
+    if _end_run(session, lease, False, outcome, now):
+        return outcome.status
+    cancelled = outcome if outcome.status == "cancelled" else outcome.model_copy(
+        update=dict(
+            status="cancelled",
+            reason=f"cancelled by request (the run ended as {outcome.status} after the cancel was requested)",
+            waypoints=None, timed_waypoints=None, trajectory=None, rho=None, explanation=None,
         )
-        if _end_run(session, lease, True, cancelled, now):
-            return "cancelled"
+    )
+    if _end_run(session, lease, True, cancelled, now):
+        return "cancelled"
     raise LeaseLost(lease, f"finish the plan as {outcome.status}")
 
 
@@ -216,20 +221,25 @@ def release_plan(db: Database, lease: Lease, why: str) -> str:
 
     A plan whose cancel was requested is not run again: it ends `cancelled`. Returns the status stored.
     """
-    now = utcnow()
     with db.write() as session:
-        released = session.execute(
-            update(Plan).where(held_by(lease) & ~Plan.cancel_requested)
-            .values(status="queued", lease_owner=None, lease_expires_at=None, updated_at=now)
-            .returning(Plan.id)
-            .execution_options(synchronize_session=False)
-        ).scalar()
-        if released is not None:
-            announce(session, lease.plan_id, "status", {"status": "queued", "reason": why}, at=now)
-            return "queued"
-        reason = f"cancelled by request (the run was stopped: {why})"
-        if _end_run(session, lease, True, PlanOutcome(status="cancelled", reason=reason), now):
-            return "cancelled"
+        return release_run(session, lease, why)
+
+
+def release_run(session: Session, lease: Lease, why: str) -> str:
+    """`release_plan` in the caller's transaction (a sink's held writes go first in it). Raises LeaseLost."""
+    now = utcnow()
+    released = session.execute(
+        update(Plan).where(held_by(lease) & ~Plan.cancel_requested)
+        .values(status="queued", lease_owner=None, lease_expires_at=None, updated_at=now)
+        .returning(Plan.id)
+        .execution_options(synchronize_session=False)
+    ).scalar()
+    if released is not None:
+        announce(session, lease.plan_id, "status", {"status": "queued", "reason": why}, at=now)
+        return "queued"
+    reason = f"cancelled by request (the run was stopped: {why})"
+    if _end_run(session, lease, True, PlanOutcome(status="cancelled", reason=reason), now):
+        return "cancelled"
     raise LeaseLost(lease, "release the plan")
 
 

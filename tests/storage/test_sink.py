@@ -1,10 +1,10 @@
-"""The database AttemptSink: seq across re-runs, LLM call rows, counters, events, fencing."""
+"""The database AttemptSink: seq across re-runs, LLM call rows, counters, events, fencing, batching."""
 
 import asyncio
 from datetime import timedelta
 
 import pytest
-from sqlalchemy import select, update
+from sqlalchemy import event, select, update
 
 from app.domain import Attempt, LlmCallRecord, PlanOutcome
 from app.storage import (
@@ -196,3 +196,93 @@ def test_progress_under_a_lost_lease_is_refused(db):
     report = {"phase": "waiting", "try": 1, "waiting_s": 2.0}
     with pytest.raises(LeaseLost, match="report the task stage's progress"):
         asyncio.run(DatabaseSink(db, lease, progress_interval_s=0).progress("task", report))
+
+
+def _commits(db) -> list[int]:
+    """A list that grows by one at every commit of `db`."""
+    commits: list[int] = []
+    event.listen(db.engine, "commit", lambda connection: commits.append(1))
+    return commits
+
+
+def test_a_batching_sink_stores_a_windows_writes_in_one_transaction_each_at_its_own_time(db):
+    (plan_id,) = add_plans(db, [make_request()])
+    lease = claim_next(db, "worker-a", lease_seconds=30).lease
+    commits = _commits(db)
+
+    async def quick_stages():
+        sink = DatabaseSink(db, lease, batch_window_s=0.3)
+        await sink.stage_started("task")
+        await asyncio.sleep(0.02)
+        await sink.record(_attempt(0, "task", "pass", 0.1))
+        await sink.stage_started("time")
+        held = _progress_events(db, plan_id)
+        await asyncio.sleep(0.6)
+        return held
+
+    assert asyncio.run(quick_stages()) == []  # nothing stored within the window
+    assert len(commits) == 1
+    with db.read() as session:
+        events = session.scalars(select(PlanEvent).where(PlanEvent.plan_id == plan_id, PlanEvent.kind != "status").order_by(PlanEvent.id)).all()
+        plan = session.get(Plan, plan_id)
+    assert [(e.kind, e.data.get("stage")) for e in events] == [("stage", "task"), ("attempt", "task"), ("stage", "time")]
+    assert events[1].created_at - events[0].created_at >= timedelta(seconds=0.02)  # when each happened, not when stored
+    assert (plan.stage, plan.attempts_count) == ("time", 1)
+
+
+def test_finishing_a_batching_sinks_run_stores_what_it_holds_and_the_outcome_in_one_transaction(db):
+    (plan_id,) = add_plans(db, [make_request()])
+    lease = claim_next(db, "worker-a", lease_seconds=30).lease
+    commits = _commits(db)
+
+    async def run_and_finish():
+        sink = DatabaseSink(db, lease, batch_window_s=5.0)
+        await sink.stage_started("task")
+        await sink.record(_attempt(0, "task", "pass", 0.2))
+        return await sink.finish(PlanOutcome(status="succeeded", rho=0.2, attempts=1))
+
+    assert asyncio.run(run_and_finish()) == "succeeded"
+    assert len(commits) == 1
+    kinds = [kind for kind, _ in _progress_events(db, plan_id)]
+    assert kinds == ["stage", "attempt"]
+    with db.read() as session:
+        plan = session.get(Plan, plan_id)
+        last = session.scalars(select(PlanEvent.kind).where(PlanEvent.plan_id == plan_id).order_by(PlanEvent.id.desc())).first()
+    assert (plan.status, plan.attempts_count, last) == ("succeeded", 1, "finished")
+
+
+def test_releasing_a_batching_sinks_run_keeps_its_held_attempts(db):
+    (plan_id,) = add_plans(db, [make_request()])
+    lease = claim_next(db, "worker-a", lease_seconds=30).lease
+
+    async def run_and_release():
+        sink = DatabaseSink(db, lease, batch_window_s=5.0)
+        await sink.record(_attempt(0, "task"))
+        return await sink.release("worker shutting down")
+
+    assert asyncio.run(run_and_release()) == "queued"
+    with db.read() as session:
+        assert session.get(Plan, plan_id).status == "queued"
+        assert len(session.scalars(select(PlanAttempt).where(PlanAttempt.plan_id == plan_id)).all()) == 1
+
+
+def test_a_batching_sink_under_a_lost_lease_stores_none_of_its_window_and_raises_at_the_next_call(db):
+    (plan_id,) = add_plans(db, [make_request()])
+    lease = claim_next(db, "worker-a", lease_seconds=30).lease
+
+    async def lose_the_lease_meanwhile():
+        sink = DatabaseSink(db, lease, batch_window_s=0.2)
+        await sink.stage_started("task")
+        await sink.record(_attempt(0, "task"))
+        with db.write() as session:
+            session.execute(update(Plan).values(lease_token=Plan.lease_token + 1))
+        await asyncio.sleep(0.5)
+        with pytest.raises(LeaseLost, match="start the task stage"):
+            await sink.record(_attempt(1, "task"))
+        with pytest.raises(LeaseLost):  # the finish is refused too: nothing more is written
+            await sink.finish(PlanOutcome(status="failed", reason="x"))
+
+    asyncio.run(lose_the_lease_meanwhile())
+    assert _progress_events(db, plan_id) == []
+    with db.read() as session:
+        assert session.get(Plan, plan_id).attempts_count == 0
