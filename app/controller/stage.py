@@ -44,6 +44,7 @@ from app.controller.case_generator import load_case_library
 from app.controller.cases import CaseLibrary, CaseLibraryError
 from app.controller.prompting import RefusedController, controller_messages, extract_code
 from app.controller.sandbox import SandboxSettings, SandboxUnavailable
+from app.controller.simulation import samples_json
 from app.controller.verification import MotionalReport, drive_plan, motional_verification
 from app.domain import Attempt, ControllerSource, TimedWaypoint
 from app.robot import RobotKinematics, reference_code
@@ -286,7 +287,7 @@ class ControllerStage:
         await context.sink.record(
             Attempt(
                 stage="trajectory", index=0, backend=chosen.source,
-                parsed=[sample.model_dump() for sample in check.trajectory], verdict=check.verdict,
+                parsed=samples_json(check.trajectory), verdict=check.verdict,
                 rho=check.rho, explanation=result.describe(), latency_s=time.perf_counter() - started,
                 kinematic_flags=check.flags, check="trajectory" if check.verdict != "error" else None,
             )
