@@ -18,6 +18,8 @@ One asyncio process runs up to `concurrency` plans at once. Per plan:
   trajectory is over the operator's sample cap fails naming it (`app.contracts.admission`).
 - `stop()` (SIGTERM): claim nothing more; in-flight plans get until the grace period ends to finish,
   then they are released (re-queued, attempts kept) for another worker.
+- With the queue empty it claims again after a wait that doubles up to `idle_poll_max_seconds`, or at once
+  when `wake()` says a plan was queued (`t3 serve` writes a line to its workers' stdin at every POST).
 - Every worker also reaps: plans whose lease expired (their worker died) go back to the queue. At its
   start it also ends the leases of dead worker processes of this host at once (`release_dead_local_leases`):
   after a crash and restart their plans need not wait for the lease to expire.
@@ -91,6 +93,7 @@ class Worker:
         self.worker_id = worker_id or default_worker_id()
         self._stopping = asyncio.Event()
         self._hurry = asyncio.Event()
+        self._woken = asyncio.Event()
         self._runs: dict[str, _Run] = {}
         self._tasks: set[asyncio.Task] = set()
         # Database calls get their own threads: heartbeats must not queue behind a runner's
@@ -104,6 +107,10 @@ class Worker:
     def stopping(self) -> bool:
         """Whether `stop()` was called."""
         return self._stopping.is_set()
+
+    def wake(self) -> None:
+        """A plan was queued: claim now, not after the idle wait (`t3 serve` says so on the worker's stdin)."""
+        self._woken.set()
 
     def stop(self) -> None:
         """Stop claiming and wind down (see the module docstring); a second call releases at once."""
@@ -157,14 +164,15 @@ class Worker:
             if len(self._tasks) >= self.concurrency:
                 await self._wait_for(asyncio.wait(set(self._tasks), return_when=asyncio.FIRST_COMPLETED))
                 continue
+            self._woken.clear()  # before the claim: a plan queued while it runs wakes the idle wait after it
             try:
                 plan = await self._db_call(claim_next, self.db, self.worker_id, self.settings.lease_seconds)
             except Exception:
                 log.exception("worker %s: claiming failed; retrying in %.1fs", self.worker_id, idle)
                 plan = None
             if plan is None:
-                await self._wait_for(asyncio.sleep(idle))
-                idle = min(idle * 2, self.settings.idle_poll_max_seconds)
+                await self._wait_for(self._woken.wait(), timeout=idle)
+                idle = IDLE_POLL_MIN_SECONDS if self._woken.is_set() else min(idle * 2, self.settings.idle_poll_max_seconds)
                 continue
             idle = IDLE_POLL_MIN_SECONDS
             log.info("plan %s claimed (run %d, claim %d)", plan.lease.plan_id, plan.lease.token, plan.claims)
@@ -172,11 +180,11 @@ class Worker:
             self._tasks.add(task)
             task.add_done_callback(self._tasks.discard)
 
-    async def _wait_for(self, awaitable, interrupt: asyncio.Event | None = None) -> None:
-        """Wait for `awaitable`, or for `interrupt` (default: stop()) to be set, whichever comes first."""
+    async def _wait_for(self, awaitable, interrupt: asyncio.Event | None = None, *, timeout: float | None = None) -> None:
+        """Wait for `awaitable`, or for `interrupt` (default: stop()) to be set, or `timeout`, whichever comes first."""
         interrupted = asyncio.ensure_future((interrupt or self._stopping).wait())
         waiting = asyncio.ensure_future(awaitable)
-        await asyncio.wait({interrupted, waiting}, return_when=asyncio.FIRST_COMPLETED)
+        await asyncio.wait({interrupted, waiting}, timeout=timeout, return_when=asyncio.FIRST_COMPLETED)
         for future in (interrupted, waiting):
             if not future.done():
                 future.cancel()

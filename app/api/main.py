@@ -36,11 +36,14 @@ def create_app(
     choose_backend: Callable[[PlanRequest], Backend],
     sandbox_isolation: Callable[[], tuple[str, str | None]],
     database: Database | None = None,
+    plan_queued: Callable[[], None] = lambda: None,
 ) -> FastAPI:
     """The API app. `choose_backend(request)` names the backend a submitted plan runs on or raises
     `app.contracts.PlanRefused` (answered as its problem); `sandbox_isolation()` says how generated
     controllers are isolated here, and a warning when less than bubblewrap (for `/readyz`). The
-    composition root passes both. `database` defaults to one built from `settings`, closed at shutdown."""
+    composition root passes both. `database` defaults to one built from `settings`, closed at shutdown.
+    `plan_queued()` is called (from a thread-pool thread) after each plan is queued: `t3 serve` wakes its
+    idle workers with it."""
     owns_database = database is None
     database = database or Database.from_settings(settings)
 
@@ -64,6 +67,7 @@ def create_app(
     app.state.settings = settings
     app.state.database = database
     app.state.choose_backend = choose_backend
+    app.state.plan_queued = plan_queued
     app.state.sandbox_isolation = sandbox_isolation
     app.state.migration_head = head_revision()
     app.state.scenarios = ScenarioCatalog(database, settings)

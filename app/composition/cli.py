@@ -44,7 +44,10 @@ def worker(
     data_dir: DataDirOption = None,
     runner: RunnerOption = DEFAULT_RUNNER,
     stop_when_stdin_closes: Annotated[
-        bool, typer.Option(help="also stop gracefully when standard input closes (how `t3 serve` starts its workers)")
+        bool, typer.Option(
+            help="also stop gracefully when standard input closes, and claim at once at each line it reads (how "
+            "`t3 serve` starts its workers and tells them a plan was queued)"
+        )
     ] = False,
 ) -> None:
     """Run queued plans: claim, lease, heartbeat, store attempts. SIGTERM stops it gracefully."""
@@ -94,7 +97,7 @@ async def _work(worker: Worker, *, stop_when_stdin_closes: bool) -> None:
         return
     stdin = asyncio.StreamReader()
     transport, _ = await loop.connect_read_pipe(lambda: asyncio.StreamReaderProtocol(stdin), sys.stdin)
-    watching = asyncio.create_task(_stop_at_end_of(stdin, worker))
+    watching = asyncio.create_task(_follow(stdin, worker))
     try:
         await worker.run()
     finally:
@@ -102,8 +105,10 @@ async def _work(worker: Worker, *, stop_when_stdin_closes: bool) -> None:
         transport.close()
 
 
-async def _stop_at_end_of(stdin: asyncio.StreamReader, worker: Worker) -> None:
-    await stdin.read()
+async def _follow(stdin: asyncio.StreamReader, worker: Worker) -> None:
+    """Claim at once at each line (a plan was queued), stop at the end (its `t3 serve` is gone)."""
+    while await stdin.read(4096):
+        worker.wake()
     if not worker.stopping:  # after a SIGTERM, a second stop() would end the grace period
         log.warning("worker %s: standard input closed (its `t3 serve` is gone); stopping", worker.worker_id)
         worker.stop()

@@ -4,6 +4,7 @@ import asyncio
 import contextlib
 import fcntl
 import logging
+import os
 import secrets
 import signal
 import socket
@@ -53,6 +54,15 @@ def _worker_processes(configuration: Configuration, count: int, runner: str) -> 
         raise typer.BadParameter(f"{exc} (or pass --workers 0 to run the API alone)", param_hint="--runner") from None
     settings = configuration.service
     return WorkerProcesses(count, worker_command(settings.data_dir, runner), grace_seconds=settings.grace_seconds)
+
+
+def default_worker_count() -> int:
+    """Two worker processes where this process may run on more than one core, else one.
+
+    A worker plans in Python, so it uses one core at most (the GIL): a second doubles what a two-core
+    machine plans, and the API still answers first (workers run at a lower priority). More would queue
+    on SQLite's single writer; `--workers N` sets any number."""
+    return 2 if len(os.sched_getaffinity(0)) > 1 else 1
 
 
 def _start_viewer(configuration: Configuration, database: Database, port: int) -> "ViewerServer":
@@ -139,8 +149,12 @@ def serve(
     port: Annotated[int | None, typer.Option(help="port; default T3_API_PORT or 8000 (0: any free port)")] = None,
     data_dir: DataDirOption = None,
     workers: Annotated[
-        int, typer.Option(min=0, help="worker processes to start and supervise (0: none; run `t3 worker` apart)")
-    ] = 1,
+        int | None, typer.Option(
+            min=0, show_default=False,
+            help="worker processes to start and supervise (0: none; run `t3 worker` apart); default 2 on a machine "
+            "with more than one core, else 1",
+        )
+    ] = None,
     migrate: Annotated[bool, typer.Option(help="apply database migrations before starting")] = True,
     runner: Annotated[
         str, typer.Option(help="the workers' PlanRunner factory, 'package.module:factory'", show_default=True)
@@ -152,6 +166,7 @@ def serve(
 ) -> None:
     """Run the service on one machine: migrations, the API, worker processes and the replay page, on SQLite."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    workers = default_worker_count() if workers is None else workers
     configuration = load_configuration(data_dir=data_dir, api_host=host, api_port=port)
     settings = configuration.service
     sock = _bind_api_socket(settings.api_host, settings.api_port)
@@ -177,7 +192,7 @@ def serve(
             if not settings.viewer_url:
                 configuration = configuration.with_service(viewer_url=replay_page.url)
                 settings = configuration.service
-        app = api_app(configuration, database)
+        app = api_app(configuration, database, plan_queued=supervised.wake if supervised else lambda: None)
         config = uvicorn.Config(
             app,
             host=settings.api_host,

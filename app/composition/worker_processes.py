@@ -6,7 +6,8 @@ Planning is CPU-bound; run in the API's process it would hold the GIL while requ
 - a process group of its own: a terminal's Ctrl-C reaches serve alone, which sends each worker one SIGTERM
   (a second signal would end the worker's grace period and re-queue its in-flight plans);
 - a pipe as its standard input (`--stop-when-stdin-closes`): when serve dies without stopping it, the
-  pipe closes and the worker stops as on SIGTERM instead of running on without a supervisor.
+  pipe closes and the worker stops as on SIGTERM instead of running on without a supervisor; a line on it
+  (`wake()`, at every plan the API queues) has an idle worker claim at once, not after its idle wait.
 A worker that exits while serve runs is started again after a delay that grows while it keeps dying soon
 after its start. Its plans are re-queued by the new worker's start (this host's dead worker pids).
 """
@@ -45,6 +46,19 @@ class WorkerProcesses:
         self.grace_seconds = grace_seconds
         self._stopping = asyncio.Event()
         self._running: dict[int, asyncio.subprocess.Process] = {}
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    def wake(self) -> None:
+        """A plan was queued: tell every worker to claim now. Callable from any thread (the API's routes)."""
+        if self._loop is not None and not self._loop.is_closed():
+            self._loop.call_soon_threadsafe(self._write_wake_line)
+
+    def _write_wake_line(self) -> None:
+        for process in self._running.values():
+            stdin = process.stdin
+            # A line still unsent (the pipe full: the worker is not reading) wakes it as well as two would.
+            if stdin is not None and not stdin.is_closing() and not stdin.transport.get_write_buffer_size():
+                stdin.write(b"\n")
 
     def stop(self) -> None:
         """Send every worker SIGTERM (once) and start no more; `run()` returns when all have exited."""
@@ -56,6 +70,7 @@ class WorkerProcesses:
                 process.send_signal(signal.SIGTERM)
 
     async def run(self) -> None:
+        self._loop = asyncio.get_running_loop()
         await asyncio.gather(*(self._keep_running(slot) for slot in range(self.count)))
 
     async def _keep_running(self, slot: int) -> None:

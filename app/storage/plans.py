@@ -422,8 +422,12 @@ def inactive_api_key_ids(session: Session, key_ids: Collection[str]) -> set[str]
     return set(key_ids) - active
 
 
+_ANY_ACTIVE_KEY = select(ApiKey.id).where(ApiKey.revoked_at.is_(None)).limit(1)
+
+
 def any_active_api_key(session: Session) -> bool:
-    return session.scalar(select(ApiKey.id).where(ApiKey.revoked_at.is_(None)).limit(1)) is not None
+    """Whether any key is active (an anonymous request is refused then): every anonymous read asks it."""
+    return session.connection().execute(_ANY_ACTIVE_KEY).first() is not None
 
 
 def revoke_api_key(session: Session, key_id: str) -> bool:

@@ -217,3 +217,15 @@ def test_idempotent_replay_survives_an_llm_configuration_change(tmp_path):
         assert replay.status_code == 200 and replay.json()["id"] == first
         fresh = http.post("/plans", json=payload, headers={"Idempotency-Key": "y"})
         assert_problem(fresh, 409, "llm-not-configured")
+
+
+def test_a_queued_plan_is_announced_to_the_workers_once_and_a_replay_or_refusal_not_at_all(server):
+    """`plan_queued` is how `t3 serve` wakes its idle workers: once per plan queued."""
+    queued = []
+    server.app.state.plan_queued = lambda: queued.append(1)
+    body = {"scenario": "household", "stl": STL}
+    with server.client() as http:
+        assert http.post("/plans", json=body, headers={"Idempotency-Key": "k1"}).status_code == 202
+        assert http.post("/plans", json=body, headers={"Idempotency-Key": "k1"}).status_code == 200  # replayed
+        assert http.post("/plans", json={"scenario": "household", "stl": "eventually("}).status_code == 422
+    assert queued == [1]

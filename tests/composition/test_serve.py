@@ -404,7 +404,8 @@ def test_serve_plans_in_a_worker_process_and_restarts_it_when_killed(tmp_path):
     """The plan runs in a child process of serve, not in serve. SIGKILLed mid-plan, that worker is started again
     and the new one re-runs the plan at once: the killed pid's lease is released at its start."""
     runs_log = tmp_path / "runs.log"
-    with t3_serve(tmp_path / "data", "--runner", "tests.workers.runners:scripted", env={"T3_TEST_RUN_LOG": str(runs_log)}) \
+    with t3_serve(tmp_path / "data", "--workers", "1", "--runner", "tests.workers.runners:scripted",
+                  env={"T3_TEST_RUN_LOG": str(runs_log)}) \
             as served, httpx2.Client(base_url=served.url, timeout=10) as http:
         plan_id = _scripted_plan(http, attempts=1, hang_on_first_claim=True)
         wait_for(lambda: _runs(runs_log), 60, "the first run to start")
@@ -430,7 +431,8 @@ def test_serve_sigterm_lets_an_in_flight_plan_finish_in_its_grace_period(tmp_pat
     """One SIGTERM: serve passes it on once, its worker process stops claiming and the running plan finishes;
     it is never released (re-queued and redone) by a second stop."""
     runs_log = tmp_path / "runs.log"
-    with t3_serve(tmp_path / "data", "--runner", "tests.workers.runners:scripted", env={"T3_TEST_RUN_LOG": str(runs_log)}) \
+    with t3_serve(tmp_path / "data", "--workers", "1", "--runner", "tests.workers.runners:scripted",
+                  env={"T3_TEST_RUN_LOG": str(runs_log)}) \
             as served:
         with httpx2.Client(base_url=served.url, timeout=10) as http:
             plan_id = _scripted_plan(http, attempts=3, sleep=1.0)

@@ -188,3 +188,22 @@ def test_second_stop_releases_in_flight_plans_without_waiting_for_the_grace_peri
 def _plan_attempts(db, plan_id: str) -> int:
     with db.read() as session:
         return session.get(Plan, plan_id).attempts_count
+
+
+def test_an_idle_worker_claims_a_new_plan_when_woken_and_not_before_its_idle_wait_ends(db, database_url, monkeypatch):
+    monkeypatch.setattr("workers.worker.IDLE_POLL_MIN_SECONDS", 5.0)  # its first idle wait lasts 5 s
+    worker = Worker(db, _settings(database_url, idle_poll_max_seconds=10.0), run_scripted, concurrency=1)
+
+    async def main() -> str:
+        task = asyncio.create_task(worker.run())
+        await asyncio.sleep(0.3)  # the queue was empty: the worker waits
+        (unannounced,) = await asyncio.to_thread(add_plans, db, [_script(attempts=1)])
+        await asyncio.sleep(1.5)
+        before_wake = (await asyncio.to_thread(_statuses, db))[unannounced]
+        worker.wake()
+        await wait_until(lambda: _statuses(db)[unannounced] == "succeeded", timeout=3.0)  # before the 5 s were up
+        worker.stop()
+        await asyncio.wait_for(task, 5)
+        return before_wake
+
+    assert asyncio.run(main()) == "queued"

@@ -119,6 +119,8 @@ def create_plan(
                 plan_id=exc.plan_id,
             ) from None
         public = plan_public(created.plan, settings, root_path=request.scope.get("root_path", ""))
+    if not created.replayed:
+        request.app.state.plan_queued()
     response.headers["Location"] = plan_path(public.id, request.scope.get("root_path", ""))
     if created.replayed:
         response.status_code = 200
