@@ -72,17 +72,37 @@ def create_plan(
     scenario_version: int | None = None,
     scenario_hash: str | None = None,
 ) -> CreatedPlan:
-    """Queue a plan (and announce it), or return the one this owner made with this Idempotency-Key.
+    """Queue a plan (and announce it), or return the one this owner made with this Idempotency-Key:
+    `find_replay`, then `insert_plan`. Raises `IdempotencyConflict`."""
+    if idempotency_key is not None:
+        replay = find_replay(session, request, owner_key_id=owner_key_id, idempotency_key=idempotency_key)
+        if replay is not None:
+            return replay
+    return insert_plan(
+        session, request, stored_request=stored_request, owner_key_id=owner_key_id, idempotency_key=idempotency_key,
+        scenario_version_id=scenario_version_id, scenario_version=scenario_version, scenario_hash=scenario_hash,
+    )
+
+
+def insert_plan(
+    session: Session,
+    request: PlanRequest,
+    *,
+    stored_request: PlanRequest | None = None,
+    owner_key_id: str | None = None,
+    idempotency_key: str | None = None,
+    scenario_version_id: int | None = None,
+    scenario_version: int | None = None,
+    scenario_hash: str | None = None,
+) -> CreatedPlan:
+    """Queue a plan and announce it, once `find_replay` found none for its Idempotency-Key (the API checks
+    its quotas between the two).
 
     `request` is what the client sent (its hash decides replays); `stored_request` is what the worker
     will run (e.g. with the backend resolved), `request` itself when None. `scenario_*` pin the scenario
     version it plans on (`app.storage.scenarios.resolve_scenario`'s). Raises `IdempotencyConflict`.
     """
     fingerprint = request_hash(request)
-    if idempotency_key is not None:
-        replay = find_replay(session, request, owner_key_id=owner_key_id, idempotency_key=idempotency_key)
-        if replay is not None:
-            return replay
     to_run = stored_request or request
     plan = Plan(
         owner_key_id=owner_key_id,
@@ -97,16 +117,20 @@ def create_plan(
         scenario_version=scenario_version,
         scenario_hash=scenario_hash,
     )
-    try:
-        with session.begin_nested():
-            session.add(plan)
-            session.flush()
-    except IntegrityError:
-        # Two requests with one key raced (PostgreSQL; SQLite's BEGIN IMMEDIATE serialises them).
-        existing = _by_idempotency_key(session, owner_key_id, idempotency_key) if idempotency_key else None
-        if existing is None:
-            raise
-        return _replay(existing, idempotency_key, fingerprint)
+    if idempotency_key is None:  # nothing unique to collide on
+        session.add(plan)
+        session.flush()
+    else:
+        try:
+            with session.begin_nested():
+                session.add(plan)
+                session.flush()
+        except IntegrityError:
+            # Two requests with one key raced (PostgreSQL; SQLite's BEGIN IMMEDIATE serialises them).
+            existing = _by_idempotency_key(session, owner_key_id, idempotency_key)
+            if existing is None:
+                raise
+            return _replay(existing, idempotency_key, fingerprint)
     announce(session, plan.id, "status", {"status": "queued"}, at=plan.created_at)
     return CreatedPlan(plan, replayed=False)
 
@@ -130,8 +154,21 @@ def _lock_idempotency_key(session: Session, owner_key_id: str | None, key: str) 
         session.execute(select(func.pg_advisory_xact_lock(int.from_bytes(digest[:8], "big", signed=True))))
 
 
+_PLAN_BY_KEY = {
+    owned: select(Plan.id).where(
+        Plan.owner_key_id == bindparam("owner") if owned else Plan.owner_key_id.is_(None),
+        Plan.idempotency_key == bindparam("key"),
+    )
+    for owned in (False, True)
+}
+
+
 def _by_idempotency_key(session: Session, owner_key_id: str | None, key: str) -> Plan | None:
-    return session.scalars(select(Plan).where(_owned_by(owner_key_id), Plan.idempotency_key == key)).first()
+    # Every keyed POST asks; the answer is almost always "none": a prebuilt statement, the row only if found.
+    found = session.connection().execute(
+        _PLAN_BY_KEY[owner_key_id is not None], {"owner": owner_key_id, "key": key}
+    ).scalar()
+    return None if found is None else session.get(Plan, found)
 
 
 def _replay(existing: Plan, idempotency_key: str, fingerprint: str) -> CreatedPlan:
@@ -289,11 +326,18 @@ def count_plans(
     return session.connection().execute(statement, _filter_params(owner_key_id, status, scenario)).scalar_one()
 
 
+_IN_FLIGHT = {
+    owned: select(func.count()).select_from(Plan).where(
+        Plan.owner_key_id == bindparam("owner") if owned else Plan.owner_key_id.is_(None),
+        Plan.status.in_(("queued", "running")),
+    )
+    for owned in (False, True)
+}
+
+
 def count_plans_in_flight(session: Session, *, owner_key_id: str | None) -> int:
-    """How many of this owner's plans are queued or running."""
-    return session.scalar(
-        select(func.count()).select_from(Plan).where(_owned_by(owner_key_id), Plan.status.in_(("queued", "running")))
-    ) or 0
+    """How many of this owner's plans are queued or running (every POST's quota asks)."""
+    return session.connection().execute(_IN_FLIGHT[owner_key_id is not None], {"owner": owner_key_id}).scalar_one()
 
 
 def cancel_plan(session: Session, plan_id: str, *, owner_key_id: str | None = None) -> Plan | None:

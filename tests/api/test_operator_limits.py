@@ -247,3 +247,18 @@ def test_simultaneous_posts_never_exceed_the_in_flight_quota(tmp_path, database_
                 assert sorted(codes) == [202] * 5 + [429] * 19, codes
         with live.client(headers={"X-API-Key": keys[0]}) as http:
             assert http.get("/plans").json()["count"] == 5
+
+
+def test_the_per_minute_window_moves_and_a_refused_hit_does_not_count():
+    from app.api.quotas import MovingWindow
+
+    window = MovingWindow(2, window_s=0.4)
+    assert window.hit("a") is None
+    time.sleep(0.2)
+    assert window.hit("a") is None
+    wait = window.hit("a")
+    assert wait is not None and 0.1 < wait <= 0.2  # until the first hit leaves the window
+    assert window.hit("b") is None  # each key its own window
+    time.sleep(wait + 0.02)
+    assert window.hit("a") is None  # the first hit left; the refused one was never counted
+    assert window.hit("a") is not None

@@ -99,7 +99,7 @@ def create_plan(
             if created is None:
                 backend = resolve_backend(plan_request, choose_backend)
                 request.app.state.quotas.admit(session, caller.key_id)
-                created = store.create_plan(
+                created = store.insert_plan(
                     session,
                     plan_request,
                     stored_request=plan_request.model_copy(update={"backend": backend}),
