@@ -8,9 +8,11 @@ A built-in file is parsed again only when it changed; a stored version is parsed
 from pathlib import Path
 
 from app.core.config import Settings
-from app.scenarios import Scenario, ScenarioLimits, scenario_names
+from sqlalchemy.orm import Session
+
+from app.scenarios import ScenarioLimits, scenario_names
 from app.storage.db import Database
-from app.storage.scenarios import ResolvedScenario, builtin_scenario, resolve_scenario
+from app.storage.scenarios import ResolvedScenario, builtin_resolved, resolve_scenario
 
 
 class ScenarioCatalog:
@@ -21,14 +23,19 @@ class ScenarioCatalog:
         self._folder: Path | None = settings.scenarios_dir
         self.limits = ScenarioLimits.from_settings(settings)
 
-    def resolve(self, name: str, *, owner_key_id: str | None, version: int | None = None) -> ResolvedScenario:
-        """The scenario `name` as this caller sees it; raises `app.scenarios.UnknownScenario`."""
-        with self._database.read() as session:
+    def resolve(
+        self, name: str, *, owner_key_id: str | None, version: int | None = None, session: Session | None = None
+    ) -> ResolvedScenario:
+        """The scenario `name` as this caller sees it, read in `session` (None: a read session of its own);
+        raises `app.scenarios.UnknownScenario`."""
+        if session is not None:
             return resolve_scenario(session, name, owner_key_id=owner_key_id, version=version, folder=self._folder)
+        with self._database.read() as own:
+            return resolve_scenario(own, name, owner_key_id=owner_key_id, version=version, folder=self._folder)
 
     def builtin_names(self) -> list[str]:
         """The built-ins' names: a user's scenario may not take one."""
         return scenario_names(self._folder)
 
-    def builtins(self) -> list[Scenario]:
-        return [builtin_scenario(name, self._folder) for name in self.builtin_names()]
+    def builtins(self) -> list[ResolvedScenario]:
+        return [builtin_resolved(name, self._folder) for name in self.builtin_names()]

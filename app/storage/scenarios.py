@@ -250,9 +250,9 @@ _builtin_lock = threading.Lock()
 _builtin_cache: dict[tuple[str, str], tuple[tuple[tuple[int, int], ...], ResolvedScenario]] = {}
 
 
-def builtin_scenario(name: str, folder: Path | str | None = None) -> Scenario:
-    """The built-in scenario `name` of the folder, parsed again only when its file changed."""
-    return _builtin(name, folder).scenario
+def builtin_resolved(name: str, folder: Path | str | None = None) -> ResolvedScenario:
+    """The built-in scenario `name` of the folder and its content hash, parsed again only when its file changed."""
+    return _builtin(name, folder)
 
 
 def _builtin(name: str, folder: Path | str | None) -> ResolvedScenario:

@@ -8,20 +8,20 @@ from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
 
 from app.api.catalog import ScenarioCatalog
-from app.api.deps import ApiKeyDep, DatabaseDep, ScenariosDep
+from sqlalchemy.orm import Session
+
+from app.api.deps import ApiKeyDep, Caller, DatabaseDep, ReaderDep, ScenariosDep
 from app.api.problems import Problem, problem_responses
 from app.api.schemas import ScenarioPublic, ScenariosPublic
 from app.scenarios import (
     Scenario,
     ScenarioInvalid,
     UnknownScenario,
-    canonical_document,
-    content_hash,
     example_formulas,
     read_document,
 )
 from app.storage import scenarios as store
-from app.storage.scenarios import StoredScenario
+from app.storage.scenarios import ResolvedScenario, StoredScenario
 
 router = APIRouter(prefix="/scenarios", tags=["scenarios"])
 
@@ -63,8 +63,17 @@ def _public(
     )
 
 
-def _builtin_public(scenario: Scenario) -> ScenarioPublic:
-    return _public(scenario, digest=content_hash(canonical_document(scenario)))
+_BUILTIN_PUBLIC: dict[str, ScenarioPublic] = {}  # by content hash: a built-in's resource changes with its file only
+_BUILTIN_PUBLIC_MAX = 64
+
+
+def _builtin_public(resolved: ResolvedScenario) -> ScenarioPublic:
+    public = _BUILTIN_PUBLIC.get(resolved.content_hash)
+    if public is None:
+        if len(_BUILTIN_PUBLIC) >= _BUILTIN_PUBLIC_MAX:
+            _BUILTIN_PUBLIC.pop(next(iter(_BUILTIN_PUBLIC)))
+        public = _BUILTIN_PUBLIC[resolved.content_hash] = _public(resolved.scenario, digest=resolved.content_hash)
+    return public
 
 
 def _stored_public(stored: StoredScenario) -> ScenarioPublic:
@@ -126,12 +135,15 @@ def _invalid(invalid: ScenarioInvalid) -> Problem:
 
 
 @router.get("", responses=problem_responses(401))
-def get_scenarios(caller: ApiKeyDep, database: DatabaseDep, scenarios: ScenariosDep) -> ScenariosPublic:
+async def get_scenarios(reader: ReaderDep, scenarios: ScenariosDep) -> ScenariosPublic:
     """List the scenarios a plan may name: the built-ins and your own (at their newest version)."""
-    data = [_builtin_public(scenario) for scenario in scenarios.builtins()]
-    with database.read() as session:
+
+    def read(session: Session, caller: Caller) -> ScenariosPublic:
+        data = [_builtin_public(resolved) for resolved in scenarios.builtins()]
         data += [_stored_public(stored) for stored in store.list_scenarios(session, owner_key_id=caller.key_id)]
-    return ScenariosPublic(data=data, count=len(data))
+        return ScenariosPublic(data=data, count=len(data))
+
+    return await reader.run(read)
 
 
 @router.post(
@@ -180,21 +192,23 @@ async def put_scenario(
 
 
 @router.get("/{name}", responses=problem_responses(401, 404, 422))
-def get_scenario(
-    name: str, caller: ApiKeyDep, database: DatabaseDep, scenarios: ScenariosDep, version: VersionQuery = None
+async def get_scenario(
+    name: str, reader: ReaderDep, scenarios: ScenariosDep, version: VersionQuery = None
 ) -> ScenarioPublic:
     """A scenario: bounds, robot, regions and standing rules; `?version=N` for an earlier version of your own."""
-    try:
-        resolved = scenarios.resolve(name, owner_key_id=caller.key_id, version=version)
-    except UnknownScenario as exc:
-        raise _unknown(name, exc.message) from None
-    if resolved.builtin:
-        return _builtin_public(resolved.scenario)
-    with database.read() as session:
+
+    def read(session: Session, caller: Caller) -> ScenarioPublic:
+        try:
+            resolved = scenarios.resolve(name, owner_key_id=caller.key_id, version=version, session=session)
+        except UnknownScenario as exc:
+            raise _unknown(name, exc.message) from None
+        if resolved.builtin:
+            return _builtin_public(resolved)
         stored = store.get_scenario(session, name, owner_key_id=caller.key_id, version=resolved.version)
-    if stored is None:  # archived between the two reads
-        raise _unknown(name)
-    return _stored_public(stored)
+        assert stored is not None  # resolved in this same session
+        return _stored_public(stored)
+
+    return await reader.run(read)
 
 
 @router.delete("/{name}", status_code=204, responses=problem_responses(401, 404, 409))
