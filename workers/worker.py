@@ -19,7 +19,8 @@ One asyncio process runs up to `concurrency` plans at once. Per plan:
 - `stop()` (SIGTERM): claim nothing more; in-flight plans get until the grace period ends to finish,
   then they are released (re-queued, attempts kept) for another worker.
 - With the queue empty it claims again after a wait that doubles up to `idle_poll_max_seconds`, or at once
-  when `wake()` says a plan was queued (`t3 serve` writes a line to its workers' stdin at every POST).
+  when `wake()` says a plan was queued: on PostgreSQL at each NOTIFY of a queued plan
+  (`app.storage.wakeups`), on SQLite when `t3 serve` writes a line to its workers' stdin at every POST.
 - Every worker also reaps: plans whose lease expired (their worker died) go back to the queue. At its
   start it also ends the leases of dead worker processes of this host at once (`release_dead_local_leases`):
   after a crash and restart their plans need not wait for the lease to expire.
@@ -48,6 +49,7 @@ from app.storage import (
     release_dead_local_leases,
     renew_lease,
 )
+from app.storage.wakeups import QueuedPlanListener
 from workers.runner import PlanRunner
 
 log = logging.getLogger(__name__)
@@ -62,6 +64,13 @@ _RUNNING_HERE: set[str] = set()
 def default_worker_id() -> str:
     """`<host and pid namespace>:<pid>:<random tag>`: the form `release_dead_local_leases` reads."""
     return f"{local_process_domain()}:{os.getpid()}:{secrets.token_hex(3)}"
+
+
+def _wake_from_thread(loop: asyncio.AbstractEventLoop, worker: "Worker") -> None:
+    try:
+        loop.call_soon_threadsafe(worker.wake)
+    except RuntimeError:  # the loop is closed: the worker has stopped
+        pass
 
 
 @dataclass
@@ -125,6 +134,7 @@ class Worker:
         """Claim and run plans until `stop()`; returns when every in-flight plan is finished or released."""
         log.info("worker %s started: concurrency %d", self.worker_id, self.concurrency)
         _RUNNING_HERE.add(self.worker_id)
+        listener = QueuedPlanListener.start(self.db, functools.partial(_wake_from_thread, asyncio.get_running_loop(), self))
         try:
             await self._release_dead_local_leases()
             background = [asyncio.create_task(self._reap_forever()), asyncio.create_task(self._watch_cancels())]
@@ -138,6 +148,8 @@ class Worker:
                 if (close := getattr(self.runner, "aclose", None)) is not None:
                     await close()  # the runner's shared resources (the cascade's LLM client)
         finally:
+            if listener is not None:
+                listener.close()
             _RUNNING_HERE.discard(self.worker_id)
             self._db_threads.shutdown(wait=False)
         log.info("worker %s stopped", self.worker_id)

@@ -23,6 +23,7 @@ from sqlalchemy.orm import Session
 
 from app.domain import PlanRequest
 from app.storage.models import ApiKey, Plan, PlanAttempt, PlanEvent, utcnow
+from app.storage.wakeups import announce_queued
 from app.storage.queue import announce, request_cancel
 
 API_KEY_PREFIX = "t3_"
@@ -132,6 +133,7 @@ def insert_plan(
                 raise
             return _replay(existing, idempotency_key, fingerprint)
     announce(session, plan.id, "status", {"status": "queued"}, at=plan.created_at)
+    announce_queued(session)
     return CreatedPlan(plan, replayed=False)
 
 

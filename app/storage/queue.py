@@ -26,6 +26,7 @@ from sqlalchemy.orm import Session
 from app.domain import PlanOutcome, PlanRequest
 from app.storage.db import Database, clean_text, jsonable
 from app.storage.models import Plan, PlanEvent, UtcDateTime, table_of, utcnow
+from app.storage.wakeups import announce_queued
 
 
 class LeaseLost(Exception):
@@ -236,6 +237,7 @@ def release_run(session: Session, lease: Lease, why: str) -> str:
     ).scalar()
     if released is not None:
         announce(session, lease.plan_id, "status", {"status": "queued", "reason": why}, at=now)
+        announce_queued(session)
         return "queued"
     reason = f"cancelled by request (the run was stopped: {why})"
     if _end_run(session, lease, True, PlanOutcome(status="cancelled", reason=reason), now):

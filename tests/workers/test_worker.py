@@ -3,12 +3,15 @@
 import asyncio
 import json
 import time
+
+import pytest
 from datetime import timedelta
 
 from sqlalchemy import func, select, update
 
 from app.core.config import Settings
 from app.storage import Plan, PlanAttempt, PlanEvent, claim_next, reap_expired_leases, request_cancel, utcnow
+from app.storage.plans import create_plan
 from tests.storage.databases import add_plans, make_request
 from tests.utils.workers import FAST, run_worker, wait_until
 from tests.workers.runners import run_scripted
@@ -207,3 +210,30 @@ def test_an_idle_worker_claims_a_new_plan_when_woken_and_not_before_its_idle_wai
         return before_wake
 
     assert asyncio.run(main()) == "queued"
+
+
+def test_on_postgresql_an_idle_worker_claims_a_plan_the_moment_it_is_queued(db, database_url, monkeypatch):
+    """NOTIFY in the transaction that queues a plan wakes every listening worker (SQLite has none: `t3 serve`
+    tells its own workers on their stdin, tested with `t3 worker`)."""
+    if db.is_sqlite:
+        pytest.skip("SQLite has no NOTIFY")
+    monkeypatch.setattr("workers.worker.IDLE_POLL_MIN_SECONDS", 5.0)  # its first idle wait lasts 5 s
+    worker = Worker(db, _settings(database_url, idle_poll_max_seconds=10.0), run_scripted, concurrency=1)
+
+    async def main() -> float:
+        task = asyncio.create_task(worker.run())
+        await asyncio.sleep(0.5)  # listening, and waiting on an empty queue
+        queued = time.monotonic()
+        plan_id = await asyncio.to_thread(_queue_as_the_api_does, db, _script(attempts=1))
+        await wait_until(lambda: _statuses(db)[plan_id] == "succeeded", timeout=4.0)  # before the 5 s were up
+        took = time.monotonic() - queued
+        worker.stop()
+        await asyncio.wait_for(task, 5)
+        return took
+
+    assert asyncio.run(main()) < 4.0
+
+
+def _queue_as_the_api_does(db, request) -> str:
+    with db.write() as session:
+        return create_plan(session, request).plan.id
