@@ -51,7 +51,15 @@ def clean_text(value: str | None) -> str | None:
     return value.replace("\x00", "\ufffd") if value else value
 
 
+class EncodedJson(str):
+    """A JSON column's value as JSON text already (a pydantic `model_dump_json`, non-finite floats as strings):
+    stored as it is. Decoding it only for the serializer to encode it again cost more than the write of a
+    plan's trajectory."""
+
+
 def _json_serializer(value: Any) -> str:
+    if isinstance(value, EncodedJson):
+        return value
     # allow_nan=False: a bare Infinity is not JSON (PostgreSQL refuses it); convert with `jsonable` first.
     return json.dumps(value, allow_nan=False, separators=(",", ":"))
 

@@ -24,7 +24,7 @@ from sqlalchemy import Float, String, Text, Update, and_, bindparam, func, inser
 from sqlalchemy.orm import Session
 
 from app.domain import PlanOutcome, PlanRequest
-from app.storage.db import Database, clean_text, jsonable
+from app.storage.db import Database, EncodedJson, clean_text, jsonable
 from app.storage.models import Plan, PlanEvent, UtcDateTime, table_of, utcnow
 from app.storage.wakeups import announce_queued
 
@@ -208,7 +208,7 @@ _END_RUN = {cancel_requested: _end_run_statement(cancel_requested) for cancel_re
 def _end_run(session: Session, lease: Lease, cancel_requested: bool, outcome: PlanOutcome, now: datetime) -> bool:
     plan_id = session.connection().execute(_END_RUN[cancel_requested], {
         "held_plan_id": lease.plan_id, "held_token": lease.token, "now": now,
-        "new_status": outcome.status, "new_outcome": json.loads(outcome.model_dump_json()), "new_rho": outcome.rho,
+        "new_status": outcome.status, "new_outcome": EncodedJson(outcome.model_dump_json()), "new_rho": outcome.rho,
         "new_reason": clean_text(outcome.reason), "new_stl": clean_text(outcome.stl),
     }).scalar()
     if plan_id is None:

@@ -22,7 +22,6 @@ follower sees the final effort), else it is dropped (the attempt says how the tr
 
 import asyncio
 import functools
-import json
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor
@@ -33,7 +32,7 @@ from sqlalchemy import Integer, String, Update, and_, bindparam, insert, update
 from sqlalchemy.orm import Session
 
 from app.domain import Attempt, PlanOutcome, Stage
-from app.storage.db import Database, clean_text
+from app.storage.db import Database, EncodedJson, clean_text
 from app.storage.models import LlmCall, Plan, PlanAttempt, UtcDateTime, table_of, utcnow
 from app.storage.queue import Lease, LeaseLost, announce, finish_run, release_run
 
@@ -103,7 +102,7 @@ def store_attempt(
 ) -> int:
     """Store one attempt of the run holding `lease` (after the `progress` event given) in the caller's
     transaction; returns its seq. Raises LeaseLost."""
-    data = json.loads(attempt.model_dump_json())  # +-inf robustness as "Infinity" strings
+    data = EncodedJson(attempt.model_dump_json())  # +-inf robustness as "Infinity" strings
     connection = session.connection()
     count = connection.execute(_COUNT_ATTEMPT, _held(
         lease, now, added_calls=len(attempt.calls), added_prompt_tokens=attempt.prompt_tokens,
