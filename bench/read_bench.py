@@ -21,11 +21,12 @@ machine:
 bench's client and bare app, for a before/after in one sitting. Rows a server does not support (no
 ETag, no long-poll) say so. Prints a table; writes JSON (default bench/results/read_bench.json).
 
-`--polling-clients N` adds the throughput rows: `--plans` solver plans through `t3 serve` (its own
-worker process), 8 at a time, quiet; then with N clients each polling one plan's `GET /plans/{id}`
+`--polling-clients N` adds the throughput rows: `--plans` solver plans through `t3 serve` (its default
+worker processes), 8 at a time, quiet; then with N clients each polling one plan's `GET /plans/{id}`
 every 0.25 s (plain polls, no ETag: the worst case a careless client makes); then (where the server
 long-polls) with N clients each following a plan being planned by long-polls (If-None-Match,
-`Prefer: wait=30`) until it ends.
+`Prefer: wait=30`) until it ends; a long-poll answered without `Preference-Applied` (the key holds
+`T3_MAX_EVENT_STREAMS_PER_KEY` waits already, 20 by default, fewer than N) is asked again 0.25 s later.
 
     .venv/bin/python bench/read_bench.py [--requests 200] [--source /tmp/t3-main] [--label before]
         [--polling-clients 50 --plans 100] [--out FILE]
@@ -346,6 +347,8 @@ async def _throughput(url: str, key: str, plans: int, in_flight: int, polling_cl
                     etag = response.headers["etag"]
                     if response.status_code == 200 and response.json()["status"] in FINAL:
                         break
+                    if "preference-applied" not in response.headers:  # the key had no room for a wait
+                        await asyncio.sleep(0.25)  # as a plain poller does, not at once again
 
         semaphore = asyncio.Semaphore(in_flight)
 
