@@ -203,10 +203,10 @@ class Worker:
             self._cancel(run)
         self._runs[lease.plan_id] = run
         sink = DatabaseSink(self.db, lease, executor=self._db_threads)
-        run.runner_task = asyncio.create_task(self.runner(plan, sink=sink, cancel_event=run.cancel_event))
+        run.runner_task = runner_task = asyncio.create_task(self.runner(plan, sink=sink, cancel_event=run.cancel_event))
         heartbeat = asyncio.create_task(self._heartbeat(run))
         try:
-            outcome = await self._outcome(run)
+            outcome = await self._outcome(run, runner_task)
             if outcome is not None:
                 outcome = within_trajectory_cap(outcome, self.settings)
                 stored = await self._db_call(finish_plan, self.db, lease, outcome)
@@ -220,11 +220,11 @@ class Worker:
             await asyncio.gather(heartbeat, return_exceptions=True)
             self._runs.pop(lease.plan_id, None)
 
-    async def _outcome(self, run: _Run) -> PlanOutcome | None:
+    async def _outcome(self, run: _Run, runner_task: asyncio.Task[PlanOutcome]) -> PlanOutcome | None:
         """The runner's outcome, or what to store instead; None when nothing may be stored."""
         lease = run.plan.lease
         try:
-            return await run.runner_task
+            return await runner_task
         except LeaseLost as lost:
             log.warning("%s", lost)
             return None
@@ -294,7 +294,8 @@ class Worker:
                 log.warning("%s", lost)
                 run.lease_lost = True
                 run.cancel_event.set()
-                run.runner_task.cancel()
+                if run.runner_task is not None:
+                    run.runner_task.cancel()
                 return
             except Exception:
                 log.exception("plan %s: heartbeat failed; retrying", lease.plan_id)

@@ -123,8 +123,9 @@ def _location(loc: tuple[Any, ...] | list[Any]) -> str:
 def _line_and_column(document: str | bytes, position: int) -> tuple[int, int]:
     """1-based line and column of character (or byte) `position` in `document`."""
     before = document[:position]
-    newline = b"\n" if isinstance(before, bytes) else "\n"
-    return before.count(newline) + 1, position - (before.rfind(newline) + 1) + 1
+    if isinstance(before, bytes):
+        return before.count(b"\n") + 1, position - (before.rfind(b"\n") + 1) + 1
+    return before.count("\n") + 1, position - (before.rfind("\n") + 1) + 1
 
 
 def _invalid_json(request: Request, why: str, document: str | bytes, position: int) -> JSONResponse:

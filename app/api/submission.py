@@ -7,6 +7,7 @@ it depends on the robot), and a backend that can run it is configured.
 """
 
 from collections.abc import Callable
+from typing import Any
 
 from app.api.catalog import ScenarioCatalog
 from app.api.problems import Problem
@@ -51,10 +52,11 @@ def check_plan_request(
         ) from None
     except Inadmissible as refused:
         column = refused.extensions.get("column")
-        caret = {"caret": caret_text(request.stl, column)} if column is not None and request.stl else {}
+        extensions: dict[str, Any] = dict(refused.extensions)
+        if column is not None and request.stl:
+            extensions["caret"] = caret_text(request.stl, column)
         raise Problem(
-            refused.status, refused.code, refused.message, title=refused.title, field=refused.field,
-            **refused.extensions, **caret,
+            refused.status, refused.code, refused.message, title=refused.title, field=refused.field, **extensions
         ) from None
     return resolved
 
@@ -70,9 +72,14 @@ def resolve_backend(request: PlanRequest, choose_backend: Callable[[PlanRequest]
     try:
         return choose_backend(request)
     except PlanRefused as refused:
-        extra = {"stage": refused.stage} if refused.stage else {}
-        field = {"field": "stl"} if refused.code == "stl-required" else {}
-        raise Problem(refused.status, refused.code, refused.message, title=_REFUSAL_TITLES.get(refused.code), **field, **extra) from None
+        extensions: dict[str, Any] = {}
+        if refused.code == "stl-required":
+            extensions["field"] = "stl"
+        if refused.stage:
+            extensions["stage"] = refused.stage
+        raise Problem(
+            refused.status, refused.code, refused.message, title=_REFUSAL_TITLES.get(refused.code), **extensions
+        ) from None
 
 
 _REFUSAL_TITLES = {"stl-required": "STL formula required", "llm-not-configured": "LLM not configured"}

@@ -10,7 +10,7 @@ import json
 import sys
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, NoReturn, Optional
+from typing import Any, NoReturn, Optional, cast, get_args
 
 import typer
 from pydantic import ValidationError
@@ -40,6 +40,7 @@ from app.scenarios import (
     read_document_file,
 )
 from app.stl import StlSyntaxError
+from app.verification import LogicalMode
 
 
 def plan(
@@ -74,8 +75,9 @@ def plan(
         _fail("give --stl FORMULA or --instruction TEXT (or both)")
     if (scenario is None) == (scenario_file is None):
         _fail("give --scenario NAME or --scenario-file FILE (one of them)")
-    if logical_mode not in ("relaxed", "untimed"):
+    if logical_mode not in get_args(LogicalMode):
         _fail(f"--logical-mode must be relaxed or untimed, not {logical_mode!r}")
+    mode = cast(LogicalMode, logical_mode)
     if backend is not None and backend not in list(Backend):
         _fail(f"--backend must be one of {', '.join(Backend)}, not {backend!r}")
     if deadline is not None and not deadline > 0:
@@ -106,7 +108,7 @@ def plan(
         async with LlmClient.from_settings(configuration.llm) as client:
             outcome = await run_plan(
                 ran, scenario=loaded, planners=planners, trajectory_stage=stage, sink=sink,
-                llm_client=client, llm_settings=configuration.llm, logical_mode=logical_mode,
+                llm_client=client, llm_settings=configuration.llm, logical_mode=mode,
             )
         return within_trajectory_cap(outcome, configuration.service), sink.attempts
 
@@ -117,7 +119,7 @@ def plan(
         with Console(stderr=True).status("planning: starting", spinner="dots") as status:
             outcome, attempts = asyncio.run(go(_ProgressSink(status)))
     state = in_process_state(ran, outcome, attempts, started_at=started_at, finished_at=datetime.now(timezone.utc))
-    resource = plan_resource(ran, outcome, state).model_copy(
+    resource = plan_resource(ran, outcome, state, resource_type=PlanResource).model_copy(
         update={"scenario_hash": content_hash(canonical_document(loaded))}
     )
     document = _plan_document(resource, attempts)

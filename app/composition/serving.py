@@ -12,6 +12,7 @@ from typing import IO, TYPE_CHECKING, Annotated
 
 import typer
 import uvicorn
+from fastapi import FastAPI
 from pydantic import SecretStr
 
 from app.api.problems import ProblemH11Protocol
@@ -107,13 +108,15 @@ def _lock_sqlite_file(database: Database) -> IO[str] | None:
     return lock
 
 
-async def _serve(server: _ApiServer, sock: socket.socket, workers: WorkerProcesses | None, announce: str) -> None:
+async def _serve(
+    server: _ApiServer, app: FastAPI, sock: socket.socket, workers: WorkerProcesses | None, announce: str
+) -> None:
     loop = asyncio.get_running_loop()
 
     def stop() -> None:
         server.should_exit = True
         # Open event streams and long-polls end now, instead of being cancelled at the graceful timeout.
-        server.config.app.state.event_hub.end_streams()
+        app.state.event_hub.end_streams()
         if workers is not None:
             workers.stop()  # once: a second SIGTERM would release their in-flight plans without the grace period
 
@@ -195,7 +198,7 @@ def serve(
         )
         parts.append(f"replay page: {replay_page.url}" if replay_page else "replay page: none")
         parts.append(_llm_summary(configuration))
-        asyncio.run(_serve(_ApiServer(config), sock, supervised, "; ".join(parts)))
+        asyncio.run(_serve(_ApiServer(config), app, sock, supervised, "; ".join(parts)))
     finally:
         if replay_page is not None:
             replay_page.stop()

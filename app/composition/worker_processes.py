@@ -72,7 +72,8 @@ class WorkerProcesses:
                 code = await self._wait(process)
             finally:
                 del self._running[slot]
-                process.stdin.close()
+                if process.stdin is not None:  # always, with stdin=PIPE
+                    process.stdin.close()
             if self._stopping.is_set():
                 log.info("worker process %d (pid %d) stopped (%s)", slot, process.pid, _exit_status(code))
                 return

@@ -243,7 +243,7 @@ class LlmClient:
         mode: StructuredOutputMode = self.structured_mode(settings) if output_type else "text"
         while True:
             needs_instruction = output_type is not None and mode != "json_schema"
-            sent = with_schema_instruction(messages, output_type, mode) if needs_instruction else messages
+            sent = with_schema_instruction(messages, output_type, mode) if output_type and needs_instruction else messages
             body = self._body(sent, settings, mode, output_type, endpoint, state)
             try:
                 data = await self._post_with_retries(body, settings, state, endpoint)
@@ -496,8 +496,8 @@ class LlmClient:
         if status in _RETRY_STATUSES or status >= 500:
             raise _Retryable(error_text, status, parse_retry_after(response.headers))
         if status in _REFUSAL_STATUSES:
-            message, param = error_fields(data)
-            refusal = classify(message or error_text, param, data, body)
+            refused_message, param = error_fields(data)
+            refusal = classify(refused_message or error_text, param, data, body)
             raise _Refused(refusal, error_text, status)
         raise LlmRequestError(
             f"{settings.model} at {settings.base_url} refused the request: {error_text}",

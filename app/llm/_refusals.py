@@ -151,8 +151,8 @@ def classify(message: str, param: str | None, data: dict[str, Any] | None, body:
                 "prompt_too_long", context_tokens=_number(match, context_group), prompt_tokens=_number(match, prompt_group)
             )
     if _CONTEXT_WORDS.search(message):
-        context = data.get("error", {}).get("n_ctx") if isinstance(data, dict) and isinstance(data.get("error"), dict) else None
-        return Refusal("prompt_too_long", context_tokens=context if isinstance(context, int) else None)
+        n_ctx = data.get("error", {}).get("n_ctx") if isinstance(data, dict) and isinstance(data.get("error"), dict) else None
+        return Refusal("prompt_too_long", context_tokens=n_ctx if isinstance(n_ctx, int) else None)
     if "stream_options" in message:
         return Refusal("stream_options")
     if "response_format" in body and (param == "response_format" or _FORMAT_WORDS.search(message)):

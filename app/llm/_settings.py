@@ -187,7 +187,7 @@ class LlmSettings(CallKnobs, BaseSettings):
             defaults["max_tokens"] = STAGE_MAX_TOKENS[stage]
         return {**{k: v for k, v in defaults.items() if v is not None}, **overrides}
 
-    def stage_configured(self, stage: LlmStage) -> bool:
+    def stage_configured(self, stage: str) -> bool:
         fields = self._resolved(stage)
         return bool(fields.get("base_url") and fields.get("model"))
 
@@ -196,8 +196,9 @@ class LlmSettings(CallKnobs, BaseSettings):
         """True when the default endpoint (base URL and model) is set."""
         return bool(self.base_url and self.model)
 
-    def for_stage(self, stage: LlmStage, model_override: str | None = None) -> ModelSettings:
-        """The settings one stage calls with; `model_override` is a plan request's choice of model."""
+    def for_stage(self, stage: str, model_override: str | None = None) -> ModelSettings:
+        """The settings one stage calls with; `model_override` is a plan request's choice of model. A name
+        that is not an LlmStage raises LlmConfigError naming the stages (stage names come from users)."""
         fields = {**self._resolved(stage), "stage": stage}
         if model_override:
             fields["model"] = model_override

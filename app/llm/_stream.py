@@ -186,7 +186,9 @@ class ReplyAssembler:
         if not isinstance(index, int) or not 0 <= index < MAX_TOOL_CALLS:
             return False
         entry = self._tool_calls.setdefault(index, _ToolCall())
-        function = call.get("function") if isinstance(call.get("function"), dict) else {}
+        function = call.get("function")
+        if not isinstance(function, dict):
+            function = {}
         if isinstance(function.get("name"), str) and not entry.name:
             entry.name = function["name"][:200]
         return self._take(entry.arguments, function.get("arguments"))

@@ -7,7 +7,7 @@ root, because it also reports the sandbox the controller stage's generated code 
 import asyncio
 import json
 from collections.abc import Callable
-from typing import Optional, TypeVar
+from typing import Any, Optional, TypeVar
 
 import typer
 from pydantic import BaseModel, ValidationError
@@ -67,7 +67,7 @@ def resolved_stages(
         chosen = stages or [name for name in STAGES if settings.stage_configured(name) or not configured_only]
         if not chosen:
             raise LlmConfigError("no stage has an LLM endpoint: set T3_LLM_BASE_URL and T3_LLM_MODEL")
-        return {name: settings.for_stage(name, model) for name in chosen}  # type: ignore[arg-type]
+        return {name: settings.for_stage(name, model) for name in chosen}
 
     return read_or_exit(resolve)
 
@@ -96,8 +96,8 @@ def _configurations(resolved: dict[str, ModelSettings]) -> list[list[str]]:
     return list(groups.values())
 
 
-def _probe_result(reply: LlmReply, asked_tokens: int, asked_chars: int) -> dict:
-    result = dict(
+def _probe_result(reply: LlmReply, asked_tokens: int, asked_chars: int) -> dict[str, Any]:
+    result: dict[str, Any] = dict(
         ok=reply.parsed is not None, mode=reply.mode, parameters=reply.parameters, notes=reply.notes,
         latency_s=round(reply.latency_s, 3), prompt_tokens=reply.calls[-1].prompt_tokens,
         completion_tokens=reply.calls[-1].completion_tokens, http_calls=len(reply.calls),

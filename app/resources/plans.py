@@ -1,6 +1,6 @@
 """The plan resource: one plan as GET /plans/{id} and `t3 plan --json` both show it, built in one place.
 
-`plan_resource(request, outcome, state)` fills every field: from the request, the outcome, and a
+`plan_resource(request, outcome, state, resource_type=...)` fills every field: from the request, the outcome, and a
 `PlanState` (what a stored plan's row knows, or an in-process run's counters: `in_process_state`).
 """
 
@@ -139,10 +139,10 @@ def plan_resource(
     state: PlanState,
     *,
     geometry: bool = True,
-    resource_type: type[Resource] = PlanResource,
+    resource_type: type[Resource],
 ) -> Resource:
-    """The plan resource; `geometry=False` leaves out waypoints and trajectory (list pages);
-    `resource_type` a narrower model (the API's, whose stored plans always have `id` and `links`)."""
+    """The plan resource, as `resource_type` (PlanResource, or the API's narrower model whose stored plans
+    always have `id` and `links`); `geometry=False` leaves out waypoints and trajectory (list pages)."""
     shown = outcome if outcome is not None and geometry else None
     return resource_type(
         id=state.id,

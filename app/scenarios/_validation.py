@@ -26,7 +26,7 @@ from app.core.config import Settings
 from app.scenarios._errors import ScenarioError
 from app.scenarios._scenario import Scenario
 from app.scenarios._schema import RegionKind, RegionProblem, format_number
-from app.stl import InRegion, StlSyntaxError, horizon
+from app.stl import Formula, InRegion, StlSyntaxError, horizon
 
 BLOCKING_KINDS = ("obstacle", "wall")  # a start inside one of these can never satisfy a plan
 
@@ -172,7 +172,8 @@ def _refuse_aliases(text: str) -> None:
     for event in yaml.parse(text, Loader=_SafeLoader):
         if isinstance(event, yaml.AliasEvent):
             raise yaml.MarkedYAMLError(
-                problem="aliases (*name) are not accepted in a scenario", problem_mark=event.start_mark
+                problem="aliases (*name) are not accepted in a scenario",
+                problem_mark=event.start_mark,  # type: ignore[arg-type]  # libyaml's Mark has the same fields
             )
 
 
@@ -289,7 +290,7 @@ def _check_rules(scenario: Scenario, limits: ScenarioLimits) -> dict[str, set[st
     return mentioned
 
 
-def _region_names(formula) -> Iterable[str]:  # type: ignore[no-untyped-def]
+def _region_names(formula: Formula) -> Iterable[str]:
     if isinstance(formula, InRegion):
         yield formula.name
         return

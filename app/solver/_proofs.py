@@ -424,8 +424,9 @@ def at_rest(node: Node) -> Node | None:
         parts = [p for p in (at_rest(a) for a in node.args) if p is not None]
         return Node("and", parts) if parts else None
     if op == "or":
-        parts = [at_rest(a) for a in node.args]
-        return None if any(p is None for p in parts) else Node("or", parts)
+        alternatives = [at_rest(a) for a in node.args]
+        kept = [p for p in alternatives if p is not None]
+        return Node("or", kept) if len(kept) == len(alternatives) else None
     if op in ("ev", "next"):
         return at_rest(node.args[0])
     if op == "alw" and (node.lo == 0 or node.hi - node.lo >= 1.0):  # robots sample at dt <= 1 s

@@ -32,6 +32,8 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
+from app.domain import PlanStatus, Stage
+
 PLAN_STATUSES = ("queued", "running", "succeeded", "failed", "cancelled")
 FINAL_STATUSES = ("succeeded", "failed", "cancelled")
 EVENT_KINDS = ("status", "stage", "attempt", "finished")
@@ -113,8 +115,8 @@ class Plan(Base):
     idempotency_key: Mapped[str | None] = mapped_column(String(255))
     request_hash: Mapped[str] = mapped_column(String(64), comment="sha256 of the canonical request JSON")
 
-    status: Mapped[str] = mapped_column(String(16), default="queued", server_default="queued")
-    stage: Mapped[str | None] = mapped_column(String(16))
+    status: Mapped[PlanStatus] = mapped_column(String(16), default="queued", server_default="queued")
+    stage: Mapped[Stage | None] = mapped_column(String(16))
     scenario: Mapped[str] = mapped_column(String(100))
     instruction: Mapped[str | None] = mapped_column(Text)
     stl: Mapped[str | None] = mapped_column(Text)

@@ -22,6 +22,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.domain import PlanRequest
+from app.storage.db import rows_changed
 from app.storage.models import ApiKey, Plan, PlanAttempt, PlanEvent, utcnow
 from app.storage.queue import announce, request_cancel
 
@@ -103,7 +104,9 @@ def create_plan(
             session.flush()
     except IntegrityError:
         # Two requests with one key raced (PostgreSQL; SQLite's BEGIN IMMEDIATE serialises them).
-        existing = _by_idempotency_key(session, owner_key_id, idempotency_key) if idempotency_key else None
+        if idempotency_key is None:
+            raise
+        existing = _by_idempotency_key(session, owner_key_id, idempotency_key)
         if existing is None:
             raise
         return _replay(existing, idempotency_key, fingerprint)
@@ -336,7 +339,7 @@ def count_attempts(session: Session, plan_id: str, *, stage: str | None = None) 
     query = select(func.count()).select_from(PlanAttempt).where(PlanAttempt.plan_id == plan_id)
     if stage is not None:
         query = query.where(PlanAttempt.stage == stage)
-    return session.scalar(query)
+    return session.scalar(query) or 0
 
 
 def events_after(session: Session, plan_id: str, after_id: int = 0, *, limit: int = 100) -> list[PlanEvent]:
@@ -452,4 +455,4 @@ def assign_unowned_plans(session: Session, key_id: str) -> int | None:
     session.execute(
         update(Plan).where(Plan.owner_key_id.is_(None), Plan.idempotency_key.in_(taken)).values(idempotency_key=None)
     )
-    return session.execute(update(Plan).where(Plan.owner_key_id.is_(None)).values(owner_key_id=key_id)).rowcount
+    return rows_changed(session, update(Plan).where(Plan.owner_key_id.is_(None)).values(owner_key_id=key_id))

@@ -23,7 +23,7 @@ from sqlalchemy import insert, update
 from sqlalchemy.orm import Session
 
 from app.domain import Attempt, Stage
-from app.storage.db import Database, clean_text
+from app.storage.db import Database, clean_text, rows_changed
 from app.storage.models import LlmCall, Plan, PlanAttempt, utcnow
 from app.storage.queue import Lease, LeaseLost, held_by, announce
 
@@ -35,10 +35,9 @@ Progress = tuple[Stage, dict[str, Any]]
 
 def _update_held_plan(session: Session, lease: Lease, doing: str, **values: Any) -> None:
     """Set `values` on the plan while the run holding `lease` still holds it; LeaseLost (naming `doing`) if not."""
-    updated = session.execute(
-        update(Plan).where(held_by(lease)).values(**values).execution_options(synchronize_session=False)
-    ).rowcount
-    if not updated:
+    if not rows_changed(
+        session, update(Plan).where(held_by(lease)).values(**values).execution_options(synchronize_session=False)
+    ):
         raise LeaseLost(lease, doing)
 
 

@@ -225,7 +225,10 @@ def _judged_signal(track: Track, scenario: Scenario) -> Signal:
         return path_signal(scenario, [(float(x), float(y)) for x, y in track.xy])
     if track.kind == "timed":
         return timed_path_signal(scenario, [(float(t), float(x), float(y)) for t, (x, y) in zip(track.t, track.xy)])
-    samples = [TrajectorySample.model_construct(t=float(t), x=float(x), y=float(y)) for t, (x, y) in zip(track.t, track.xy)]
+    samples = [
+        TrajectorySample.model_construct(t=float(t), x=float(x), y=float(y), theta=float(theta))
+        for t, (x, y), theta in zip(track.t, track.xy, track.theta)
+    ]
     return trajectory_signal(samples, trajectory_step(scenario))
 
 

@@ -173,9 +173,9 @@ def _draw_region(scene: SceneApi, region: Region, scale: float, labelled: bool =
     else:
         vertices, faces = _prism(region.geometry, top - thickness, top)
         scene.add_mesh_simple(name, vertices, faces, color=rgb, opacity=opacity, side="double", cast_shadow=False)
-        outline = np.asarray(region.polygon.vertices, dtype=float)
+        outline = np.asarray(region.geometry.exterior.coords[:-1], dtype=float)
     if region.kind in GOAL_KINDS:
-        darker = tuple(int(c * 0.7) for c in rgb)
+        darker = (int(rgb[0] * 0.7), int(rgb[1] * 0.7), int(rgb[2] * 0.7))
         # a sibling, not a child: a child's points would be relative to the tile's centre
         scene.add_line_segments(f"/map/outlines/{region.name}", _closed_segments(outline, top + 0.005 * scale),
                                 colors=darker, thickness=0.06 * scale)
@@ -197,7 +197,8 @@ def _closed_segments(points: np.ndarray, z: float) -> np.ndarray:
 def _prism(polygon: shapely.Polygon, z0: float, z1: float) -> tuple[np.ndarray, np.ndarray]:
     """A polygon extruded from z0 to z1: constrained triangulation for the caps, quads for the sides."""
     triangles = [t for t in shapely.constrained_delaunay_triangles(polygon).geoms]
-    vertices, faces = [], []
+    vertices: list[tuple[float, float, float]] = []
+    faces: list[tuple[int, int, int]] = []
     for z in (z0, z1):
         for triangle in triangles:
             base = len(vertices)

@@ -16,7 +16,7 @@ import threading
 import time
 from pathlib import Path
 
-import viser
+from viser import ClientHandle, ViserServer
 
 from app.scenarios import Scenario, ScenarioError
 from app.viewer.access import decide_access
@@ -42,7 +42,7 @@ class ViewerServer:
         self.host = host
         self.requested_port = port
         self.poll_seconds = poll_seconds
-        self._server: viser.ViserServer | None = None
+        self._server: ViserServer | None = None
         self._sessions: dict[int, ReplaySession] = {}
         self._sessions_lock = threading.Lock()
         self._stopping = threading.Event()
@@ -56,7 +56,7 @@ class ViewerServer:
     def start(self) -> "ViewerServer":
         if self._server is not None:
             return self
-        server = viser.ViserServer(host=self.host, port=self.requested_port, label="T3 replay", verbose=False)
+        server = ViserServer(host=self.host, port=self.requested_port, label="T3 replay", verbose=False)
         server.gui.configure_theme(show_share_button=False, show_logo=False, control_width="large")
         server.scene.set_up_direction("+z")
         server.scene.world_axes.visible = False
@@ -97,7 +97,7 @@ class ViewerServer:
         self.stop()
 
     @property
-    def viser(self) -> viser.ViserServer:
+    def viser(self) -> ViserServer:
         if self._server is None:
             raise RuntimeError("the viewer is not started")
         return self._server
@@ -146,7 +146,7 @@ class ViewerServer:
             raise ScenarioError(f"plan {plan.id} is no longer stored, so neither is its map")
         return scenario
 
-    def _aim_initial_camera(self, server: viser.ViserServer) -> None:
+    def _aim_initial_camera(self, server: ViserServer) -> None:
         # What a new tab's camera starts from before its session aims it at its plan's map.
         newest = self.source.recent_plans(1)
         if not newest:
@@ -163,13 +163,13 @@ class ViewerServer:
         server.initial_camera.look_at = look_at
         server.initial_camera.up = (0.0, 0.0, 1.0)
 
-    def _connect(self, client: viser.ClientHandle) -> None:
+    def _connect(self, client: ClientHandle) -> None:
         try:
             self._open_session(client)
         except Exception:  # viser's thread pool would swallow it
             log.exception("replay page: could not open a session for client %s", client.client_id)
 
-    def _open_session(self, client: viser.ClientHandle) -> None:
+    def _open_session(self, client: ClientHandle) -> None:
         session = ReplaySession(client, self.source, self.scenario_for)  # it says "loading" until `open`
         with self._sessions_lock:
             self._sessions[client.client_id] = session
@@ -179,7 +179,7 @@ class ViewerServer:
             link, active_keys=self.source.active_api_keys(), secret=self.token_secret, require_keys=self.require_keys,
         ))
 
-    def _disconnect(self, client: viser.ClientHandle) -> None:
+    def _disconnect(self, client: ClientHandle) -> None:
         with self._sessions_lock:
             session = self._sessions.pop(client.client_id, None)
         if session is not None:

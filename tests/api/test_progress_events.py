@@ -47,7 +47,8 @@ def _at(event: dict) -> datetime:
 
 @pytest.mark.timeout(180)
 def test_a_long_solver_stage_streams_its_growing_effort_before_the_plan_finishes(tmp_path, migrated_sqlite):
-    settings = fresh_settings(tmp_path, migrated_sqlite, **FAST)
+    # a lease long enough that a loaded machine never re-runs the plan: this test counts one run's events
+    settings = fresh_settings(tmp_path, migrated_sqlite, **{**FAST, "lease_seconds": 10.0, "heartbeat_seconds": 1.0})
     body = {"scenario": "household", "stl": SEAM, "backend": "solver", "budgets": {"solver_effort": 10_000}}
     with live_server(settings, migrate=False) as live:
         plan_id, events = _follow(live, NO_LLM, body)

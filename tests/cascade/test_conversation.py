@@ -18,7 +18,7 @@ from app.controller import ControllerStage, ControllerStageSettings, FileControl
 from app.domain import Budgets, Pose, PlanRequest, TimedWaypoint
 from app.evaluation import PlanRecord, is_reference_fallback
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
-from app.resources import in_process_state, plan_resource
+from app.resources import PlanResource, in_process_state, plan_resource
 from app.robot import reference_code
 from tests.utils.stage_scripts import (
     FastStageSettings,
@@ -199,7 +199,7 @@ async def test_controller_source_is_reference_after_three_bad_controllers(househ
     assert outcome.controller_source == "reference"
     request = PlanRequest(scenario="household", backend="llm", stl=SPEC)
     state = in_process_state(request, outcome, attempts, started_at=started, finished_at=datetime.now(timezone.utc))
-    resource = plan_resource(request, outcome, state)
+    resource = plan_resource(request, outcome, state, resource_type=PlanResource)
     assert resource.model_dump(mode="json")["controller_source"] == "reference"
 
 

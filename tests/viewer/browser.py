@@ -178,3 +178,41 @@ def difference(a: Image.Image, b: Image.Image, box: tuple[int, int, int, int] | 
     pa = np.asarray(a.crop(box) if box else a, dtype=int)
     pb = np.asarray(b.crop(box) if box else b, dtype=int)
     return float((np.abs(pa - pb).max(axis=2) > 30).mean())
+
+
+# The replay page's tab, map and camera, as the browser tests read them (in a WIDTH x HEIGHT window).
+
+WIDTH, HEIGHT = 1280, 800
+MAP_AREA = (0, 0, 860, HEIGHT)  # left of the side panel
+
+
+def open_tab(browser: Browser, viewer, url: str, plan_id: str):
+    """Load `url` and return the tab's session once it shows `plan_id`."""
+    known = {id(s) for s in viewer.sessions()}
+    browser.navigate(url)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        fresh = [s for s in viewer.sessions() if id(s) not in known and not s.closed]
+        if fresh and fresh[0].shown.plan_id == plan_id:
+            return fresh[0]
+        time.sleep(0.1)
+    raise AssertionError(f"no tab showing plan {plan_id} within 30 s of loading {url}")
+
+
+def rendered(browser: Browser, minimum: float = 0.03, timeout: float = 20.0) -> Image.Image:
+    """A screenshot once the map area is coloured (or after `timeout`)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        shot = browser.screenshot()
+        if coloured_fraction(shot, MAP_AREA) >= minimum or time.monotonic() > deadline:
+            return shot
+        time.sleep(0.3)
+
+
+def map_point_on_screen(session, x: float, y: float) -> tuple[int, int]:
+    """Where the map point (x, y) is on the page: the top-down camera the tab reports (+y up on screen)."""
+    camera = session.client.camera
+    height = camera.position[2] - camera.look_at[2]
+    metres_per_px = 2 * height * np.tan(camera.fov / 2) / camera.image_height
+    return (int(round(camera.image_width / 2 + (x - camera.look_at[0]) / metres_per_px)),
+            int(round(camera.image_height / 2 - (y - camera.look_at[1]) / metres_per_px)))

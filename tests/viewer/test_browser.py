@@ -14,7 +14,8 @@ import pytest
 from app.storage import Database, upgrade
 from app.viewer import DatabasePlanSource, ViewerServer
 from tests.viewer.browser import (
-    Browser, coloured_fraction, difference, find_chromium, magenta_fraction, virtual_time_screenshot,
+    HEIGHT, MAP_AREA, WIDTH, Browser, coloured_fraction, difference, find_chromium, magenta_fraction,
+    map_point_on_screen, open_tab, rendered, virtual_time_screenshot,
 )
 from tests.viewer.plans import (
     MAPS, older, scenarios_folder, simulate, store_chip_plan, store_household_plan, store_trajectory_plan,
@@ -25,8 +26,6 @@ CHROMIUM = find_chromium()
 pytestmark = pytest.mark.skipif(
     CHROMIUM is None, reason="Chromium is not installed (apt-get install chromium, or set T3_CHROMIUM)"
 )
-WIDTH, HEIGHT = 1280, 800
-MAP_AREA = (0, 0, 860, HEIGHT)  # left of the side panel
 
 
 @pytest.fixture(scope="module")
@@ -55,28 +54,6 @@ def page(tmp_path_factory) -> Iterator[tuple[Browser, ViewerServer, dict[str, st
         db.dispose()
 
 
-def _open(browser: Browser, viewer: ViewerServer, url: str, plan_id: str):
-    """Load `url` and return the tab's session once it shows `plan_id`."""
-    known = {id(s) for s in viewer.sessions()}
-    browser.navigate(url)
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        fresh = [s for s in viewer.sessions() if id(s) not in known and not s.closed]
-        if fresh and fresh[0].shown.plan_id == plan_id:
-            return fresh[0]
-        time.sleep(0.1)
-    raise AssertionError(f"no tab showing plan {plan_id} within 30 s of loading {url}")
-
-
-def _rendered(browser: Browser, minimum: float = 0.03, timeout: float = 20.0):
-    deadline = time.monotonic() + timeout
-    while True:
-        shot = browser.screenshot()
-        if coloured_fraction(shot, MAP_AREA) >= minimum or time.monotonic() > deadline:
-            return shot
-        time.sleep(0.3)
-
-
 def _shown_time(browser: Browser) -> float:
     text = browser.evaluate("document.body.innerText")
     match = re.search(r"t = ([0-9.]+) s of", text)
@@ -86,8 +63,8 @@ def _shown_time(browser: Browser) -> float:
 
 def test_page_renders_the_map(page):
     browser, viewer, plans = page
-    _open(browser, viewer, viewer.url, plans["household"])
-    shot = _rendered(browser)
+    open_tab(browser, viewer, viewer.url, plans["household"])
+    shot = rendered(browser)
     assert coloured_fraction(shot, MAP_AREA) > 0.03, "the map area is blank"
     text = browser.evaluate("document.body.innerText")
     assert "WebGL unavailable" not in text
@@ -97,7 +74,7 @@ def test_page_renders_the_map(page):
 
 def test_plan_link_opens_that_plan(page):
     browser, viewer, plans = page
-    session = _open(browser, viewer, viewer.plan_url(plans["chip"]), plans["chip"])
+    session = open_tab(browser, viewer, viewer.plan_url(plans["chip"]), plans["chip"])
     assert browser.wait_for(
         f"[...document.querySelectorAll('input')].some(e => e.value.includes('{plans['chip'][:8]}'))"
     )
@@ -106,8 +83,8 @@ def test_plan_link_opens_that_plan(page):
 
 def test_play_advances_the_shown_time(page):
     browser, viewer, plans = page
-    session = _open(browser, viewer, viewer.plan_url(plans["household"]), plans["household"])
-    _rendered(browser)
+    session = open_tab(browser, viewer, viewer.plan_url(plans["household"]), plans["household"])
+    rendered(browser)
     assert _shown_time(browser) == 0.0
     browser.click_text("button", "Play")
     browser.wait_for("/t = [1-9][0-9.]* s of/.test(document.body.innerText)", timeout=10)
@@ -119,9 +96,9 @@ def test_play_advances_the_shown_time(page):
 
 def test_picking_another_attempt_redraws_the_path(page):
     browser, viewer, plans = page
-    session = _open(browser, viewer, viewer.plan_url(plans["household"]), plans["household"])
+    session = open_tab(browser, viewer, viewer.plan_url(plans["household"]), plans["household"])
     before_points = np.array(session.scene.get_handle_by_name("/path/line").points)
-    before = _rendered(browser)
+    before = rendered(browser)
 
     box = browser.wait_for(
         "(() => { const e = [...document.querySelectorAll('input')]"
@@ -205,15 +182,6 @@ def test_an_unknown_plan_link_says_so_and_draws_nothing(page):
     assert coloured_fraction(browser.screenshot(), (320, 160, 860, HEIGHT)) < 0.01, "a map was drawn"
 
 
-def _screen(session, x: float, y: float) -> tuple[int, int]:
-    """Where the map point (x, y) is on the page: the top-down camera the tab reports (+y up on screen)."""
-    camera = session.client.camera
-    height = camera.position[2] - camera.look_at[2]
-    metres_per_px = 2 * height * np.tan(camera.fov / 2) / camera.image_height
-    return (int(round(camera.image_width / 2 + (x - camera.look_at[0]) / metres_per_px)),
-            int(round(camera.image_height / 2 - (y - camera.look_at[1]) / metres_per_px)))
-
-
 def _label_pixels(shot, centre: tuple[int, int], half_width: int = 40, half_height: int = 9) -> tuple[int, int]:
     """(near-white, near-black) pixel counts around a label's place: its backing and its letters."""
     x, y = centre
@@ -233,22 +201,22 @@ def test_a_polygon_map_is_drawn_and_labelled_without_a_mouse_move(page):
     browser, viewer, plans = page
     browser.navigate("about:blank")
     browser.wait_for("document.URL === 'about:blank' && document.readyState === 'complete'")
-    session = _open(browser, viewer, viewer.plan_url(plans["campus"]), plans["campus"])
+    session = open_tab(browser, viewer, viewer.plan_url(plans["campus"]), plans["campus"])
     assert session.scene.get_handle_by_name("/map/regions/Lab").vertices is not None  # a mesh, not a box
-    drawn = _rendered(browser)
+    drawn = rendered(browser)
     drawn_at = time.monotonic()
     scenario = load_scenario("campus", MAPS)
-    library = _screen(session, *scenario.region("Library").centre)
-    lab = _screen(session, *scenario.region("Lab").centre)
+    library = map_point_on_screen(session, *scenario.region("Library").centre)
+    lab = map_point_on_screen(session, *scenario.region("Lab").centre)
     while not (_shows_label(shot := browser.screenshot(), library) and _shows_label(shot, lab)):
         assert time.monotonic() - drawn_at < 30, f"no room labels {time.monotonic() - drawn_at:.0f} s after the map"
         time.sleep(0.3)
     scale = session.scene.get_handle_by_name("/map/scale/label")
     assert scale.text == "20 m"
-    scale_at = _screen(session, scale.position[0] + 4, scale.position[1])  # the text starts at the position
+    scale_at = map_point_on_screen(session, scale.position[0] + 4, scale.position[1])  # the text starts at the position
     assert _label_pixels(shot, scale_at, 20, 9)[1] > 8, "no scale label"
 
-    inside, notch = _screen(session, 75, 35), _screen(session, 100, 35)  # in the L, and in its bounding box only
+    inside, notch = map_point_on_screen(session, 75, 35), map_point_on_screen(session, 100, 35)  # in the L, and in its bounding box only
     r, g, b = (int(c) for c in shot.getpixel(inside))
     assert r - g > 40 and r - b > 40, f"the lab is not drawn red at {inside}: {(r, g, b)}"
     r, g, b = (int(c) for c in shot.getpixel(notch))

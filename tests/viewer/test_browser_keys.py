@@ -16,15 +16,13 @@ from app.storage.plans import create_api_key
 from app.storage.viewer_tokens import issue_viewer_token
 from app.viewer import DatabasePlanSource, ViewerServer
 from app.viewer.session import NO_ACCESS
-from tests.viewer.browser import Browser, coloured_fraction, find_chromium, magenta_fraction
+from tests.viewer.browser import HEIGHT, MAP_AREA, WIDTH, Browser, coloured_fraction, find_chromium, magenta_fraction
 from tests.viewer.plans import give_to, older, store_chip_plan, store_household_plan
 
 CHROMIUM = find_chromium()
 pytestmark = pytest.mark.skipif(
     CHROMIUM is None, reason="Chromium is not installed (apt-get install chromium, or set T3_CHROMIUM)"
 )
-WIDTH, HEIGHT = 1280, 800
-MAP_AREA = (0, 0, 860, HEIGHT)  # left of the side panel
 SECRET = "viewer-secret-for-browser-tests"
 
 

@@ -4,7 +4,7 @@ import re
 import time
 from dataclasses import dataclass
 from functools import partial
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.responses import StreamingResponse
@@ -145,16 +145,17 @@ async def list_plans(
             session, owner_key_id=caller.key_id, status=status, scenario=scenario, after=after, limit=limit
         )
         keys = ["list" + plan_etag(plan_id, version, reader.settings, root_path=reader.root_path) for plan_id, version in page]
-        items = [cache.get(key) for key in keys]
-        if missing := [plan_id for (plan_id, _), item in zip(page, items) if item is None]:
-            rows = store.plans_by_id(session, missing)
-            for index, ((plan_id, version), item) in enumerate(zip(page, items)):
-                if item is None:
-                    row = rows[plan_id]
-                    item = plan_public(row, reader.settings, root_path=reader.root_path, geometry=False).model_dump_json().encode()
-                    items[index] = item
-                    if version_of(row) == version:  # not changed between the two reads
-                        cache.put(keys[index], item)
+        cached = [cache.get(key) for key in keys]
+        missing = [plan_id for (plan_id, _), item in zip(page, cached) if item is None]
+        rows = store.plans_by_id(session, missing) if missing else {}
+        items: list[bytes] = []
+        for key, (plan_id, version), item in zip(keys, page, cached):
+            if item is None:
+                row = rows[plan_id]
+                item = plan_public(row, reader.settings, root_path=reader.root_path, geometry=False).model_dump_json().encode()
+                if version_of(row) == version:  # not changed between the two reads
+                    cache.put(key, item)
+            items.append(item)
         next_cursor = encode_cursor([position.created_at.isoformat(), position.plan_id]) if position else None
         total = store.count_plans(session, owner_key_id=caller.key_id, status=status, scenario=scenario)
         return plans_page_json(items, total, next_cursor)
@@ -162,7 +163,7 @@ async def list_plans(
     return _json(await reader.run(read))
 
 
-_NOT_MODIFIED = {
+_NOT_MODIFIED: dict[int | str, dict[str, Any]] = {
     304: {"description": "Not modified: the resource still has the ETag sent in `If-None-Match` (no body)"}
 }
 IfNoneMatchHeader = Annotated[
@@ -425,12 +426,12 @@ def cancel_plan(
         plan = _owned_plan(session, plan_id, caller.key_id)
         if plan.status in FINAL_STATUSES:
             raise _already_finished(plan_id, plan.status)
-        plan = store.cancel_plan(session, plan_id, owner_key_id=caller.key_id)
-        assert plan is not None  # it was found in this same transaction
+        cancelled = store.cancel_plan(session, plan_id, owner_key_id=caller.key_id)
+        assert cancelled is not None  # it was found in this same transaction
         # On PostgreSQL a worker may finish the plan between the read and the cancel: no 202 then.
-        if plan.status in FINAL_STATUSES and plan.status != "cancelled":
-            raise _already_finished(plan_id, plan.status)
-        public = plan_public(plan, settings, root_path=request.scope.get("root_path", ""))
+        if cancelled.status in FINAL_STATUSES and cancelled.status != "cancelled":
+            raise _already_finished(plan_id, cancelled.status)
+        public = plan_public(cancelled, settings, root_path=request.scope.get("root_path", ""))
     response.status_code = 200 if public.status == "cancelled" else 202
     return public
 

@@ -2,7 +2,7 @@
 that made them, versioned (`PUT` adds a version, a version never changes) and archived by `DELETE`."""
 
 from datetime import datetime
-from typing import Annotated
+from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
 from starlette.concurrency import run_in_threadpool
@@ -88,6 +88,7 @@ def _unknown(name: str, message: str | None = None) -> Problem:
 async def _document(request: Request, scenarios: ScenarioCatalog, *, path_name: str | None = None) -> Scenario:
     """The request body as a checked scenario (the same checks and words as `t3 scenarios validate`)."""
     media_type = request.headers.get("content-type", "application/json").split(";")[0].strip().lower()
+    media: Literal["yaml", "json"]
     if media_type in YAML_TYPES:
         media = "yaml"
     elif media_type == "application/json" or media_type.endswith("+json"):
@@ -117,7 +118,7 @@ async def _document(request: Request, scenarios: ScenarioCatalog, *, path_name: 
 
 
 def _invalid(invalid: ScenarioInvalid) -> Problem:
-    extensions = {
+    extensions: dict[str, Any] = {
         key: value
         for key, value in (("field", invalid.path), ("setting", invalid.setting), ("column", invalid.column))
         if value is not None
