@@ -26,8 +26,8 @@ from app.evaluation._report import (
     build_report,
     load_paper_rows,
     load_report,
-    render_markdown,
 )
+from app.evaluation._markdown import render_markdown
 from app.evaluation._run import (
     EvalConfig,
     EvalError,

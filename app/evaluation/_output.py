@@ -4,7 +4,8 @@ from pathlib import Path
 
 from app.evaluation._metrics import PlanRecord
 from app.evaluation._plots import write_plots
-from app.evaluation._report import EvalReport, load_paper_rows, render_markdown, write_report_json
+from app.evaluation._markdown import render_markdown
+from app.evaluation._report import EvalReport, load_paper_rows, write_report_json
 
 
 def write_report(report: EvalReport, records: list[PlanRecord], folder: Path) -> list[Path]:
