@@ -2,8 +2,9 @@
 
 By default the trace is held at its final sample to the formula's horizon (the robot stays where it
 ends: docs/stl.md, "Holding the final state"); `--finite-trace` gives the plain finite-trace value,
-rtamt's, for comparisons. Exit status: 0 satisfied (rho >= 0), 1 violated, 2 bad input (formula,
-file, scenario).
+rtamt's, for comparisons. Regions are resolved through a built-in scenario (`--scenario`) or a scenario
+file of the user's (`--scenario-file`). Exit status: 0 satisfied (rho >= 0), 1 violated, 2 bad input
+(formula, file, scenario).
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
-from app.scenarios import ScenarioError, load_scenario
+from app.core.config import Settings
+from app.scenarios import Scenario, ScenarioError, ScenarioInvalid, ScenarioLimits, load_scenario, read_document_file
 from app.stl import (
     DEFAULT_MAX_STEP,
     Formula,
@@ -131,7 +133,16 @@ def verify(
         Path, typer.Option("--trajectory", help="JSON: [[x, y, t], ...], [[[x, y], t], ...] or, with --untimed, [[x, y], ...].")
     ],
     scenario: Annotated[
-        Optional[str], typer.Option("--scenario", help="Resolve in(Name) through this scenario and add its standing rules.")
+        Optional[str],
+        typer.Option("--scenario", help="Resolve in(Name) through this built-in scenario and add its standing rules."),
+    ] = None,
+    scenario_file: Annotated[
+        Optional[Path],
+        typer.Option(
+            "--scenario-file", metavar="FILE",
+            help="The same with a scenario file of your own (YAML, or JSON ending in .json), checked as `t3 scenarios "
+            "validate` checks it.",
+        ),
     ] = None,
     period: Annotated[
         Optional[float], typer.Option("--period", min=1e-6, help="Resampling period in seconds (default: the file's own step, else 0.1).")
@@ -139,7 +150,9 @@ def verify(
     untimed: Annotated[
         bool, typer.Option("--untimed", help="Check the sound untimed relaxation on the path in index time (logical verification).")
     ] = False,
-    rules: Annotated[bool, typer.Option("--rules/--no-rules", help="With --scenario: conjoin its standing rules.")] = True,
+    rules: Annotated[
+        bool, typer.Option("--rules/--no-rules", help="With --scenario or --scenario-file: conjoin its standing rules.")
+    ] = True,
     max_step: Annotated[
         Optional[float], typer.Option("--max-step", min=1e-6, help="Densify so samples are at most this many metres apart.")
     ] = None,
@@ -155,11 +168,14 @@ def verify(
     """Verify a trajectory against an STL formula: prints rho and why it fails (exit 0 ok, 1 violated, 2 bad input).
 
     The final state is held to the formula's horizon unless --finite-trace is given."""
+    loaded: Scenario | None = None
     try:
         text = _read_formula(stl)
         step = max_step if max_step is not None else DEFAULT_MAX_STEP
-        if scenario is not None:
-            formula, feature = _scenario_formula(scenario, text, rules)
+        loaded = _scenario(scenario, scenario_file)
+        if loaded is not None:
+            formula = loaded.spec(text) if rules else loaded.parse(text)
+            feature = getattr(loaded, "min_feature_size", None)
             if max_step is None and feature:
                 step = min(step, feature / 2)
         else:
@@ -169,8 +185,9 @@ def verify(
         signal = trace if finite_trace else judged_signal(checked, trace)
         report = explain(checked, signal, waypoint_times=waypoint_times)
     except StlSyntaxError as exc:
-        if scenario is None and "no region table was given" in exc.message:
-            typer.echo("error: in(Name) names a scenario's region: pass --scenario NAME (see `t3 scenarios`)", err=True)
+        if loaded is None and "no region table was given" in exc.message:
+            typer.echo("error: in(Name) names a scenario's region: pass --scenario NAME (see `t3 scenarios`) or "
+                       "--scenario-file FILE", err=True)
         else:
             typer.echo(f"error: bad formula: {exc}", err=True)
         raise typer.Exit(2) from exc
@@ -222,13 +239,19 @@ def _holding_line(formula: Formula, trace: Signal, judged: Signal) -> str:
             "--finite-trace for the value without holding")
 
 
-def _scenario_formula(name: str, text: str, rules: bool) -> tuple[Formula, float | None]:
+def _scenario(name: str | None, file: Path | None) -> Scenario | None:
+    """The built-in scenario `name`, or the scenario `file` holds, checked as `t3 scenarios validate` checks a
+    file (a file may take a built-in's name here, as with `t3 plan`: nothing else in this process means it)."""
+    if name is not None and file is not None:
+        raise BadInput("give --scenario NAME or --scenario-file FILE, not both")
     try:
-        loaded = load_scenario(name)
+        if file is not None:
+            return read_document_file(file, limits=ScenarioLimits.from_settings(Settings()))
+        return None if name is None else load_scenario(name)
+    except ScenarioInvalid as invalid:
+        raise BadInput(f"{file}: {invalid}") from invalid
     except ScenarioError as exc:
         raise BadInput(str(exc)) from exc
-    formula = loaded.spec(text) if rules else loaded.parse(text)
-    return formula, getattr(loaded, "min_feature_size", None)
 
 
 def register(cli: typer.Typer) -> None:

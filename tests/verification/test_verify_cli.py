@@ -172,12 +172,45 @@ def test_verify_scenario_regions_and_unknown_names(tmp_path):
     assert "kitchenette" in missing.stderr
 
 
+def test_verify_against_a_scenario_file_of_ones_own(tmp_path):
+    """--scenario-file: the file's regions and standing rules (office: a pillar the robot must avoid), the
+    checks and words of `t3 scenarios validate` for a bad file, and not with --scenario too."""
+    from tests.utils.user_maps import as_yaml, office
+
+    scenario = tmp_path / "office.yaml"
+    scenario.write_bytes(as_yaml(office()))
+    to_kitchenette = tmp_path / "kitchenette.json"  # along y = 1.5, below the Pillar, to (11, 1.5) in the Kitchenette
+    to_kitchenette.write_text(json.dumps([[1.0 + 0.5 * k, 1.5, 0.5 * k] for k in range(21)]))
+    through_pillar = tmp_path / "pillar.json"  # along y = 2.4, through the Pillar, to (11, 2.4) in the Kitchenette
+    through_pillar.write_text(json.dumps([[1.0 + 0.5 * k, 2.4, 0.5 * k] for k in range(21)]))
+    goal = "eventually (in(Kitchenette))"
+    assert t3("verify", "--stl", goal, "--trajectory", str(to_kitchenette), "--scenario-file", str(scenario)).returncode == 0
+    ruled = t3("verify", "--stl", goal, "--trajectory", str(through_pillar), "--scenario-file", str(scenario))
+    assert ruled.returncode == 1 and "Pillar" in ruled.stdout
+    unruled = t3("verify", "--stl", goal, "--trajectory", str(through_pillar), "--scenario-file", str(scenario),
+                 "--no-rules")
+    assert unruled.returncode == 0
+    elsewhere = t3("verify", "--stl", "eventually (in(Kitchen))", "--trajectory", str(to_kitchenette),
+                   "--scenario-file", str(scenario))
+    assert elsewhere.returncode == 2 and "unknown region 'Kitchen'" in elsewhere.stderr
+
+    broken = office()
+    broken["regions"][3]["polygon"] = [[5, 2], [7, 3], [7, 2], [5, 3]]
+    scenario.write_bytes(as_yaml(broken))
+    refused = t3("verify", "--stl", goal, "--trajectory", str(to_kitchenette), "--scenario-file", str(scenario))
+    assert refused.returncode == 2
+    assert refused.stderr.startswith(f"error: {scenario}: regions[3].polygon: the polygon is not simple")
+    both = t3("verify", "--stl", goal, "--trajectory", str(to_kitchenette), "--scenario-file", str(scenario),
+              "--scenario", "household")
+    assert both.returncode == 2 and "give --scenario NAME or --scenario-file FILE, not both" in both.stderr
+
+
 def test_a_region_without_a_scenario_says_pass_scenario(tmp_path):
     trajectory = tmp_path / "t.json"
     trajectory.write_text("[[0, 0, 0], [1, 1, 1]]")
     result = t3("verify", "--stl", "eventually(in(Kitchen))", "--trajectory", str(trajectory))
     assert result.returncode == 2
-    assert "pass --scenario NAME" in result.stderr
+    assert "pass --scenario NAME" in result.stderr and "--scenario-file FILE" in result.stderr
 
 
 def test_a_waypoint_path_is_explained_by_its_waypoint_numbers(tmp_path):
