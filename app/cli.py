@@ -2,8 +2,8 @@
 
 A command's module is imported only when that command runs (as pip maps command names to modules): `t3
 --help` reads the table below and touches nothing else, so it starts at once. Help is plain click text
-(`rich_markup_mode=None` on every Typer): brackets in help texts stay as written, and arguments and
-two-value options name their metavars explicitly.
+(`rich_markup_mode=None` on every Typer): brackets in help texts stay as written, and arguments name
+their metavars explicitly.
 """
 
 import functools
@@ -23,6 +23,8 @@ COMMANDS: dict[str, tuple[tuple[str, ...], str]] = {
              "every attempt."),
     "eval": (("app.composition.cli",), "Evaluate a dataset: every row a plan in the database, run by an in-process "
              "worker; write the report."),
+    "eval-compare": (("app.evaluation.cli",), "Print what changed from one `t3 eval` report to another: each metric, "
+                     "and the rows whose status changed."),
     "export-sft": (("app.evaluation.cli",), "Export verified LLM answers (prompt, reasoning, answer) as a "
                    "LLaMA-Factory SFT dataset."),
     "dataset": (("app.dataset.cli",), "Training data from the solver: the task and time planners' own prompts "

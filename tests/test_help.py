@@ -48,9 +48,9 @@ def test_help_shows_no_type_for_flags_and_plain_usage(path):
     assert "<Path,Path>" not in text and ",Path>" not in text
 
 
-def test_arguments_and_two_path_options_read_as_usage():
+def test_arguments_read_as_usage():
     assert re.search(r"Usage: t3 api-key revoke \[OPTIONS\] \{KEY_ID\}", _help("api-key", "revoke"))
-    assert re.search(r"--compare\s+PATH PATH\s", _help("eval"))
+    assert re.search(r"Usage: t3 eval-compare \[OPTIONS\] \{A\.json\} \{B\.json\}", _help("eval-compare"))
 
 
 @pytest.mark.parametrize("name", list(TABLE))

@@ -124,11 +124,11 @@ class _EvalWiring:
     def llm(self) -> LlmSettings:
         return self.configuration.llm
 
-    def choose_backend(self, request: PlanRequest) -> Backend:
-        return choose_backend(request, self.configuration.llm)
+    def choose_backend(self, request: PlanRequest, llm: LlmSettings) -> Backend:
+        return choose_backend(request, llm)
 
-    def runner_factory(self, settings: Settings, db: Database) -> PlanRunner:
-        return cascade_runner(Configuration.of(settings, self.configuration.llm), db)
+    def runner_factory(self, settings: Settings, llm: LlmSettings, db: Database) -> PlanRunner:
+        return cascade_runner(Configuration.of(settings, llm), db)
 
 
 def register(cli: typer.Typer) -> None:

@@ -1,6 +1,7 @@
 """`build_dataset`: draw specs, solve each, write the verified examples, then the exports and the card.
 
-The folder holds the build's state: `build.json` (scenario and its content hash, seed, effort),
+The folder holds the build's state: `build.json` (scenario and its hashes, seed, effort; `t3 eval DIR`
+reads it to find the scenario again, by `scenario_content_hash` as `t3 scenarios validate` prints it),
 `specs.jsonl` (one line per spec drawn: solved, or left out and why, with its time), and
 `examples.jsonl` (every verified example with its metadata). A second run with the same seed and folder
 reads them and only draws, solves and writes the specs not yet there; the exports (train and test by
@@ -26,7 +27,7 @@ from typing import Any
 from app.dataset._examples import build_examples, inside_intervals, retry_examples
 from app.dataset._specgen import FAMILIES, SpecGenerator
 from app.evaluation._sft import ALPACA_FILE, SHAREGPT_FILE, SftExample, dataset_info
-from app.scenarios import Scenario, load_scenario, load_scenario_file
+from app.scenarios import Scenario, canonical_document, content_hash, load_scenario, load_scenario_file
 from app.solver import MAX_EFFORT, solve
 
 OPENAI_FILE = "t3_openai_chat.jsonl"
@@ -185,7 +186,8 @@ def build_dataset(
     scenario = source.load()
     folder.mkdir(parents=True, exist_ok=True)
     manifest: dict[str, Any] = {"scenario": scenario.name, "scenario_sha256": scenario_hash(scenario), "seed": seed, "effort": effort,
-                "source": source.file or source.name, "retries": retries}
+                "source": source.file or source.name, "retries": retries,
+                "scenario_content_hash": content_hash(canonical_document(scenario))}
     reach_s = _check_manifest(folder, manifest) or calibrate(scenario, min(effort, CALIBRATION_EFFORT), budget_s)
     (folder / "build.json").write_text(json.dumps({**manifest, "reach_s": reach_s}, indent=2) + "\n", encoding="utf-8")
     generator = SpecGenerator(scenario, seed, reach_s)

@@ -6,6 +6,8 @@ Accepted fields per row:
   bound-dropped copy) is ignored: the cascade derives the untimed formula itself.
 - `difficulty`: simple | intermediate | advanced. When a row has none (the authors' dev set), it is
   derived from its STL by `derived_difficulty` and the report says so.
+- `family` (optional): the kind of spec (as `t3 dataset build` names its generator's families); the
+  report breaks the success rate down by it.
 
 A dataset outside the project being worked in (the authors' dev set, say) must not be copied into it, so its
 reports leave the rows' text out by default (`Dataset.in_repository`, `EvalReport.redacted`).
@@ -43,6 +45,7 @@ class EvalRow:
     stl: str | None
     difficulty: str
     difficulty_source: DifficultySource
+    family: str | None = None
 
 
 @dataclass(frozen=True)
@@ -109,17 +112,18 @@ def _row(record: dict, where: str) -> EvalRow:
         raise DatasetError(f"{where}: field 'id' is missing or empty")
     stl = record.get("stl", record.get("STL"))
     instruction = record.get("instruction")
-    for name, value in (("stl", stl), ("instruction", instruction)):
+    family = record.get("family")
+    for name, value in (("stl", stl), ("instruction", instruction), ("family", family)):
         if value is not None and (not isinstance(value, str) or not value.strip()):
             raise DatasetError(f"{where}: field '{name}' must be a non-empty string")
     if stl is None and instruction is None:
         raise DatasetError(f"{where}: the row has neither 'instruction' nor 'stl' / 'STL'")
     difficulty = record.get("difficulty")
     if difficulty is None:
-        return EvalRow(str(row_id), instruction, stl, derived_difficulty(stl), "derived")
+        return EvalRow(str(row_id), instruction, stl, derived_difficulty(stl), "derived", family)
     if difficulty not in DIFFICULTIES:
         raise DatasetError(f"{where}: field 'difficulty' is {difficulty!r}; expected one of {', '.join(DIFFICULTIES)}")
-    return EvalRow(str(row_id), instruction, stl, difficulty, "given")
+    return EvalRow(str(row_id), instruction, stl, difficulty, "given", family)
 
 
 def derived_difficulty_note(scenario: str) -> str:

@@ -68,9 +68,25 @@ def _heading(report: EvalReport) -> Lines:
         f"generated {report.created_at:%Y-%m-%d %H:%M} UTC by `t3 eval`.",
         "",
     ]
+    lines += _scenario_and_split(report)
     if report.command:
         lines += [f"Reproduce from the repository root (a run resumes while its evaluation database is there): "
                   f"`{report.command}`", ""]
+    return lines
+
+
+def _scenario_and_split(report: EvalReport) -> Lines:
+    """Which map the plans ran on (name and content hash), and which split of a built dataset they are."""
+    lines: Lines = []
+    if report.scenario_hash is not None:
+        where = (f"a user's map from `{report.scenario_file}`, version {report.scenario_version} in the evaluation "
+                 "database" if report.scenario_file is not None else "built-in")
+        lines += [f"Scenario `{report.scenario}`: {where}, content sha256 `{report.scenario_hash}`.", ""]
+    if report.dataset_split is not None:
+        families = ", ".join(report.by_family) or "none"
+        lines += [f"Rows: the specs of the **{report.dataset_split} split** of the `t3 dataset build` folder "
+                  f"`{report.dataset}` (spec families: {families}), STL only, as the dataset's examples prompt for "
+                  "them.", ""]
     return lines
 
 
@@ -112,6 +128,9 @@ def _table_ii(report: EvalReport, paper: PaperRows | None) -> Lines:
     if paper is None:
         return lines + [""]
     published = [row for row in paper.rows if row.scenario in (None, report.scenario)]
+    if not published and report.scenario_file is not None:  # a user's map: the paper's maps, for reference
+        lines += [_paper_row(row) for row in paper.rows]
+        return lines + ["", _paper_note_elsewhere(report, paper), ""]
     lines += [_paper_row(row) for row in published]
     return lines + ["", _paper_note(report, paper, published), ""]
 
@@ -135,7 +154,10 @@ def _our_row(report: EvalReport, method: str, rate: str, cost: list[str]) -> str
     mark = " *(derived)*" if _derived(report) else ""
     by_difficulty = [_pct(getattr(report.by_difficulty[d], rate)) + mark if d in report.by_difficulty else "–"
                      for d in DIFFICULTIES]
-    return _row([method, _cell(report.model) or "–", report.scenario, *by_difficulty,
+    scenario = report.scenario
+    if report.scenario_file is not None and report.scenario_hash is not None:
+        scenario += f" (user map, sha256 `{report.scenario_hash[:12]}`)"
+    return _row([method, _cell(report.model) or "–", _cell(scenario), *by_difficulty,
                  _pct(getattr(report.overall, rate)), *cost])
 
 
@@ -153,6 +175,12 @@ def _paper_note(report: EvalReport, paper: PaperRows, published: list[PaperRow])
                 "available to us; `app/evaluation/paper_rows.yaml` holds them as data, to be copied from the "
                 "paper. A dash is a missing value, never a zero.")
     return f"Paper rows: {paper.source}, as published (not re-measured here)."
+
+
+def _paper_note_elsewhere(report: EvalReport, paper: PaperRows) -> str:
+    filled = "as published" if paper.filled else "**not filled in** (a dash is a missing value)"
+    return (f"The paper has no row for `{report.scenario}`, a user's map: its rows ({paper.source}, {filled}) are "
+            "on its own maps and test sets, shown for reference, not for a row-by-row comparison.")
 
 
 def _summary(overall: GroupMetrics) -> Lines:
@@ -190,6 +218,8 @@ def _breakdowns(report: EvalReport) -> Lines:
                                                    report.by_difficulty)]
     if len(report.by_scenario) > 1:
         lines += ["## By scenario", "", *_group_table("Scenario", report.by_scenario)]
+    if report.by_family:
+        lines += ["## By spec family", "", *_group_table("Family", report.by_family)]
     return lines
 
 

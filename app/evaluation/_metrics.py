@@ -12,7 +12,7 @@
 - Success rate on the satisfiable rows: successes over the rows left once the rows the solver proved
   unsatisfiable and the rows whose STL does not parse are set aside (both are counted apart, not as misses).
 Beside them: calls and first-try success per stage, tokens, wall time per plan and why plans failed,
-overall and broken down by difficulty and by scenario.
+overall and broken down by difficulty, by scenario and by spec family (for rows that name one).
 
 Each plan is measured on the attempts of its final run: a run interrupted by a stopped worker is re-run
 from the start, and its attempts (kept in the database) are counted apart as `discarded_attempts`.
@@ -40,6 +40,7 @@ class _PlanOutcome(BaseModel):
     row_id: str
     scenario: str
     difficulty: str
+    family: str | None = Field(None, description="the row's spec family, when its dataset names one")
     plan_id: str
     status: str
     rho: float | None = None
@@ -359,7 +360,8 @@ def plan_rows(records: Iterable[PlanRecord], *, with_reasons: bool = True) -> li
     """The per-plan table; `with_reasons=False` leaves the failure reasons (which quote the row's STL) out."""
     return [
         PlanRow(
-            row_id=record.row_id, scenario=record.scenario, difficulty=record.difficulty, plan_id=record.plan_id,
+            row_id=record.row_id, scenario=record.scenario, difficulty=record.difficulty, family=record.family,
+            plan_id=record.plan_id,
             status=record.status, rho=record.rho, attempts=len(record.attempts), llm_calls=calls_of(record),
             prompt_tokens=sum(a.prompt_tokens for a in record.attempts),
             completion_tokens=sum(a.completion_tokens for a in record.attempts),

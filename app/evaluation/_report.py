@@ -39,7 +39,17 @@ class EvalReport(BaseModel):
     run: str
     dataset: str
     dataset_sha256: str
+    dataset_split: str | None = Field(
+        None, description="the split evaluated (test, train) of a folder `t3 dataset build` wrote; None for a file"
+    )
     scenario: str
+    scenario_hash: str | None = Field(
+        None, description="sha256 of the scenario's canonical document, as `t3 scenarios validate` prints it"
+    )
+    scenario_file: str | None = Field(None, description="the user's scenario file evaluated on; None for a built-in")
+    scenario_version: int | None = Field(
+        None, description="the version of the user's scenario in the evaluation database that the plans ran on"
+    )
     backend: str | None
     model: str | None
     concurrency: int
@@ -59,6 +69,7 @@ class EvalReport(BaseModel):
     overall: GroupMetrics
     by_difficulty: dict[str, GroupMetrics]
     by_scenario: dict[str, GroupMetrics]
+    by_family: dict[str, GroupMetrics] = Field(default_factory=dict, description="rows that name a spec family")
     stages: dict[str, StageMetrics]
     failure_causes: dict[str, int]
     plans: list[PlanRow]
@@ -97,12 +108,18 @@ def build_report(
     unfinished_rows: Sequence[str] = (),
     command: str | None = None,
     redacted: bool = False,
+    dataset_split: str | None = None,
+    scenario_hash: str | None = None,
+    scenario_file: str | None = None,
+    scenario_version: int | None = None,
 ) -> EvalReport:
     """The report of the finished plans in `records` (unfinished ones are listed, not measured); `redacted`
     leaves the rows' text out (see `EvalReport.redacted`)."""
     ordered = sorted(records, key=lambda record: record.row_id)
     return EvalReport(
-        run=run, dataset=dataset, dataset_sha256=dataset_sha256, scenario=scenario, backend=backend, model=model,
+        run=run, dataset=dataset, dataset_sha256=dataset_sha256, dataset_split=dataset_split, scenario=scenario,
+        scenario_hash=scenario_hash, scenario_file=scenario_file, scenario_version=scenario_version,
+        backend=backend, model=model,
         concurrency=concurrency, created_at=created_at, eval_wall_s=eval_wall_s,
         difficulty_source=difficulty_source, difficulty_note=difficulty_note, redacted=redacted,
         rows_in_dataset=rows_in_dataset,
@@ -111,6 +128,7 @@ def build_report(
         overall=group_metrics(ordered),
         by_difficulty=grouped(ordered, "difficulty", DIFFICULTY_ORDER),
         by_scenario=grouped(ordered, "scenario"),
+        by_family=grouped([record for record in ordered if record.family is not None], "family"),
         stages=stage_metrics(ordered),
         failure_causes=failure_causes(ordered),
         plans=plan_rows(ordered, with_reasons=not redacted),

@@ -7,6 +7,10 @@ never run again, and plans an interruption left queued (or released) are simply 
 `concurrency` plans at once; the evaluation polls the database for progress and stops the worker when
 every row's plan has finished. Stopping early (Ctrl-C) releases the plans in flight back to the queue.
 
+Each plan is pinned to its scenario as the API pins one (`_scenario`): a built-in by its content hash, a
+user's map by the version stored for it in the evaluation database. A resumed run whose map changed since
+is refused, its finished plans having run on the old one.
+
 The worker claims any queued plan of its database, so evaluations get their own database by default
 (`<data dir>/eval`), apart from the service's queue.
 """
@@ -23,6 +27,8 @@ from app.core.config import Settings
 from app.domain import Attempt, Budgets, PlanRequest
 from app.evaluation._dataset import EvalRow
 from app.evaluation._metrics import PlanRecord
+from app.evaluation._scenario import ScenarioPin, pin_scenario
+from app.scenarios import Scenario
 from app.storage import FINAL_STATUSES, Database, Plan, PlanAttempt, PlanEvent
 from app.storage.plans import IdempotencyConflict, create_plan
 from workers import PlanRunner, Worker
@@ -53,9 +59,13 @@ class EvalConfig:
     model: str | None = None
     concurrency: int = 4
     budgets: Budgets = field(default_factory=Budgets)
+    map: Scenario | None = None  # the scenario itself, pinned by each plan (None: a built-in left unpinned)
+    user_map: bool = False  # `map` is a user's, from a file: stored in the evaluation database
 
     def __post_init__(self) -> None:
         check_run_name(self.run)
+        if self.map is not None and self.map.name != self.scenario:
+            raise EvalError(f"the scenario given is named {self.map.name!r}, not {self.scenario!r}")
 
 
 @dataclass(frozen=True)
@@ -73,6 +83,7 @@ class EvalOutcome:
     finished: bool  # every row's plan has finished (False: interrupted)
     started_at: datetime
     wall_s: float
+    scenario: ScenarioPin = field(default_factory=ScenarioPin)  # what the plans are pinned to
 
 
 def check_run_name(run: str) -> str:
@@ -114,21 +125,35 @@ def plan_request(row: EvalRow, config: EvalConfig) -> PlanRequest:
     )
 
 
-def enqueue_rows(db: Database, rows: Sequence[EvalRow], config: EvalConfig) -> dict[str, str]:
-    """Create (or find, for a resumed run) one plan per row; returns row id -> plan id."""
+def enqueue_rows(
+    db: Database, rows: Sequence[EvalRow], config: EvalConfig
+) -> tuple[dict[str, str], ScenarioPin]:
+    """Create (or find, for a resumed run) one plan per row, pinned to the scenario; returns row id -> plan id
+    and the pin."""
     plan_ids: dict[str, str] = {}
     with db.write() as session:
+        pin = ScenarioPin() if config.map is None else pin_scenario(session, config.map, user_map=config.user_map)
         for row in rows:
             try:
-                created = create_plan(session, plan_request(row, config), idempotency_key=idempotency_key(config.run, row.id))
+                created = create_plan(
+                    session, plan_request(row, config), idempotency_key=idempotency_key(config.run, row.id),
+                    scenario_version_id=pin.version_id, scenario_version=pin.version, scenario_hash=pin.content_hash,
+                )
             except IdempotencyConflict as conflict:
                 raise EvalError(
                     f"run {config.run!r} already has a plan for row {row.id!r} (plan {conflict.plan_id}) made with a "
                     "different request (backend, model, budgets, scenario or the row itself changed): choose "
                     "another --run name to evaluate these settings"
                 ) from None
+            ran_on = created.plan.scenario_hash
+            if pin.content_hash is not None and ran_on is not None and ran_on != pin.content_hash:
+                raise EvalError(
+                    f"run {config.run!r} planned row {row.id!r} on another version of scenario {config.scenario!r} "
+                    f"(content hash {ran_on[:12]}, now {pin.content_hash[:12]}): choose another --run name to "
+                    "evaluate the edited map"
+                )
             plan_ids[row.id] = created.plan.id
-    return plan_ids
+    return plan_ids, pin
 
 
 def read_progress(db: Database, plan_ids: Sequence[str]) -> Progress:
@@ -159,13 +184,13 @@ async def run_eval(
     finished or `stop`."""
     loop = asyncio.get_running_loop()
     started_at, started = datetime.now(timezone.utc), loop.time()
-    plan_ids = await asyncio.to_thread(enqueue_rows, db, rows, config)
+    plan_ids, pin = await asyncio.to_thread(enqueue_rows, db, rows, config)
     ids = list(plan_ids.values())
     progress = await asyncio.to_thread(read_progress, db, ids)
     if on_progress:
         on_progress(progress)
     if progress.finished == progress.total:
-        return EvalOutcome(plan_ids, True, started_at, loop.time() - started)
+        return EvalOutcome(plan_ids, True, started_at, loop.time() - started, pin)
 
     worker = Worker(db, settings, runner, concurrency=config.concurrency, worker_id=f"t3-eval:{config.run}")
     worker_task = asyncio.create_task(worker.run())
@@ -185,7 +210,7 @@ async def run_eval(
         await asyncio.gather(worker_task, return_exceptions=True)
     if worker_task.done() and not worker_task.cancelled() and worker_task.exception() is not None:
         raise EvalError(f"the worker stopped: {worker_task.exception()!r}")
-    return EvalOutcome(plan_ids, progress.finished == progress.total, started_at, loop.time() - started)
+    return EvalOutcome(plan_ids, progress.finished == progress.total, started_at, loop.time() - started, pin)
 
 
 def eval_plan_ids(db: Database, run: str) -> dict[str, str]:
@@ -230,7 +255,8 @@ def collect_records(
         claimed = claimed_at.get((plan.id, plan.lease_token))
         wall = (plan.finished_at - claimed).total_seconds() if claimed and plan.finished_at else None
         records.append(PlanRecord(
-            row_id=row.id, scenario=plan.scenario, difficulty=row.difficulty, plan_id=plan.id, status=plan.status,
+            row_id=row.id, scenario=plan.scenario, difficulty=row.difficulty, family=row.family, plan_id=plan.id,
+            status=plan.status,
             reason=plan.reason, rho=plan.rho, attempts=final_run, wall_s=wall, runs=plan.claims,
             discarded_attempts=len(stored) - len(final_run),
         ))

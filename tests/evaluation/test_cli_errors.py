@@ -36,7 +36,7 @@ def test_bad_dataset_rows_and_missing_scenario_are_named(tmp_path, no_llm):
 
     dataset.write_text(json.dumps({"id": "a", "stl": "eventually in(Kitchen)"}) + "\n")
     result = invoke("eval", str(dataset), "--backend", "solver", "--data-dir", str(tmp_path))
-    assert result.exit_code == 2 and "give --scenario" in result.output
+    assert result.exit_code == 2 and "give --scenario NAME or --scenario-file FILE" in result.output
     result = invoke("eval", str(dataset), "--scenario", "kitchenette", "--backend", "solver", "--data-dir", str(tmp_path))
     assert result.exit_code == 2 and "kitchenette" in result.output
 
@@ -44,8 +44,10 @@ def test_bad_dataset_rows_and_missing_scenario_are_named(tmp_path, no_llm):
 def test_compare_names_a_file_that_is_not_a_report(tmp_path):
     bogus = tmp_path / "bogus.json"
     bogus.write_text('{"hello": 1}')
-    result = invoke("eval", "--compare", str(bogus), str(bogus))
+    result = invoke("eval-compare", str(bogus), str(bogus))
     assert result.exit_code == 2 and f"{bogus}: not a t3 eval report" in result.output
+    result = invoke("eval-compare", str(tmp_path / "absent.json"), str(bogus))
+    assert result.exit_code == 2 and "absent.json: cannot read the report" in result.output
 
 
 def test_export_without_a_database_or_with_an_unknown_stage(tmp_path, no_llm):

@@ -222,7 +222,7 @@ def test_compare_prints_the_difference(finished_eval, dataset_file, tmp_path):
     assert solver["run"] == "scripted_household-household-solver" and solver["overall"]["succeeded"] == 7
     assert solver["overall"]["llm_calls"] == 0 and solver["overall"]["avg_time_per_call_s"] is None
 
-    process = t3(["eval", "--compare", str(finished_eval.out / "report.json"), str(solver_out / "report.json")], {})
+    process = t3(["eval-compare", str(finished_eval.out / "report.json"), str(solver_out / "report.json")], {})
     output, _ = process.communicate(timeout=60)
     assert process.returncode == 0, output
     assert "success rate" in output and "+28.6 pp" in output  # 71.4 % -> 100 %
