@@ -1,16 +1,10 @@
 """`t3 eval DIR`: a folder `t3 dataset build` wrote, its test split run on the LLM backend against a model
 served at `--llm-url`, the success rate printed beside the paper's Table II rows.
 
-The model is the scripted OpenAI-compatible server over real HTTP, playing a distilled model: it answers
-each task and time prompt with the dataset's own answer to that prompt, found by the prompt's exact text
-(so a prompt the evaluation renders differently from the dataset finds no answer, and the test says so),
-except for the specs given a role:
-    wrong-first  the task stage's first answer is a waypoint off the map; the answer after the verifier's
-                 feedback is the dataset's
-    too-fast     every time answer is the dataset's times divided by ten (too fast for the robot), so the
-                 plan fails after its tries
-The controller prompt is answered with the bundled reference controller (the dataset holds no controller
-examples); the verified controller is then cached, so only the first plan to reach it asks.
+The model is the scripted OpenAI-compatible server over real HTTP playing a distilled model
+(tests/utils/distilled.py): it answers each prompt with the dataset's own answer to it, word for word, but
+one spec's first task answer is off the map and another's times are always too fast. The controller prompt
+gets the bundled reference controller, which is then cached, so only the first plan to reach it asks.
 """
 
 from __future__ import annotations
@@ -24,7 +18,8 @@ from typer.testing import CliRunner
 from app.cli import cli
 from app.dataset import ScenarioSource, build_dataset, held_out_families
 from app.dataset._build import ALPACA_FILE
-from app.llm.testing import ScriptedLlmServer, ScriptedReply
+from app.llm.testing import ScriptedLlmServer
+from tests.utils.distilled import DistilledModel, examples
 from tests.utils.eval_runs import API_KEY, t3
 from tests.utils.user_maps import as_yaml, office
 
@@ -32,48 +27,8 @@ pytestmark = pytest.mark.slow  # a dataset build and a scripted LLM evaluation
 
 SEED, SPECS, EFFORT = 0, 24, 10_000
 MODEL = "t3-distilled-test"
-OFF_MAP = [[1000.0, 1000.0]]
-# (stage, task tries, time tries) per role, on the final run; every task try of "too-fast" passes
+# (task tries, time tries) per role, on the final run; every task try of "too-fast" passes
 CALLS = {"good": (1, 1), "wrong-first": (2, 1), "too-fast": (3, 9)}
-
-
-def _lines(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
-
-
-class DistilledModel:
-    """Answers a prompt with the dataset's answer to it (see the module docstring)."""
-
-    def __init__(self, folder: Path, roles: dict[str, str]) -> None:
-        self.answers: dict[tuple[str, str], tuple[str, str, str]] = {}  # (system, prompt) -> (spec, stage, answer)
-        for record in _lines(folder / "examples.jsonl"):
-            meta = record["t3"]
-            if meta["stage"] in ("task", "time"):
-                self.answers[(record["system"], record["prompt"])] = (meta["spec_id"], meta["stage"], record["answer"])
-        self.roles = roles
-        self.unmatched: list[str] = []
-        self.calls: dict[tuple[str, str], int] = {}
-
-    def __call__(self, body: dict) -> ScriptedReply:
-        from app.robot import reference_code
-
-        messages = body["messages"]
-        system, first = messages[0]["content"], messages[1]["content"]
-        if "write a Python feedback controller" in system + first:
-            return ScriptedReply(content=f"```python\n{reference_code()}\n```")
-        found = self.answers.get((system, first))
-        if found is None:
-            self.unmatched.append(first[:200])
-            return ScriptedReply(status=500, content="no dataset example has this prompt")
-        spec, stage, answer = found
-        self.calls[(spec, stage)] = self.calls.get((spec, stage), 0) + 1
-        role = self.roles.get(spec, "good")
-        if stage == "task" and role == "wrong-first" and len(messages) == 2:
-            return ScriptedReply(content=json.dumps({"reasoning": "Straight to the target.", "waypoints": OFF_MAP}))
-        if stage == "time" and role == "too-fast":
-            parsed = json.loads(answer)
-            return ScriptedReply(content=json.dumps({**parsed, "times": [round(t / 10, 3) for t in parsed["times"]]}))
-        return ScriptedReply(content=answer)
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +41,7 @@ def built(tmp_path_factory) -> Path:
 @pytest.fixture(scope="module")
 def test_specs(built) -> list[str]:
     """The test split's spec ids, in the order the dataset drew them."""
-    ids = {record["t3"]["spec_id"] for record in _lines(built / "test" / ALPACA_FILE)}
+    ids = {record["t3"]["spec_id"] for record in examples(built / "test" / ALPACA_FILE)}
     assert len(ids) >= 4, "the build must hold test specs enough for every role"
     return sorted(ids)
 
@@ -157,7 +112,7 @@ def test_a_dataset_on_a_user_map_finds_its_file_and_refuses_an_edited_one(tmp_pa
                                       "--out", str(tmp_path / "report"), "--no-progress"])
     assert result.exit_code == 0, result.output
     report = json.loads((tmp_path / "report" / "report.json").read_text())
-    train = {record["t3"]["spec_id"] for record in _lines(folder / "train" / ALPACA_FILE)}
+    train = {record["t3"]["spec_id"] for record in examples(folder / "train" / ALPACA_FILE)}
     assert report["dataset_split"] == "train" and {plan["row_id"] for plan in report["plans"]} <= train
     assert report["scenario_file"] == str(scenario) and report["scenario_version"] == 1
 
