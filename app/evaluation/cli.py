@@ -22,6 +22,7 @@ from workers import PlanRunner
 
 if TYPE_CHECKING:
     from app.evaluation import Dataset, EvalConfig, EvalOutcome, EvalReport, EvalRow, PlanRecord
+    from app.evaluation._built import BuiltDataset
     from app.scenarios import Scenario
 
 EVAL_DATA_SUBDIR = "eval"
@@ -185,8 +186,7 @@ def eval_inputs(
     try:
         if is_built_dataset(path):
             built = load_built_dataset(path, split or "test")
-            chosen, file = _built_scenario(path, built.scenario, built.source, built.content_hash,
-                                           scenario, scenario_file, settings, names)
+            chosen, file = _built_scenario(built, scenario, scenario_file, settings, names)
             return EvalInputs(built.dataset, shown, chosen, file, built.split)
         if split is not None:
             _fail(f"--split applies to a folder `t3 dataset build` wrote; {path} is not one")
@@ -202,13 +202,13 @@ def eval_inputs(
 
 
 def _built_scenario(
-    folder: Path, built_on: str, source: str, recorded_hash: str | None, scenario: str | None,
-    scenario_file: Path | None, settings: Settings, names: list[str],
+    built: BuiltDataset, scenario: str | None, scenario_file: Path | None, settings: Settings, names: list[str]
 ) -> tuple[Scenario, Path | None]:
     """The scenario a dataset folder was built on: the built-in it names, or its scenario file (`scenario_file`
     when given), checked against what the folder recorded of it."""
     from app.evaluation._scenario import scenario_hash
 
+    folder, built_on, source, recorded_hash = built.dataset.path, built.scenario, built.source, built.content_hash
     if scenario is not None and scenario != built_on:
         _fail(f"{folder} was built on scenario {built_on!r}, not {scenario!r}")
     if scenario_file is None and source == built_on and source in names:

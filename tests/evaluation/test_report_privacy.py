@@ -117,3 +117,22 @@ def test_the_authors_dev_set_is_outside_the_repository():
     assert shown_path(Path("../shared/data/household_dev.jsonl")) == "../shared/data/household_dev.jsonl"
     assert shown_path(dev.resolve()) == str(dev.resolve())
     assert shown_path(REPO_ROOT / "scenarios" / "instructions" / "chip.jsonl") == "scenarios/instructions/chip.jsonl"
+
+
+def test_the_reproducing_command_names_the_endpoint_without_its_credentials():
+    """A report gets committed: `--llm-url` is repeated without a user, password or query (keys belong in
+    T3_LLM_API_KEY), and a user's map by its file."""
+    from app.evaluation import Dataset, EvalConfig, EvalRow
+    from app.evaluation.cli import EvalInputs, EvalOptions, reproduce_command
+    from app.scenarios import load_scenario
+
+    chip = load_scenario("chip")
+    dataset = Dataset(Path("specs.jsonl"), [EvalRow("a", None, "eventually in(key1)", "simple", "derived")], "0" * 64)
+    config = EvalConfig(run="r", scenario="chip", backend="llm", model="m")
+    options = EvalOptions(backend="llm", model="m", llm_url="https://user:secret@models.example:8443/v1?key=sk-x")
+    command = reproduce_command(EvalInputs(dataset, "specs.jsonl", chip), options, config)
+    assert "--llm-url https://models.example:8443/v1 " in command
+    assert "secret" not in command and "sk-x" not in command and "user" not in command
+    on_file = reproduce_command(EvalInputs(dataset, "specs.jsonl", chip, scenario_file=Path("maps/chip2.yaml")),
+                                options, config)
+    assert "--scenario-file maps/chip2.yaml" in on_file and "--scenario " not in on_file
