@@ -26,8 +26,8 @@ from app.evaluation._report import (
     build_report,
     load_paper_rows,
     load_report,
-    render_markdown,
 )
+from app.evaluation._markdown import render_markdown
 from app.evaluation._run import (
     EvalConfig,
     EvalError,
@@ -35,8 +35,6 @@ from app.evaluation._run import (
     Progress,
     collect_records,
     default_run_name,
-    enqueue_rows,
-    eval_plan_ids,
     eval_settings,
     idempotency_key,
     run_eval,
@@ -74,8 +72,6 @@ __all__ = [
     "default_run_name",
     "derived_difficulty",
     "derived_difficulty_note",
-    "enqueue_rows",
-    "eval_plan_ids",
     "eval_settings",
     "export_sft",
     "failure_cause",
