@@ -296,7 +296,9 @@ class ControllerStage:
 
 def _llm_configured(context: PlanContext) -> bool:
     settings = context.llm_settings
-    return context.llm_client is not None and settings is not None and settings.stage_configured("controller")
+    return (
+        context.llm_client is not None and settings is not None and settings.stage_configured("controller", context.model)
+    )
 
 
 def _controller_json(code: str, report: MotionalReport) -> dict[str, Any]:

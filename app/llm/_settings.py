@@ -187,9 +187,10 @@ class LlmSettings(CallKnobs, BaseSettings):
             defaults["max_tokens"] = STAGE_MAX_TOKENS[stage]
         return {**{k: v for k, v in defaults.items() if v is not None}, **overrides}
 
-    def stage_configured(self, stage: str) -> bool:
+    def stage_configured(self, stage: str, model_override: str | None = None) -> bool:
+        """Whether the stage has an endpoint and a model (`model_override`, a plan request's, counts)."""
         fields = self._resolved(stage)
-        return bool(fields.get("base_url") and fields.get("model"))
+        return bool(fields.get("base_url") and (model_override or fields.get("model")))
 
     @property
     def configured(self) -> bool:
