@@ -20,7 +20,9 @@ def _modules_loaded_by(module: str) -> list[str]:
     return json.loads(result.stdout)
 
 
-@pytest.mark.parametrize("module", ["app.controller", "app.solver", "app.llm", "app.verification", "app.contracts"])
+@pytest.mark.parametrize(
+    "module", ["app.controller", "app.solver", "app.llm", "app.verification", "app.contracts", "app.admission", "app.dialogue"]
+)
 def test_a_lower_package_loads_no_orchestrator_and_no_web_server(module):
     loaded = _modules_loaded_by(module)
     assert [m for m in loaded if any(m == heavy or m.startswith(heavy + ".") for heavy in HEAVY)] == []

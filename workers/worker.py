@@ -13,7 +13,7 @@ One asyncio process runs up to `concurrency` plans at once. Per plan:
 - LeaseLost (from the heartbeat, the sink or finish) means another worker owns the plan now: the
   runner is stopped and nothing more is written.
 - A runner crash fails the plan with the error as its reason; the worker goes on. An outcome whose
-  trajectory is over the operator's sample cap fails naming it (`app.contracts.admission`).
+  trajectory is over the operator's sample cap fails naming it (`app.admission`).
 - `stop()` (SIGTERM): claim nothing more; in-flight plans get until the grace period ends to finish,
   then they are released (re-queued, attempts kept) for another worker.
 - Every worker also reaps: plans whose lease expired (their worker died) go back to the queue. At its
@@ -29,7 +29,7 @@ import secrets
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
-from app.contracts.admission import within_trajectory_cap
+from app.admission import within_trajectory_cap
 from app.core.config import Settings
 from app.domain import PlanOutcome
 from app.storage import (

@@ -2,7 +2,7 @@
 
 Everything that can be known at submission is checked here, so a queued plan never fails for a reason
 the client could have been told at once: the scenario exists, there is something to plan from, the
-request passes `app.contracts.admission` (budgets, start, the STL parses over its regions, its horizon,
+request passes `app.admission` (budgets, start, the STL parses over its regions, its horizon,
 it depends on the robot), and a backend that can run it is configured.
 """
 
@@ -11,7 +11,7 @@ from collections.abc import Callable
 from app.api.catalog import ScenarioCatalog
 from app.api.problems import Problem
 from app.contracts import PlanRefused
-from app.contracts.admission import Inadmissible, admit
+from app.admission import Inadmissible, admit
 from app.core.config import Settings
 from app.domain import Backend, PlanRequest
 from app.scenarios import UnknownScenario
@@ -24,7 +24,7 @@ def check_plan_request(
 ) -> ResolvedScenario:
     """The scenario the request plans on (a built-in, or the caller's own at its newest version), or a 422
     `Problem` naming what is wrong with the request (scenario, STL, start, budgets, a formula that does not
-    depend on the robot, nothing to plan): `app.contracts.admission`'s checks, which `t3 plan` runs too."""
+    depend on the robot, nothing to plan): `app.admission`'s checks, which `t3 plan` runs too."""
 
     if not (request.instruction or "").strip() and not (request.stl or "").strip():
         raise Problem(

@@ -22,7 +22,7 @@ from pydantic import BaseModel, Field, FiniteFloat, field_validator
 
 from app.cascade import _prompts
 from app.contracts import Feedback, PlanContext, Proposal
-from app.contracts.requests import request_within_budget
+from app.dialogue import request_within_budget
 from app.domain import TimedWaypoint, Waypoint
 from app.llm import LlmStage, locate_answer
 from app.scenarios import Scenario

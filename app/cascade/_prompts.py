@@ -2,7 +2,7 @@
 the turns of a stage's retries.
 
 Templates use `string.Template` (`$name`), so JSON braces in them need no escaping. A retry is a real
-conversation (`app.contracts.conversation`): the first prompt, then per refused answer the model's own
+conversation (`app.dialogue`): the first prompt, then per refused answer the model's own
 reply as the assistant turn and the verifier's feedback as the user turn; older turns are summarised
 by their answer and the first line of the refusal.
 """
@@ -17,8 +17,8 @@ from typing import Any
 
 from app.cascade._timing import legs
 from app.contracts import Feedback, PlanContext
-from app.contracts.conversation import HISTORY_TOKENS, Turn, first_line
-from app.contracts.conversation import conversation as bounded_conversation
+from app.dialogue import HISTORY_TOKENS, Turn, first_line
+from app.dialogue import conversation as bounded_conversation
 from app.core.paths import PROMPTS_DIR
 from app.core.prompts import prompt_template, prompt_text
 from app.domain import Waypoint

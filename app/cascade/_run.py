@@ -31,7 +31,7 @@ from app.cascade._timing import search_schedules, timing_is_followable, timing_k
 from app.contracts import (
     AttemptRecorder, BudgetExhausted, Feedback, FeedbackStage, PlanContext, Planners, Proposal, TrajectoryStage,
 )
-from app.contracts.admission import Inadmissible, check_depends_on_robot
+from app.admission import Inadmissible, check_depends_on_robot
 from app.domain import (
     Attempt, AttemptSink, Backend, PlanOutcome, PlanRequest, Stage, TimedWaypoint, TrajectorySample, Waypoint,
 )

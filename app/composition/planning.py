@@ -1,6 +1,6 @@
 """`t3 plan`: run one plan in-process (no server), built like a worker's, and print the outcome and every attempt.
 
-It admits the request as the API does (`app.contracts.admission`: budgets, horizon, a formula that depends
+It admits the request as the API does (`app.admission`: budgets, horizon, a formula that depends
 on the robot) and keeps a result as the worker does (the trajectory sample cap), under the same settings."""
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from app.composition.backend import Wording, example_stl, planners_for
 from app.composition.configuration import load_configuration
 from app.composition.runner import file_controller_cache, trajectory_stage
 from app.contracts import MemorySink, PlanRefused
-from app.contracts.admission import admit, with_operator_defaults, within_trajectory_cap
+from app.admission import admit, with_operator_defaults, within_trajectory_cap
 from app.domain import FALLBACKS, Attempt, Backend, Budgets, PlanOutcome, PlanRequest, Stage
 from app.llm import LlmClient
 from app.resources import PlanResource, attempt_resource, in_process_state, plan_resource

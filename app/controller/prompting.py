@@ -1,7 +1,7 @@
 """The controller prompt (prompts/controller.txt), its retries as a conversation, and the code extraction
 from the LLM's reply.
 
-A retry goes on with the stage's earlier tries (`app.contracts.conversation`, as in the cascade's
+A retry goes on with the stage's earlier tries (`app.dialogue`, as in the cascade's
 stages): per refused controller the model's own reply as the assistant turn and the refusal
 (prompts/controller_feedback.txt) as the user turn. A controller that was not the model's (the
 cached one or the reference, after it failed on a plan) has its code quoted in the feedback instead.
@@ -13,7 +13,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from app.contracts.conversation import Turn, conversation, first_line, quoted_reply
+from app.dialogue import Turn, conversation, first_line, quoted_reply
 from app.controller.cases import CaseLibrary
 from app.core.prompts import prompt_template, prompt_text
 

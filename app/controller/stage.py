@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from app.contracts import BudgetExhausted, CachedController, ControllerCache, PlanContext, TrajectoryResult
-from app.contracts.requests import budget_spent, request_within_budget
+from app.dialogue import budget_spent, request_within_budget
 from app.controller.cache import FileControllerCache, robot_model_key
 from app.controller.case_generator import load_case_library
 from app.controller.cases import CaseLibrary, CaseLibraryError

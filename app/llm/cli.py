@@ -24,7 +24,7 @@ llm_cli = typer.Typer(help="The LLM endpoints the planners use (T3_LLM_* setting
 
 # The largest prompt each stage sends, in tokens at about three characters a token: its first prompt on the
 # largest built-in scenario (chip: translation 6,167 characters, task 9,443, time 7,025; the controller
-# 3,956) plus a full history of refused tries (app.contracts.conversation.HISTORY_TOKENS, 6,000).
+# 3,956) plus a full history of refused tries (app.dialogue.HISTORY_TOKENS, 6,000).
 PROBE_PROMPT_TOKENS: dict[str, int] = {"translation": 8100, "task": 9200, "time": 8400, "controller": 7400}
 _PROBE_CHARS_PER_TOKEN = 3
 _QUESTION = 'Reply with the JSON object {"ok": true} and nothing else.'

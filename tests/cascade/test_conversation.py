@@ -13,7 +13,7 @@ import pytest
 
 from app.cascade._prompts import conversation
 from app.contracts import AttemptRecorder, Feedback, MemorySink, PlanContext, TrajectoryResult
-from app.contracts.conversation import estimate_tokens
+from app.dialogue import estimate_tokens
 from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
 from app.domain import Budgets, Pose, PlanRequest, TimedWaypoint
 from app.evaluation import PlanRecord, is_reference_fallback

@@ -1,9 +1,10 @@
-"""The names other packages import from app.cascade, app.contracts, app.verification and app.composition
-(a change here is a contract change)."""
+"""The names other packages import from app.cascade, app.contracts, app.dialogue, app.verification and
+app.composition (a change here is a contract change)."""
 
 import app.cascade as cascade
 import app.composition as composition
 import app.contracts as contracts
+import app.dialogue as dialogue
 import app.verification as verification
 
 
@@ -19,6 +20,14 @@ def test_contracts_export_the_stage_contracts():
         "TrajectoryResult", "TrajectoryStage", "Translator",
     ])
     assert all(hasattr(contracts, name) for name in contracts.__all__)
+
+
+def test_the_dialogue_exports_the_conversation_and_the_budgeted_request():
+    assert sorted(dialogue.__all__) == [
+        "HISTORY_TOKENS", "StageReply", "Turn", "budget_spent", "conversation", "estimate_tokens", "first_line",
+        "quoted_reply", "request_within_budget",
+    ]
+    assert all(hasattr(dialogue, name) for name in dialogue.__all__)
 
 
 def test_verification_and_composition_names_all_exist():

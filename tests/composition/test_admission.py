@@ -1,4 +1,4 @@
-"""`t3 plan` admits a request with the API's checks (`app.contracts.admission`), keeps a result under the
+"""`t3 plan` admits a request with the API's checks (`app.admission`), keeps a result under the
 worker's trajectory sample cap and caches controllers in the configured data folder: under one environment
 it and the API refuse the same request in the same words."""
 

@@ -1,4 +1,4 @@
-from app.contracts.conversation import HISTORY_TOKENS, estimate_tokens
+from app.dialogue import HISTORY_TOKENS, estimate_tokens
 from app.controller.prompting import RefusedController, controller_messages, extract_code
 
 CODE = "import math\n\nclass Controller:\n    pass\n"

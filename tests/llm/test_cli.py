@@ -155,7 +155,7 @@ def test_probe_sizes_cover_each_stages_largest_prompt_on_every_built_in_scenario
     """The first prompt on each built-in scenario plus a full history fits in the probe (sizes drift with prompts)."""
     from app.cascade._prompts import task_messages, time_messages, translation_messages
     from app.contracts import AttemptRecorder, MemorySink, PlanContext
-    from app.contracts.conversation import HISTORY_TOKENS, estimate_tokens
+    from app.dialogue import HISTORY_TOKENS, estimate_tokens
     from app.controller.cases import list_case_libraries
     from app.controller.prompting import controller_messages
     from app.domain import Budgets, Pose, Waypoint

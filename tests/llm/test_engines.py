@@ -188,7 +188,7 @@ async def test_every_adjustment_counts_against_the_call_budget():
 
 
 async def test_the_client_learns_an_endpoints_characters_per_token_for_history_bounds():
-    from app.contracts.conversation import estimate_tokens
+    from app.dialogue import estimate_tokens
 
     prompt = messages(2970)  # 3000 characters in all
     async with ScriptedLlmServer([ScriptedReply(content="ok", prompt_tokens=1200)]) as server, LlmClient() as llm:

@@ -121,7 +121,7 @@ async def test_a_server_ignoring_max_tokens_is_cut_and_the_reply_says_so():
 
 
 async def test_a_stage_waiting_on_a_streamed_reply_reports_its_tokens_so_far(monkeypatch):
-    import app.contracts.requests as requests
+    import app.dialogue.requests as requests
     from app.contracts import AttemptRecorder, MemorySink, PlanContext
     from app.domain import Budgets, Pose
     from app.llm import LlmSettings

@@ -36,7 +36,7 @@ from app.api.presenters import (
 from app.api.problems import Problem, problem_responses, readable_header
 from app.api.schemas import AttemptsPublic, PlanCreate, PlanPublic, PlansPublic
 from app.api.submission import check_plan_request, resolve_backend
-from app.contracts.admission import with_operator_defaults
+from app.admission import with_operator_defaults
 from app.domain import PlanRequest, PlanStatus, Stage
 from app.storage import plans as store
 from app.storage.models import FINAL_STATUSES, Plan

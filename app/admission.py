@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import shapely
 
-from app.contracts.stages import PlanRefused
+from app.contracts import PlanRefused
 from app.core.config import Settings
 from app.domain import PlanOutcome, PlanRequest, Pose
 from app.scenarios import Scenario

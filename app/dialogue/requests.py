@@ -16,7 +16,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from app.contracts.stages import BudgetExhausted, PlanContext, PlanRefused
+from app.contracts import BudgetExhausted, PlanContext, PlanRefused
 from app.domain import LlmCallRecord, Stage
 from app.llm import LlmError, LlmReply, LlmStage, ReplyProgress
 
