@@ -3,8 +3,9 @@
 `t3 worker` (in `app.composition`) builds the runner and starts a `Worker`.
 """
 
+from workers.liveness import default_worker_id
 from workers.runner import PlanRunner
-from workers.worker import Worker, default_worker_id
+from workers.worker import Worker
 
 __all__ = [
     "PlanRunner",

@@ -17,15 +17,13 @@ One asyncio process runs up to `concurrency` plans at once. Per plan:
 - `stop()` (SIGTERM): claim nothing more; in-flight plans get until the grace period ends to finish,
   then they are released (re-queued, attempts kept) for another worker.
 - Every worker also reaps: plans whose lease expired (their worker died) go back to the queue. At its
-  start it also ends the leases of dead worker processes of this host at once (`release_dead_local_leases`):
-  after a crash and restart their plans need not wait for the lease to expire.
+  start it also ends the leases of dead worker processes of this host at once (`workers.liveness` judges
+  which are gone): after a crash and restart their plans need not wait for the lease to expire.
 """
 
 import asyncio
 import functools
 import logging
-import os
-import secrets
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -40,12 +38,12 @@ from app.storage import (
     cancels_requested,
     claim_next,
     finish_plan,
-    local_process_domain,
     reap_expired_leases,
-    release_dead_local_leases,
+    release_leases_of_gone_owners,
     release_plan,
     renew_lease,
 )
+from workers.liveness import default_worker_id, local_process_domain, owner_gone
 from workers.runner import PlanRunner
 
 log = logging.getLogger(__name__)
@@ -53,13 +51,8 @@ log = logging.getLogger(__name__)
 IDLE_POLL_MIN_SECONDS = 0.05
 
 # Worker ids of this process's running workers: a lease of this pid owned by another id is an earlier
-# incarnation's (see release_dead_local_leases).
+# incarnation's (see `workers.liveness.owner_gone`).
 _RUNNING_HERE: set[str] = set()
-
-
-def default_worker_id() -> str:
-    """`<host and pid namespace>:<pid>:<random tag>`: the form `release_dead_local_leases` reads."""
-    return f"{local_process_domain()}:{os.getpid()}:{secrets.token_hex(3)}"
 
 
 @dataclass
@@ -135,10 +128,12 @@ class Worker:
         log.info("worker %s stopped", self.worker_id)
 
     async def _release_dead_local_leases(self) -> None:
+        domain, live_owners = local_process_domain(), frozenset(_RUNNING_HERE)
         try:
             report = await self._db_call(
                 functools.partial(
-                    release_dead_local_leases, self.db, domain=local_process_domain(), live_owners=frozenset(_RUNNING_HERE),
+                    release_leases_of_gone_owners, self.db, owner_prefix=domain + ":",
+                    gone=functools.partial(owner_gone, domain=domain, live_owners=live_owners),
                     max_claims=self.settings.max_claims,
                 )
             )

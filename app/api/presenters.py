@@ -13,7 +13,7 @@ from app.domain import Attempt, PlanOutcome, PlanRequest
 from app.resources import PlanState, plan_resource
 from app.storage.models import Plan, PlanAttempt
 from app.storage.plans import PlanVersion
-from app.storage.viewer_tokens import issue_viewer_token
+from app.core.viewer_tokens import issue_viewer_token
 
 _ATTEMPT_FIELDS = set(Attempt.model_fields)
 _GEOMETRY = ("waypoints", "timed_waypoints", "trajectory")  # left out of list pages: not validated for them
@@ -25,7 +25,7 @@ def plan_path(plan_id: str, root_path: str = "") -> str:
 
 def viewer_url(settings: Settings, plan_id: str, owner_key_id: str | None) -> str | None:
     """The replay page's link; with `T3_VIEWER_TOKEN_SECRET` set it carries a short-lived signed token
-    (`app.storage.viewer_tokens`) that lets the page show this plan, and only to holders of the link."""
+    (`app.core.viewer_tokens`) that lets the page show this plan, and only to holders of the link."""
     if not settings.viewer_url:
         return None
     separator = "&" if "?" in settings.viewer_url else "?"

@@ -14,9 +14,7 @@ final status is announced by one `finished` event ({status, reason, rho}); other
 """
 
 import json
-import os
-import socket
-from collections.abc import Collection
+from collections.abc import Callable, Collection
 from dataclasses import dataclass
 from datetime import datetime, timedelta
 
@@ -237,71 +235,27 @@ def _reap_runs(session: Session, lost, max_claims: int, why: str, now: datetime)
     return ReapReport(requeued=requeued, failed=failed, cancelled=cancelled)
 
 
-def local_process_domain() -> str:
-    """Where a process id means one process: this host's name plus its pid namespace (containers on
-    one host share the name's prefix but not their pid namespaces). Worker ids start with it."""
-    try:
-        namespace = os.readlink("/proc/self/ns/pid").removeprefix("pid:").strip("[]")
-    except OSError:
-        namespace = ""
-    host = socket.gethostname()
-    return f"{host}~{namespace}" if namespace else host
-
-
-def process_alive(pid: int) -> bool:
-    """Whether process `pid` exists here and is not a zombie (a killed child nobody has waited for)."""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as stat:
-            state = stat.read().rsplit(b")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return True
-    return state not in (b"Z", b"X")
-
-
-def release_dead_local_leases(
-    db: Database, *, domain: str, live_owners: Collection[str], max_claims: int
+def release_leases_of_gone_owners(
+    db: Database, *, owner_prefix: str, gone: Callable[[str], bool], max_claims: int
 ) -> ReapReport:
-    """At a worker's start: end the leases of workers of this `domain` (see `local_process_domain`)
-    whose process is gone, at once instead of after the lease expires.
-
-    A lease owner is `<domain>:<pid>:<tag>`. Its process is dead when that pid does not run here any
-    more, or when it is this very process and the owner is not one of `live_owners` (an earlier worker
-    of this process, or an earlier process that had this pid). A pid that was reused by another
-    process looks alive: that lease simply expires as before, and so do leases of other hosts and of
-    other pid namespaces (a restarted container has a new one). Plans move as the reaper moves them
-    (re-queued, failed after max_claims, cancelled when asked), each fenced by its lease token.
-    """
+    """End at once, instead of after they expire, the leases of running plans whose owner starts with
+    `owner_prefix` and is `gone(owner)` (the worker that holds them no longer runs; `workers.liveness`
+    judges that). Plans move as the reaper moves them (re-queued, failed after max_claims, cancelled
+    when asked), each fenced by its owner and lease token."""
     now = utcnow()
-    prefix = domain + ":"
     with db.write() as session:
         rows = session.execute(
             select(Plan.id, Plan.lease_owner, Plan.lease_token).where(
-                Plan.status == "running", Plan.lease_owner.startswith(prefix, autoescape=True)
+                Plan.status == "running", Plan.lease_owner.startswith(owner_prefix, autoescape=True)
             )
         ).all()
-        dead = [row for row in rows if _owner_dead(row.lease_owner[len(prefix):], row.lease_owner, live_owners)]
+        dead = [row for row in rows if gone(row.lease_owner)]
         if not dead:
             return ReapReport(requeued=[], failed=[], cancelled=[])
         lost = (Plan.status == "running") & or_(
             *(and_(Plan.id == row.id, Plan.lease_owner == row.lease_owner, Plan.lease_token == row.lease_token) for row in dead)
         )
         return _reap_runs(session, lost, max_claims, "its worker process is gone", now)
-
-
-def _owner_dead(rest: str, owner: str, live_owners: Collection[str]) -> bool:
-    pid_text, _, _tag = rest.partition(":")
-    if not pid_text.isdigit():
-        return False
-    pid = int(pid_text)
-    if pid == os.getpid():
-        return owner not in live_owners
-    return not process_alive(pid)
 
 
 def cancels_requested(db: Database, plan_ids: Collection[str]) -> set[str]:

@@ -2,7 +2,7 @@
 
 While no API key is active (and `T3_REQUIRE_API_KEYS` is off) the page is open, like the API: every
 plan is listed and `?plan=<id>` opens that plan. Once a key is active, a tab sees only what the token
-in its link grants (`app.storage.viewer_tokens`, put in a plan's `viewer_url` by the API): the
+in its link grants (`app.core.viewer_tokens`, put in a plan's `viewer_url` by the API): the
 token's plan and, in the plan picker, the other plans of the key the token names. A tab without a
 valid token gets a notice saying why and no plan data. The decision is taken once, when the tab opens.
 """
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from typing import Literal
 
-from app.storage.viewer_tokens import read_viewer_token
+from app.core.viewer_tokens import read_viewer_token
 
 
 @dataclass(frozen=True)

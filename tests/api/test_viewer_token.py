@@ -3,7 +3,7 @@
 from urllib.parse import parse_qs, urlsplit
 
 from app.storage.plans import create_api_key
-from app.storage.viewer_tokens import issue_viewer_token, verify_viewer_token
+from app.core.viewer_tokens import issue_viewer_token, verify_viewer_token
 from tests.utils.api_server import CONFIGURED_LLM, fresh_settings, live_server
 from tests.utils.submissions import STL
 

@@ -448,7 +448,7 @@ def test_serve_sigterm_lets_an_in_flight_plan_finish_in_its_grace_period(tmp_pat
 
 def test_serve_killed_outright_leaves_no_worker_process_behind(tmp_path):
     """SIGKILL gives serve no chance to stop its workers: each notices its standard input close and stops."""
-    from app.storage.queue import process_alive
+    from workers.liveness import process_alive
 
     with t3_serve(tmp_path / "data", "--workers", "2", "--no-viewer") as served:
         output = served.startup_log

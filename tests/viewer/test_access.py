@@ -2,7 +2,7 @@
 
 import pytest
 
-from app.storage.viewer_tokens import issue_viewer_token
+from app.core.viewer_tokens import issue_viewer_token
 from app.viewer.access import KeyAccess, OpenAccess, PageLink, Refused, decide_access
 
 SECRET = "viewer-secret-for-tests"

@@ -13,7 +13,7 @@ import pytest
 
 from app.storage import Database, upgrade
 from app.storage.plans import create_api_key
-from app.storage.viewer_tokens import issue_viewer_token
+from app.core.viewer_tokens import issue_viewer_token
 from app.viewer import DatabasePlanSource, ViewerServer
 from app.viewer.session import NO_ACCESS
 from tests.viewer.browser import Browser, coloured_fraction, find_chromium, magenta_fraction

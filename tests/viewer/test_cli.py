@@ -11,7 +11,7 @@ from urllib.parse import urlsplit
 
 from app.storage import Database, upgrade
 from app.storage.plans import create_api_key
-from app.storage.viewer_tokens import issue_viewer_token
+from app.core.viewer_tokens import issue_viewer_token
 from tests.utils.viewer_tab import ProtocolTab
 from tests.viewer.plans import give_to, older, store_chip_plan
 

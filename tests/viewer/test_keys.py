@@ -11,7 +11,7 @@ import pytest
 
 from app.storage import Database
 from app.storage.plans import create_api_key, revoke_api_key
-from app.storage.viewer_tokens import issue_viewer_token
+from app.core.viewer_tokens import issue_viewer_token
 from app.viewer import DatabasePlanSource, ViewerServer
 from app.viewer.access import KeyAccess, Refused
 from app.viewer.session import NO_ACCESS

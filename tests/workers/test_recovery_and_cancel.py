@@ -10,10 +10,11 @@ import time
 
 from app.core.config import Settings
 from app.domain import PlanOutcome
-from app.storage import Plan, claim_next, finish_plan, local_process_domain, request_cancel
+from app.storage import Plan, claim_next, finish_plan, request_cancel
 from tests.storage.databases import add_plans, make_request
 from tests.workers.runners import run_scripted
 from workers import Worker, default_worker_id
+from workers.liveness import local_process_domain
 
 # The heartbeat is slow on purpose: what is tested must not ride on it.
 SLOW_HEARTBEAT = dict(
