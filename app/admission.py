@@ -26,7 +26,7 @@ import shapely
 from app.contracts import PlanRefused
 from app.core.config import Settings
 from app.domain import PlanOutcome, PlanRequest, Pose
-from app.scenarios import Scenario
+from app.scenarios import SOLID_KINDS, Scenario
 from app.stl import (
     Always,
     BoolConst,
@@ -52,10 +52,6 @@ class Inadmissible(PlanRefused):
         self.title = title
         self.field = field
         self.extensions = extensions
-
-
-# Solid region kinds: no robot can stand inside one, whatever the formula says.
-SOLID_KINDS = frozenset({"wall", "obstacle"})
 
 
 def with_operator_defaults(request: PlanRequest, settings: Settings) -> PlanRequest:

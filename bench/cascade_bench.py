@@ -52,16 +52,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_DIR = REPO_ROOT.parent / "shared"
 
-from app.cascade import run_plan  # noqa: E402
-from app.cascade._llm_planners import WaypointsAnswer  # noqa: E402
-from app.composition import make_planners  # noqa: E402
-from app.contracts import AttemptRecorder, MemorySink, PlanContext, TrajectoryResult  # noqa: E402
-from app.domain import Attempt, Budgets, PlanRequest, TrajectorySample, Waypoint  # noqa: E402
-from app.llm import LlmClient, ModelSettings  # noqa: E402
-from app.llm.testing import ScriptedLlmServer, ScriptedReply  # noqa: E402
-from app.scenarios import load_scenario  # noqa: E402
-from app.stl import Signal, explain, robustness  # noqa: E402
-from app.verification import logical_spec, logical_verification, path_points  # noqa: E402
+from app.cascade import run_plan
+from app.cascade._llm_planners import WaypointsAnswer
+from app.composition import make_planners
+from app.contracts import AttemptRecorder, MemorySink, PlanContext, TrajectoryResult
+from app.domain import Attempt, Budgets, PlanRequest, TrajectorySample, Waypoint
+from app.llm import LlmClient, ModelSettings
+from app.llm.testing import ScriptedLlmServer, ScriptedReply
+from app.scenarios import load_scenario
+from app.stl import Signal, explain, robustness
+from app.verification import logical_spec, logical_verification, path_points
 
 DEV_SET = SHARED_DIR / "data" / "household_dev.jsonl"
 RESULTS = REPO_ROOT / "bench" / "results" / "cascade_bench.json"

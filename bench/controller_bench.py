@@ -24,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from app.controller import (  # noqa: E402
+from app.controller import (
     BUNDLED_CASES_FOLDER,
     CaseMap,
     SandboxCase,
@@ -38,10 +38,10 @@ from app.controller import (  # noqa: E402
     run_in_sandbox,
     simulate,
 )
-from app.controller.case_generator import _generated  # noqa: E402
-from app.robot import RobotKinematics, reference_code  # noqa: E402
-from app.domain import Pose, TimedWaypoint  # noqa: E402
-from app.scenarios import load_scenario  # noqa: E402
+from app.controller.case_generator import _generated
+from app.robot import RobotKinematics, reference_code
+from app.domain import Pose, TimedWaypoint
+from app.scenarios import load_scenario
 
 CONTROLLERS = ROOT / "tests" / "controller" / "controllers"
 PLAN_STL = (

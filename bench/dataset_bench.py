@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.dataset import DEFAULT_EFFORT, ScenarioSource, build_dataset, dataset_statistics  # noqa: E402
+from app.dataset import DEFAULT_EFFORT, ScenarioSource, build_dataset, dataset_statistics
 
 RESULTS = Path(__file__).resolve().parent / "results"
 BUILDS = Path(__file__).resolve().parent / "out"  # the dataset folders themselves (large, not committed)
@@ -74,7 +74,7 @@ def main() -> None:
     print(header)
     for row in rows:
         tok = row["tokens"]
-        pair = lambda stage, part: (f"{tok[stage][part]['median']:.0f}/{tok[stage][part]['p95']:.0f}"  # noqa: E731
+        pair = lambda stage, part: (f"{tok[stage][part]['median']:.0f}/{tok[stage][part]['p95']:.0f}"
                                     if stage in tok else "-")
         print(f"{row['scenario']:<11} {row['specs_done']:>5}/{row['specs_wanted']:<5} {row['examples'].get('task', 0):>5} "
               f"{row['examples'].get('time', 0):>5} {row['left_out_share']:>8.1%}  {row['wall_s_per_example']:>9.3f} "

@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 REPO_ROOT = Path(__file__).resolve().parents[1]
 RESULTS = REPO_ROOT / "bench" / "results" / "llm_stream_bench.json"
 
-from app.llm._stream import read_reply  # noqa: E402
+from app.llm._stream import read_reply
 
 TOKEN = "abc "  # four characters, about one token
 

@@ -84,7 +84,7 @@ def _percentiles(values: list[float]) -> dict:
     if not values:
         return {}
     ordered = sorted(values)
-    pick = lambda q: round(ordered[min(len(ordered) - 1, int(q * len(ordered)))], 1)  # noqa: E731
+    pick = lambda q: round(ordered[min(len(ordered) - 1, int(q * len(ordered)))], 1)
     return {"p50": pick(0.50), "p95": pick(0.95), "p99": pick(0.99), "n": len(values)}
 
 

@@ -47,18 +47,18 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-import app.cascade._run as cascade_run  # noqa: E402
-import app.composition.runner as runner_module  # noqa: E402
-import app.controller.stage as controller_stage  # noqa: E402
-import app.controller.verification as controller_verification  # noqa: E402
-from app.composition import Configuration, cascade_runner  # noqa: E402
-from app.core.config import Settings  # noqa: E402
-from app.domain import PlanRequest  # noqa: E402
-from app.llm import LlmSettings  # noqa: E402
-from app.storage import Database, DatabaseSink  # noqa: E402
-from app.storage.migrate import upgrade  # noqa: E402
-from app.storage.plans import create_plan  # noqa: E402
-from app.storage.queue import claim_next, finish_plan  # noqa: E402
+import app.cascade._run as cascade_run
+import app.composition.runner as runner_module
+import app.controller.stage as controller_stage
+import app.controller.verification as controller_verification
+from app.composition import Configuration, cascade_runner
+from app.core.config import Settings
+from app.domain import PlanRequest
+from app.llm import LlmSettings
+from app.storage import Database, DatabaseSink
+from app.storage.migrate import upgrade
+from app.storage.plans import create_plan
+from app.storage.queue import claim_next, finish_plan
 
 README_STL = "eventually[0,10](in(Kitchen)) and eventually[0,25](in(Bedroom)) and always(not in(LivingRoom))"
 INSTRUCTIONS = REPO_ROOT / "app" / "scenarios" / "builtin" / "instructions"

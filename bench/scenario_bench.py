@@ -24,9 +24,9 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.core.config import Settings  # noqa: E402
-from app.scenarios import Scenario, ScenarioLimits, canonical_document, read_document  # noqa: E402
-from tests.utils.user_maps import OFFICE  # noqa: E402
+from app.core.config import Settings
+from app.scenarios import Scenario, ScenarioLimits, canonical_document, read_document
+from tests.utils.user_maps import OFFICE
 
 RESULTS = Path(__file__).resolve().parent / "results" / "scenario_bench.json"
 

@@ -39,12 +39,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SHARED_DIR = REPO_ROOT.parent / "shared"
 
-from app.controller import drive_plan  # noqa: E402
-from app.scenarios import load_instructions, load_scenario  # noqa: E402
-from app.robot import reference_code  # noqa: E402
-from app.solver import DEFAULT_EFFORT, solve, stage_acceptance  # noqa: E402
-from app.stl import StlError  # noqa: E402
-from app.verification import trajectory_step  # noqa: E402
+from app.controller import drive_plan
+from app.scenarios import load_instructions, load_scenario
+from app.robot import reference_code
+from app.solver import DEFAULT_EFFORT, solve, stage_acceptance
+from app.stl import StlError
+from app.verification import trajectory_step
 
 DEV_SET = SHARED_DIR / "data" / "household_dev.jsonl"
 RESULTS = REPO_ROOT / "bench" / "results" / "solver_bench.json"

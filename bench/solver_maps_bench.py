@@ -27,9 +27,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from app.scenarios import load_scenario_file  # noqa: E402
-from app.solver import DEFAULT_EFFORT  # noqa: E402
-from solver_bench import digest, percentile, run_row  # noqa: E402
+from app.scenarios import load_scenario_file
+from app.solver import DEFAULT_EFFORT
+from solver_bench import digest, percentile, run_row
 
 SETS = {"heldout": ROOT / "tests" / "solver" / "maps", "tuning": ROOT / "bench" / "data" / "solver_tuning_maps"}
 RESULTS = ROOT / "bench" / "results" / "solver_maps_bench.json"

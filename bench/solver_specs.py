@@ -33,10 +33,10 @@ from scipy.sparse.csgraph import dijkstra
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from app.scenarios import load_scenario  # noqa: E402
-from app.solver._geometry import segments_hit  # noqa: E402
-from app.solver._ir import Box  # noqa: E402
-from app.stl import Signal, robustness  # noqa: E402
+from app.scenarios import load_scenario
+from app.solver._geometry import segments_hit
+from app.solver._ir import Box
+from app.stl import Signal, robustness
 
 DATA = Path(__file__).resolve().parent / "data"
 SPLITS = {"tuning": 1, "heldout": 2}

@@ -25,8 +25,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 SHARED_DIR = ROOT.parent / "shared"
 
-from app.stl import Signal, StlSyntaxError, parse, robustness  # noqa: E402
-from app.stl._robustness import program_of  # noqa: E402
+from app.stl import Signal, StlSyntaxError, parse, robustness
+from app.stl._robustness import program_of
 
 DEV_SET = SHARED_DIR / "data" / "household_dev.jsonl"
 PERIOD = 0.1
@@ -58,7 +58,7 @@ def _rtamt_worker(connection) -> None:
             spec.set_sampling_period(PERIOD, "s", 0.01)
             spec.spec = text
             spec.parse()
-        except Exception as error:  # noqa: BLE001 - rtamt raises assorted types
+        except Exception as error:  # rtamt raises assorted types
             connection.send(("unparsed", type(error).__name__))
             continue
         try:
@@ -66,7 +66,7 @@ def _rtamt_worker(connection) -> None:
             result = spec.evaluate(cache[n])
             elapsed = time.perf_counter() - start
             connection.send(("ok", elapsed, float(result[0][1])))
-        except Exception as error:  # noqa: BLE001
+        except Exception as error:
             connection.send(("failed", type(error).__name__))
 
 

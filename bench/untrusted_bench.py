@@ -20,11 +20,11 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-from app.cascade._llm_planners import StlAnswer, TimesAnswer, WaypointsAnswer, off_the_map  # noqa: E402
-from app.domain import TimedWaypoint, Waypoint  # noqa: E402
-from app.llm._structured import wire_schema  # noqa: E402
-from app.scenarios import load_scenario  # noqa: E402
-from app.verification import logical_spec, logical_verification, temporal_verification  # noqa: E402
+from app.cascade._llm_planners import StlAnswer, TimesAnswer, WaypointsAnswer, off_the_map
+from app.domain import TimedWaypoint, Waypoint
+from app.llm._structured import wire_schema
+from app.scenarios import load_scenario
+from app.verification import logical_spec, logical_verification, temporal_verification
 
 RESULTS = REPO_ROOT / "bench" / "results" / "untrusted_bench.json"
 SPEC = "eventually in(Kitchen) and always not in(Bedroom)"

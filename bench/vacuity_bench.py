@@ -22,14 +22,14 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-from sqlalchemy import select  # noqa: E402
+from sqlalchemy import select
 
-from app.domain import PlanOutcome, TrajectorySample  # noqa: E402
-from app.evaluation._run import EVAL_KEY_PREFIX  # noqa: E402
-from app.scenarios import load_scenario  # noqa: E402
-from app.stl import robustness  # noqa: E402
-from app.storage import Database, Plan  # noqa: E402
-from app.verification import judged_robustness, trajectory_signal, trajectory_step  # noqa: E402
+from app.domain import PlanOutcome, TrajectorySample
+from app.evaluation._run import EVAL_KEY_PREFIX
+from app.scenarios import load_scenario
+from app.stl import robustness
+from app.storage import Database, Plan
+from app.verification import judged_robustness, trajectory_signal, trajectory_step
 
 RESULTS = REPO_ROOT / "bench" / "results" / "vacuity_bench.json"
 

@@ -5,7 +5,7 @@ import pytest
 # Shared helpers assert too (assert_problem, submit, ...): pytest explains their failures as it does a test's.
 pytest.register_assert_rewrite("tests.utils")
 
-from tests.utils.paths import SHARED_DIR  # noqa: E402  (after the rewrite hook, which must precede the import)
+from tests.utils.paths import SHARED_DIR  # after the rewrite hook, which must precede the import
 
 DEV_SET = SHARED_DIR / "data" / "household_dev.jsonl"
 

@@ -18,7 +18,7 @@ from app.cascade import run_plan
 from app.composition.backend import planners_for
 from app.composition.configuration import Configuration
 from app.contracts import ControllerCache, PlanRefused
-from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache
+from app.controller import ControllerStage, FileControllerCache
 from app.domain import AttemptSink, PlanOutcome
 from app.llm import LlmClient
 from app.scenarios import Scenario, ScenarioError
@@ -29,7 +29,7 @@ from workers import PlanRunner
 
 def trajectory_stage(configuration: Configuration, cache: ControllerCache) -> ControllerStage:
     """The trajectory stage with the configured sandbox, reusing the controllers in `cache`."""
-    return ControllerStage(cache=cache, settings=ControllerStageSettings(sandbox=configuration.sandbox))
+    return ControllerStage(cache=cache, sandbox=configuration.sandbox)
 
 
 def file_controller_cache(configuration: Configuration) -> FileControllerCache:

@@ -42,7 +42,7 @@ from app.controller.sandbox import (
     run_in_sandbox,
 )
 from app.controller.simulation import simulate
-from app.controller.stage import ControllerStage, ControllerStageSettings
+from app.controller.stage import ControllerStage
 from app.controller.syntax import ALLOWED_IMPORTS, SyntaxIssue, syntax_verification
 from app.controller.verification import (
     CaseVerdict,
@@ -69,7 +69,6 @@ __all__ = [
     "ControllerCase",
     "ControllerError",
     "ControllerStage",
-    "ControllerStageSettings",
     "FileControllerCache",
     "KinematicFlags",
     "MAX_LIBRARY_STEPS",

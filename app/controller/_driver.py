@@ -188,12 +188,12 @@ def describe_exception(exc: BaseException) -> dict:
         frames = [f for f in traceback.extract_tb(exc.__traceback__) if f.filename == CONTROLLER_FILE]
         line = frames[-1].lineno if frames else None
         source = frames[-1].line if frames else None
-    except BaseException:  # noqa: BLE001 - a controller-made object broke the traceback machinery
+    except BaseException:  # a controller-made object broke the traceback machinery
         line, source = None, None
     if line is None:
         try:
             lineno = getattr(exc, "lineno", None)  # a SyntaxError's
-        except BaseException:  # noqa: BLE001
+        except BaseException:
             lineno = None
         line = lineno if type(lineno) is int else None
     message = exception_message(exc)
@@ -205,7 +205,7 @@ def describe_exception(exc: BaseException) -> dict:
 def exception_type_name(exc: BaseException) -> str:
     try:
         name = type(exc).__name__
-    except BaseException:  # noqa: BLE001 - a metaclass's __name__ raised
+    except BaseException:  # a metaclass's __name__ raised
         name = None
     return name if type(name) is str else "Exception"
 
@@ -213,7 +213,7 @@ def exception_type_name(exc: BaseException) -> str:
 def exception_message(exc: BaseException) -> str:
     try:
         message = str(exc)
-    except BaseException as inner:  # noqa: BLE001 - its __str__ raised
+    except BaseException as inner:  # its __str__ raised
         return f"(the exception's message could not be shown: its __str__ raised {type(inner).__name__})"
     return message if type(message) is str else "(the exception's message is not text)"
 
@@ -248,7 +248,7 @@ def run_case(controller_class, robot: dict, case: dict, unicycle, output: Bounde
             x, y, theta = unicycle.advance(
                 x, y, theta, unicycle.clip(v, v_max), unicycle.clip(w, w_max), dt
             )
-    except BaseException as exc:  # noqa: BLE001 - every controller failure (SystemExit too) is reported
+    except BaseException as exc:  # every controller failure (SystemExit too) is reported
         result["error"] = {**describe_exception(exc), "step": step, "t": round(step * dt, 9)}
     result["output"] = output.take()
     return result
@@ -276,14 +276,14 @@ def main() -> None:
         controller_class = namespace.get(request["class_name"])
         if not isinstance(controller_class, type):
             raise NameError(f"the code defines no class named {request['class_name']!r}")
-    except BaseException as exc:  # noqa: BLE001
+    except BaseException as exc:
         emit({"event": "load_error", **describe_exception(exc), "output": output.take()})
         return
     for case in request["cases"]:
         try:
             record = run_case(controller_class, request["robot"], case, unicycle, output)
             emit(record)
-        except BaseException as exc:  # noqa: BLE001 - the controller broke the driver's own reporting
+        except BaseException as exc:  # the controller broke the driver's own reporting
             emit({
                 "event": "case", "name": case["name"], "controls": [], "output": "",
                 "error": {

@@ -46,11 +46,10 @@ import shapely
 
 from app.controller.cases import CaseLibrary, CaseLibraryError, CaseRegion, ControllerCase, list_case_libraries
 from app.robot import RobotKinematics
-from app.scenarios import Box, Scenario
+from app.scenarios import SOLID_KINDS, Box, Scenario
 
 MAX_LIBRARY_STEPS = 50_000
 MAX_CASE_S = 600.0
-BLOCKING_KINDS = ("obstacle", "wall")
 _LEG_S = 1.0
 _LONG_LEG_S = 3.0
 _MIN_LEG_M = 0.6
@@ -72,7 +71,7 @@ class CaseMap:
     def of(cls, scenario: Scenario) -> CaseMap:
         blocked = []
         for region in sorted(scenario.regions, key=lambda region: region.name):
-            if region.kind not in BLOCKING_KINDS:
+            if region.kind not in SOLID_KINDS:
                 continue
             if isinstance(region.shape, Box):
                 blocked.append(CaseRegion(name=region.name, box=tuple(region.shape.as_list())))

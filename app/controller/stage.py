@@ -4,7 +4,7 @@ For a plan's timed waypoints it
 1. finds a controller for the robot model: the cache, else the LLM (only when the caller says
    `asks_llm_for_controller`, bounded by `budgets.controller_tries` and the plan's LLM call budget; the
    tries are one conversation: the model's reply, then its refusal with the failing cases), else, or
-   when the LLM gives no passing controller and `fallback_to_reference` is set, the bundled reference;
+   when the LLM gives no passing controller (or the plan's LLM calls run out), the bundled reference;
    every candidate passes motional verification on the case library before it is used. After a
    controller-at-fault failure (`controller_failures`) it asks the LLM for a better one even when one is
    cached. The composition root sets the policy per backend (`Planners.asks_llm_for_controller`): plans
@@ -32,13 +32,12 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from datetime import datetime, timezone
-from pathlib import Path
 from typing import Any
 
 from app.contracts import BudgetExhausted, CachedController, ControllerCache, PlanContext, TrajectoryResult
-from app.dialogue import budget_spent, request_within_budget
+from app.dialogue import request_within_budget
 from app.controller.cache import FileControllerCache, robot_model_key
 from app.controller.case_generator import load_case_library
 from app.controller.cases import CaseLibrary, CaseLibraryError
@@ -55,17 +54,6 @@ _TRACKING_FAILURE = (
     "This controller passed motional verification on the case library, but on this plan's timed waypoints "
     "its trajectory failed:\n"
 )
-
-
-@dataclass(frozen=True)
-class ControllerStageSettings:
-    """Behaviour of the trajectory stage. `use_llm=False` always uses the reference controller."""
-
-    sandbox: SandboxSettings = field(default_factory=SandboxSettings)
-    use_llm: bool = True
-    fallback_to_reference: bool = True
-    cases_folder: Path | None = None
-    trajectory_tail_s: float = TRAJECTORY_TAIL_S
 
 
 @dataclass
@@ -85,9 +73,9 @@ class _ReferenceVerification:
 class ControllerStage:
     """The T3 trajectory planner with motional verification; one instance serves many plans."""
 
-    def __init__(self, cache: ControllerCache | None = None, settings: ControllerStageSettings | None = None) -> None:
+    def __init__(self, cache: ControllerCache | None = None, sandbox: SandboxSettings | None = None) -> None:
         self.cache: ControllerCache = cache if cache is not None else FileControllerCache()
-        self.settings = settings or ControllerStageSettings()
+        self.sandbox = sandbox or SandboxSettings()
         # Passing verifications of the reference controller, per (robot model key, hash of its code).
         self._reference_verifications: dict[tuple[str, str], _ReferenceVerification] = {}
 
@@ -97,11 +85,11 @@ class ControllerStage:
     ) -> TrajectoryResult:
         robot = context.scenario.robot.kinematics()
         try:
-            library = load_case_library(robot, self.settings.cases_folder, scenario=context.scenario)
+            library = load_case_library(robot, scenario=context.scenario)
         except CaseLibraryError as exc:
             return TrajectoryResult(passed=False, reason=f"no motional verification possible: {exc}")
         try:
-            asks_llm = asks_llm_for_controller and self.settings.use_llm and _llm_configured(context)
+            asks_llm = asks_llm_for_controller and _llm_configured(context)
             chosen, why_not = await self._controller(context, library, asks_llm, controller_failures)
             if chosen is None:
                 return TrajectoryResult(passed=False, reason=why_not)
@@ -112,9 +100,9 @@ class ControllerStage:
     def _sandbox(self, context: PlanContext) -> SandboxSettings:
         """The sandbox limits, with the wall clock cut to what is left of the plan's deadline."""
         left = context.time_left()
-        if left >= self.settings.sandbox.wall_s:
-            return self.settings.sandbox
-        return replace(self.settings.sandbox, wall_s=max(1.0, left))
+        if left >= self.sandbox.wall_s:
+            return self.sandbox
+        return replace(self.sandbox, wall_s=max(1.0, left))
 
     # --- choosing a controller -------------------------------------------------------------------
 
@@ -152,8 +140,6 @@ class ControllerStage:
             code, why_not = await self._llm_controller(context, library, key, failed)
             if code is not None:
                 return _Chosen(code, "llm"), None
-            if not self.settings.fallback_to_reference:
-                return None, why_not
             logger.info("no LLM controller passed (%s); using the reference controller", why_not)
         code = reference_code()
         report = await self._verified_reference(context, library, key)
@@ -210,15 +196,13 @@ class ControllerStage:
             try:
                 asked = await request_within_budget(context, "controller", messages)
             except BudgetExhausted as spent:
-                if self.settings.fallback_to_reference:
-                    # Recorded, so the plan shows why the reference controller drives it: no LLM call was
-                    # left to write one (t3 eval counts the success as a reference fallback).
-                    await context.sink.record(Attempt(
-                        stage="controller", index=0, backend="llm", model=settings.model, messages=messages,
-                        verdict="error", parse_error=str(spent),
-                    ))
-                    return None, str(spent)
-                raise budget_spent(context, "writing a controller") from None
+                # Recorded, so the plan shows why the reference controller drives it: no LLM call was
+                # left to write one (t3 eval counts the success as a reference fallback).
+                await context.sink.record(Attempt(
+                    stage="controller", index=0, backend="llm", model=settings.model, messages=messages,
+                    verdict="error", parse_error=str(spent),
+                ))
+                return None, str(spent)
             attempt = dict(stage="controller", index=0, **asked.attempt_fields())
             attempt.pop("latency_s")
             reply = asked.reply
@@ -271,7 +255,7 @@ class ControllerStage:
         max_step = trajectory_step(context.scenario)
         check = await asyncio.to_thread(
             drive_plan, chosen.code, robot, context.start, timed_waypoints, context.require_spec(),
-            self._sandbox(context), max_step, self.settings.trajectory_tail_s,
+            self._sandbox(context), max_step, TRAJECTORY_TAIL_S,
         )
         if check.verdict == "error":
             result = TrajectoryResult(

@@ -1,8 +1,8 @@
 """Short-lived signed viewer tokens: what lets the replay page show one plan to whoever holds its link.
 
 The API puts a token in each plan's `viewer_url` when `T3_VIEWER_TOKEN_SECRET` is set; the viewer
-reads it with the same secret (`read_viewer_token`, then `ViewerGrant.expired`, to say which of the two
-failed; `verify_viewer_token` does both) and shows only the plan the token names (and, for a plan
+reads it with the same secret (`read_viewer_token`, then `ViewerGrant.expired`, so that it can say
+whether a link was forged or only expired) and shows only the plan the token names (and, for a plan
 picker, only plans of the token's owner key). A token is
 `<base64url(plan id, owner key id, expiry)>.<base64url(HMAC-SHA256)>`: not secret, but unforgeable
 without the secret, and useless after it expires.
@@ -34,14 +34,6 @@ def issue_viewer_token(secret: str, plan_id: str, owner_key_id: str | None, *, v
     expires_at = int((time.time() if now is None else now) + valid_s)
     payload = f"{plan_id}:{owner_key_id or _ANONYMOUS_OWNER}:{expires_at}".encode()
     return f"{_encode(payload)}.{_encode(_signature(secret, payload))}"
-
-
-def verify_viewer_token(secret: str, token: str, *, now: float | None = None) -> ViewerGrant | None:
-    """The grant a token carries; None when it is malformed, signed with another secret, or expired."""
-    grant = read_viewer_token(secret, token)
-    if grant is None or grant.expired(now):
-        return None
-    return grant
 
 
 def read_viewer_token(secret: str, token: str) -> ViewerGrant | None:

@@ -24,7 +24,7 @@ from app.contracts import PlanContext
 from app.contracts.attempts import AttemptRecorder
 from app.domain import Attempt, Budgets, Pose, Stage, TimedWaypoint, Waypoint
 from app.dataset._specgen import Clause, SpecDraft
-from app.scenarios import Scenario
+from app.scenarios import SOLID_KINDS, Scenario
 from app.verification import logical_spec, logical_verification, temporal_verification
 
 COORD_DIGITS = 3
@@ -123,7 +123,7 @@ def _times(start: Pose, timed: Sequence[TimedWaypoint], waypoints: Sequence[Wayp
     """The solver's times to TIME_DIGITS, rounded up, and never a leg of the rounded waypoints shorter than
     its drive at v_max (rounding a time or a coordinate could otherwise make a leg too fast)."""
     scale = 10**TIME_DIGITS
-    up = lambda t: math.ceil(t * scale - 1e-6) / scale  # noqa: E731
+    up = lambda t: math.ceil(t * scale - 1e-6) / scale
     times, previous, here = [], 0.0, (start.x, start.y)
     for point, waypoint in zip(timed, waypoints):
         drive = math.dist(here, (waypoint.x, waypoint.y)) / v_max
@@ -195,7 +195,7 @@ def _crossed(scenario: Scenario, a: tuple[float, float], b: tuple[float, float],
 
 def _avoided(scenario: Scenario, draft: SpecDraft) -> list[str]:
     names = [name for clause in draft.clauses if clause.avoid for name in clause.regions]
-    names += [region.name for region in scenario.regions if region.kind in ("wall", "obstacle")]
+    names += [region.name for region in scenario.regions if region.kind in SOLID_KINDS]
     return list(dict.fromkeys(names))
 
 
@@ -249,7 +249,7 @@ def task_reasoning(
             else:
                 until = f" only until t = {clause.window[1]:g} s (the time planner's to meet)" if clause.window else ""
                 checks.append(f"legs {', '.join(map(str, hits))} enter {clause.regions[0]}, which the clause forbids{until}")
-    hard = [region.name for region in scenario.regions if region.kind in ("wall", "obstacle")]
+    hard = [region.name for region in scenario.regions if region.kind in SOLID_KINDS]
     if hard:
         touching = [n for n, (a, b) in enumerate(zip(path, path[1:]), start=1) if _crossed(scenario, a, b, hard)]
         checks.append("no leg crosses a wall or obstacle" if not touching else

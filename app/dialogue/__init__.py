@@ -9,13 +9,12 @@
 """
 
 from app.dialogue.conversation import HISTORY_TOKENS, Turn, conversation, estimate_tokens, first_line, quoted_reply
-from app.dialogue.requests import StageReply, budget_spent, request_within_budget
+from app.dialogue.requests import StageReply, request_within_budget
 
 __all__ = [
     "HISTORY_TOKENS",
     "StageReply",
     "Turn",
-    "budget_spent",
     "conversation",
     "estimate_tokens",
     "first_line",

@@ -48,18 +48,13 @@ class StageReply:
         )
 
 
-def budget_spent(context: PlanContext, doing: str = "") -> BudgetExhausted:
-    suffix = f" while {doing}" if doing else ""
-    return BudgetExhausted(f"the plan's LLM call budget ({context.budgets.max_llm_calls} calls) is spent{suffix}")
-
-
 async def request_within_budget(
     context: PlanContext, stage: LlmStage, messages: list[dict[str, str]], output_type: type[BaseModel] | None = None
 ) -> StageReply:
     """Ask the stage's model within the plan's LLM call budget; raises `BudgetExhausted` when none is left."""
     calls_left = context.llm_calls_left()
     if calls_left <= 0:
-        raise budget_spent(context)
+        raise BudgetExhausted(f"the plan's LLM call budget ({context.budgets.max_llm_calls} calls) is spent")
     client, llm_settings = context.llm_client, context.llm_settings
     if client is None or llm_settings is None:
         # The composition root gives a stage that asks an LLM only to a process with one configured.

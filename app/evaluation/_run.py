@@ -188,16 +188,6 @@ async def run_eval(
     return EvalOutcome(plan_ids, progress.finished == progress.total, started_at, loop.time() - started)
 
 
-def eval_plan_ids(db: Database, run: str) -> dict[str, str]:
-    """Every plan an evaluation run has made: row id -> plan id (from the idempotency keys)."""
-    prefix = f"{EVAL_KEY_PREFIX}{run}:"
-    with db.read() as session:
-        rows = session.execute(
-            select(Plan.idempotency_key, Plan.id).where(Plan.idempotency_key.startswith(prefix, autoescape=True))
-        ).all()
-    return {key[len(prefix):]: plan_id for key, plan_id in rows if key is not None}
-
-
 def collect_records(
     db: Database, rows: Sequence[EvalRow], plan_ids: dict[str, str]
 ) -> tuple[list[PlanRecord], list[str]]:

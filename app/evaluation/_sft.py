@@ -126,7 +126,7 @@ def example_from_attempt(
         earlier[i].get("role") != "user" or earlier[i + 1].get("role") != "assistant" for i in range(0, len(earlier), 2)
     ):
         return None, "the earlier turns do not alternate user / assistant"
-    clean = lambda text: redact(text or "", secrets)  # noqa: E731
+    clean = lambda text: redact(text or "", secrets)
     for i in range(0, len(earlier), 2):
         history.append((clean(earlier[i].get("content")), clean(earlier[i + 1].get("content"))))
     answer = (attempt.raw_reply or "").strip()

@@ -17,7 +17,7 @@ from app.llm._client import LlmClient, LlmReply
 from app.llm._errors import LlmConfigError, LlmError, LlmRequestError, LlmUnavailable, redact
 from app.llm._settings import LlmSettings, LlmStage, ModelSettings, StageOverrides, StructuredOutputMode
 from app.llm._stream import ReplyProgress
-from app.llm._structured import extract_points, locate_answer, parse_structured, split_reasoning
+from app.llm._structured import locate_answer, parse_structured, split_reasoning
 
 __all__ = [
     "LlmClient",
@@ -32,7 +32,6 @@ __all__ = [
     "ReplyProgress",
     "StageOverrides",
     "StructuredOutputMode",
-    "extract_points",
     "locate_answer",
     "parse_structured",
     "redact",

@@ -53,7 +53,7 @@ def _normalise_base_url(url: str | None) -> str | None:
         raise ValueError(f"the base URL {url!r} must start with http:// or https:// (e.g. http://127.0.0.1:11434/v1)")
     try:
         parts = urlsplit(url)
-        parts.port  # noqa: B018 - raises ValueError when out of range
+        parts.port  # raises ValueError when out of range
     except ValueError as exc:
         raise ValueError(f"the base URL {url!r} is malformed: {exc}") from None
     if not parts.hostname:

@@ -6,7 +6,6 @@ limits a grammar cannot hold); the caller's pydantic model keeps the limits and 
 Replies are parsed locally. A reply may reason first; its answer is the JSON it ends with (the last
 fenced ```json block or top-level JSON value), validated with the caller's pydantic model. A broken
 answer is reported with its JSON error and position, never replaced by a value found inside it.
-`extract_points` finds the last list of points in free text for replies whose JSON is wrapped oddly.
 """
 
 import ast
@@ -28,7 +27,6 @@ _FENCE = re.compile(r"```[ \t]*([A-Za-z0-9_+-]*)[^\n]*\n(.*?)```", re.DOTALL)
 _JSON_FENCES = ("", "json", "json5", "javascript", "python", "py")
 _THINK_BLOCK = re.compile(r"<think>(.*?)(?:</think>|\Z)", re.DOTALL)
 _TRAILING_COMMA = re.compile(r",\s*([}\]])")
-_NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
 
 # The wire schema leaves these to local validation. Grammar engines and OpenAI's strict mode choke on them:
@@ -341,46 +339,3 @@ def parse_structured(text: str, output_type: type[BaseModel]) -> tuple[BaseModel
         return _validate(answer.value, output_type), None
     except ValidationError as exc:
         return None, f"the JSON does not match {output_type.__name__}: {_describe(exc)}"[:_MAX_ERROR_CHARS]
-
-
-def extract_points(text: str, dims: int) -> list[list[float]] | None:
-    """The last list of points with `dims` coordinates in `text`: `[[x, y], ...]` or `[[x, y, t], ...]`.
-
-    Also reads Python tuples `[(x, y), ...]` and JSON objects `[{"x": .., "y": .., "t": ..}, ...]`.
-    None when the text holds no such list.
-    """
-    point = rf"[\[(]\s*{_NUMBER}(?:\s*,\s*{_NUMBER}){{{dims - 1}}}\s*[\])]"
-    bracketed = re.compile(rf"[\[(]\s*{point}(?:\s*,\s*{point})*\s*,?\s*[\])]")
-    found: list[tuple[int, list[list[float]]]] = [
-        (match.end(), [[float(n) for n in re.findall(_NUMBER, p)] for p in re.findall(point, match.group(0))])
-        for match in bracketed.finditer(text)
-    ]
-    keys = ("x", "y", "t")[:dims] if dims <= 3 else ()
-    for start, end, balanced in _top_level_spans(text) if keys else ():
-        value = _decode(text[start:end], start, text)[0] if balanced else None
-        for points in _dict_point_lists(value, keys):
-            found.append((end, points))
-    if not found:
-        return None
-    return max(found, key=lambda item: item[0])[1]
-
-
-def _dict_point_lists(value: Any, keys: tuple[str, ...]) -> list[list[list[float]]]:
-    """Lists of {"x":..,"y":..(,"t":..)} objects anywhere inside a decoded JSON value."""
-    if not keys:
-        return []
-    found: list[list[list[float]]] = []
-    if isinstance(value, dict):
-        for item in value.values():
-            found.extend(_dict_point_lists(item, keys))
-    elif isinstance(value, list) and value:
-        if all(isinstance(item, dict) and all(_is_number(item.get(k)) for k in keys) for item in value):
-            found.append([[float(item[k]) for k in keys] for item in value])
-        else:
-            for item in value:
-                found.extend(_dict_point_lists(item, keys))
-    return found
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)

@@ -1,10 +1,4 @@
-"""Model doubles shipped with the seam, imported explicitly (`from app.llm.testing import ...`).
-
-`ModelDouble`: an in-process model, a function that answers the messages, behind an httpx2
-`MockTransport` (no server, no thread) for fast unit tests:
-
-    double = ModelDouble(lambda messages: '{"waypoints": [[1, 2]]}')
-    async with LlmClient(http_client=double.http_client()) as llm: ...
+"""The model double shipped with the seam, imported explicitly (`from app.llm.testing import ...`).
 
 `ScriptedLlmServer`: a real OpenAI-compatible HTTP server on loopback.
 
@@ -33,7 +27,6 @@ from collections import deque
 from collections.abc import AsyncIterator, Callable, Collection, Iterable
 from typing import Any, Literal
 
-import httpx2
 import uvicorn
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.applications import Starlette
@@ -469,32 +462,6 @@ class ScriptedLlmServer:
 
     def _completion(self, body: dict[str, Any], reply: ScriptedReply) -> dict[str, Any]:
         return completion_body(body, reply, len(self.requests), self.engine)
-
-
-class ModelDouble:
-    """An in-process model: `answer(messages) -> ScriptedReply | str` answers every chat completion request.
-
-    `requests` keeps each request body. Errors, delays and refused response formats are the scripted
-    server's business; the double always answers 200.
-    """
-
-    def __init__(self, answer: Callable[[list[dict[str, Any]]], ScriptedReply | str]) -> None:
-        self.answer = answer
-        self.requests: list[dict[str, Any]] = []
-
-    def http_client(self) -> httpx2.AsyncClient:
-        """An HTTP client whose every request this double answers (pass it to `LlmClient(http_client=...)`)."""
-        return httpx2.AsyncClient(transport=httpx2.MockTransport(self._handle))
-
-    def _handle(self, request: httpx2.Request) -> httpx2.Response:
-        body = json.loads(request.content)
-        self.requests.append(body)
-        reply = _as_reply(self.answer(body.get("messages", [])))
-        return httpx2.Response(
-            200, content=_encoded(completion_body(body, reply, len(self.requests))),
-            headers={"content-type": "application/json"},
-        )
-
 
 
 def completion_body(

@@ -5,12 +5,12 @@ Scenario files live in `scenarios/` (or `$T3_SCENARIOS_DIR`, or a `folder` argum
 """
 
 from app.scenarios._errors import ScenarioError, UnknownScenario
-from app.scenarios._examples import GUIDE, ExampleFormula, example_formulas, nearest_region
+from app.scenarios._examples import GUIDE, ExampleFormula, example_formulas
 from app.scenarios._instructions import Difficulty, InstructionRow, load_instructions
 from app.scenarios._loader import list_scenarios, load_scenario, load_scenario_file, scenario_names, scenarios_dir
 from app.scenarios._predicates import signed_distance
 from app.scenarios._scenario import Scenario
-from app.scenarios._schema import Box, PolygonShape, Region, RegionKind, RobotModel, Rule
+from app.scenarios._schema import SOLID_KINDS, Box, PolygonShape, Region, RegionKind, RobotModel, Rule
 from app.scenarios._validation import (
     ScenarioInvalid,
     ScenarioLimits,
@@ -32,6 +32,7 @@ __all__ = [
     "RegionKind",
     "RobotModel",
     "Rule",
+    "SOLID_KINDS",
     "Scenario",
     "ScenarioError",
     "ScenarioInvalid",
@@ -46,7 +47,6 @@ __all__ = [
     "load_scenario_file",
     "read_document",
     "read_document_file",
-    "nearest_region",
     "scenario_names",
     "scenarios_dir",
     "signed_distance",

@@ -1,9 +1,9 @@
 """Example formulas for any scenario, made from its own regions (built-in maps and users' maps alike).
 
 `example_formulas(scenario)` gives up to five formulas that plan as written on the LLM-free solver (the
-tests check each built-in scenario's and an invented map's); `nearest_region(scenario)` is the region
-they start from, which the "send stl instead" advice of the CLI and the API names too. The guide to
-the language is docs/formulas.md.
+tests check each built-in scenario's and an invented map's), the first over the region the robot can
+reach soonest; the "send stl instead" advice of the CLI and the API quotes it. The guide to the language
+is docs/formulas.md.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import shapely
 
 from app.scenarios._scenario import Scenario
+from app.scenarios._schema import SOLID_KINDS
 
-_SOLID_KINDS = frozenset({"wall", "obstacle"})  # the robot must never enter these (app.contracts' SOLID_KINDS)
 _GATED_KINDS = frozenset({"door"})  # reachable, but often only after a key: no first choice for an example
 GUIDE = "docs/formulas.md"
 
@@ -30,13 +30,8 @@ def _targets(scenario: Scenario) -> list:
     """Regions an example may send the robot to, nearest to the start first: neither solid nor where the
     robot stands, doors last (any region when there is no such one)."""
     start = shapely.Point(scenario.robot.start.x, scenario.robot.start.y)
-    away = [r for r in scenario.regions if r.kind not in _SOLID_KINDS and not r.geometry.covers(start)]
+    away = [r for r in scenario.regions if r.kind not in SOLID_KINDS and not r.geometry.covers(start)]
     return sorted(away or scenario.regions, key=lambda r: (r.kind in _GATED_KINDS, r.geometry.distance(start)))
-
-
-def nearest_region(scenario: Scenario) -> str:
-    """The region an example formula can send the robot to soonest (see `_targets`)."""
-    return _targets(scenario)[0].name
 
 
 def _window(scenario: Scenario, a: shapely.Geometry, b: shapely.Geometry) -> int:

@@ -19,6 +19,8 @@ from app.domain import Pose
 from app.robot import RobotKinematics
 
 RegionKind = Literal["room", "wall", "door", "key", "goal", "obstacle", "charger"]
+# The kinds no robot can stand inside, whatever a formula says.
+SOLID_KINDS: frozenset[RegionKind] = frozenset({"wall", "obstacle"})
 
 
 class RegionProblem(ValueError):
@@ -255,9 +257,6 @@ class ScenarioData(BaseModel):
             return self._by_name[name]
         except KeyError:
             raise KeyError(unknown_name_message("region", name, list(self._by_name), self.name)) from None
-
-    def regions_of_kind(self, kind: RegionKind) -> list[Region]:
-        return [region for region in self.regions if region.kind == kind]
 
     @property
     def min_feature_size(self) -> float:

@@ -25,10 +25,9 @@ from pydantic import ValidationError
 from app.core.config import Settings
 from app.scenarios._errors import ScenarioError
 from app.scenarios._scenario import Scenario
-from app.scenarios._schema import RegionKind, RegionProblem, format_number
+from app.scenarios._schema import SOLID_KINDS, RegionKind, RegionProblem, format_number
 from app.stl import InRegion, StlSyntaxError, horizon
 
-BLOCKING_KINDS = ("obstacle", "wall")  # a start inside one of these can never satisfy a plan
 
 
 class ScenarioInvalid(ScenarioError):
@@ -197,7 +196,7 @@ def _parse_text(text: str, media: Media) -> Any:
             raise ScenarioInvalid(f"not valid JSON: {exc}", path=None, code="not-a-document") from None
     try:
         _refuse_aliases(text)
-        return yaml.load(text, Loader=_SafeLoader)  # noqa: S506 (a SafeLoader, aliases refused above)
+        return yaml.load(text, Loader=_SafeLoader)  # a SafeLoader, aliases refused above
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         problem = getattr(exc, "problem", None) or str(exc)
@@ -301,7 +300,7 @@ def _check_start(scenario: Scenario) -> None:
     start = scenario.robot.start
     point = shapely.Point(start.x, start.y)
     for index, region in enumerate(scenario.regions):
-        if region.kind in BLOCKING_KINDS and region.geometry.contains(point):
+        if region.kind in SOLID_KINDS and region.geometry.contains(point):
             raise ScenarioInvalid(
                 f"the start ({format_number(start.x)}, {format_number(start.y)}) lies inside the {region.kind} "
                 f"'{region.name}' (regions[{index}]); no plan could leave it",

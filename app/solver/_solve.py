@@ -90,8 +90,9 @@ def timed_path(start: Pose, timed: Sequence[TimedWaypoint]) -> list[tuple[float,
 
 
 def judged_paths(spec: Formula, scenario: Scenario) -> Callable[[Sequence[tuple[float, float, float]]], Signal]:
-    """`app.verification.judged_timed_path` for one spec and scenario, with the scenario's sample step
-    read once (a polygon map's thinnest region is a pole-of-inaccessibility search each time it is asked)."""
+    """The timed path `(t, x, y)` as temporal verification judges `spec` on it (sampled on the robot's time
+    step, densified, held to the spec's horizon), with the scenario's sample step read once (a polygon
+    map's thinnest region is a pole-of-inaccessibility search each time it is asked)."""
     period, step = float(scenario.robot.dt), path_step(scenario)
 
     def judged(points: Sequence[tuple[float, float, float]]) -> Signal:

@@ -177,23 +177,6 @@ class PlanPosition:
     plan_id: str
 
 
-def list_plans(
-    session: Session,
-    *,
-    owner_key_id: str | None = None,
-    status: str | None = None,
-    scenario: str | None = None,
-    after: PlanPosition | None = None,
-    limit: int = 50,
-) -> tuple[list[Plan], PlanPosition | None]:
-    """One page of plans, newest first, and the position to continue from (None on the last page)."""
-    rows = list(session.scalars(_page_query(select(Plan), owner_key_id, status, scenario, after, limit)))
-    if len(rows) <= limit:
-        return rows, None
-    page = rows[:limit]
-    return page, PlanPosition(page[-1].created_at, page[-1].id)
-
-
 def list_plan_versions(
     session: Session,
     *,
@@ -203,7 +186,8 @@ def list_plan_versions(
     after: PlanPosition | None = None,
     limit: int = 50,
 ) -> tuple[list[tuple[str, PlanVersion]], PlanPosition | None]:
-    """`list_plans`' page as ids and versions only (no request or outcome JSON read), and its position."""
+    """One page of plans, newest first, as ids and versions only (no request or outcome JSON read), and the
+    position to continue from (None on the last page)."""
     filters = _Filters(owner_key_id is not None, status is not None, scenario is not None, after is not None)
     params = _filter_params(owner_key_id, status, scenario) | {"limit": limit + 1}
     if after is not None:
@@ -215,27 +199,6 @@ def list_plan_versions(
 
 def plans_by_id(session: Session, plan_ids: Collection[str]) -> dict[str, Plan]:
     return {plan.id: plan for plan in session.scalars(select(Plan).where(Plan.id.in_(list(plan_ids))))}
-
-
-def _page_query(query, owner_key_id: str | None, status: str | None, scenario: str | None, after: PlanPosition | None, limit: int):
-    query = query.where(*_plan_filters(owner_key_id, status, scenario))
-    if after is not None:
-        query = query.where(
-            or_(
-                Plan.created_at < after.created_at,
-                and_(Plan.created_at == after.created_at, Plan.id < after.plan_id),
-            )
-        )
-    return query.order_by(Plan.created_at.desc(), Plan.id.desc()).limit(limit + 1)
-
-
-def _plan_filters(owner_key_id: str | None, status: str | None, scenario: str | None) -> list:
-    filters = [_owned_by(owner_key_id)]
-    if status is not None:
-        filters.append(Plan.status == status)
-    if scenario is not None:
-        filters.append(Plan.scenario == scenario)
-    return filters
 
 
 @dataclass(frozen=True)
@@ -283,7 +246,7 @@ def _count_statement(filters: _Filters):
 def count_plans(
     session: Session, *, owner_key_id: str | None = None, status: str | None = None, scenario: str | None = None
 ) -> int:
-    """How many plans `list_plans` pages through with these filters (all pages)."""
+    """How many plans `list_plan_versions` pages through with these filters (all pages)."""
     filters = _Filters(owner_key_id is not None, status is not None, scenario is not None)
     statement = _count_statement(filters)
     return session.connection().execute(statement, _filter_params(owner_key_id, status, scenario)).scalar_one()

@@ -134,12 +134,6 @@ def judged_signal(formula: Formula, signal: Signal) -> Signal:
     return hold_to_horizon(formula, signal)
 
 
-def judged_timed_path(formula: Formula, scenario: Scenario, points: Sequence[tuple[float, float, float]]) -> Signal:
-    """The timed path `(t, x, y)` (the start at t = 0 first) as temporal verification judges `formula` on
-    it: sampled on the robot's time step, densified, held to the formula's horizon."""
-    return judged_signal(formula, timed_path_signal(scenario, points))
-
-
 def judged_robustness(formula: Formula, signal: Signal) -> float:
     """rho of `formula` on `signal` held to the formula's horizon: the value every verdict here is given."""
     return float(robustness(formula, judged_signal(formula, signal)))

@@ -22,7 +22,7 @@ import numpy as np
 import shapely
 from viser import SceneApi
 
-from app.scenarios import Region, Scenario
+from app.scenarios import SOLID_KINDS, Region, Scenario
 from app.viewer.replay import Track, Violation
 
 COLOURS: dict[str, tuple[int, int, int]] = {
@@ -32,7 +32,6 @@ COLOURS: dict[str, tuple[int, int, int]] = {
     "black": (30, 30, 30), "white": (245, 245, 245), "brown": (150, 100, 60),
 }
 _FALLBACK = (150, 150, 150)
-SOLID_KINDS = frozenset({"wall", "obstacle"})
 GOAL_KINDS = frozenset({"goal", "key", "charger"})
 
 MAX_SOLID_LABELS = 12  # more walls and obstacles than this (a rocky field): their names would bury the map

@@ -8,7 +8,7 @@ import pytest
 
 from app.core.config import SQLITE_FILE_NAME
 from tests.utils.migrated import migrated_sqlite_copy
-from tests.storage.databases import database_url, db  # noqa: F401  (fixtures: SQLite and PostgreSQL)
+from tests.storage.databases import database_url, db  # fixtures: SQLite and PostgreSQL
 from tests.utils.api_server import CONFIGURED_LLM, LiveServer, fresh_settings, live_server
 
 

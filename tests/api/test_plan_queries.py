@@ -48,7 +48,7 @@ def test_concurrent_requests_with_one_key_make_one_plan(db: Database):
         ids = list(pool.map(submit, range(6)))
     assert len(set(ids)) == 1
     with db.read() as session:
-        assert len(store.list_plans(session, limit=50)[0]) == 1
+        assert len(store.list_plan_versions(session, limit=50)[0]) == 1
 
 
 def test_stored_request_is_what_the_worker_runs(db: Database):
@@ -60,7 +60,7 @@ def test_stored_request_is_what_the_worker_runs(db: Database):
         assert plan.request_hash == store.request_hash(REQUEST)
 
 
-def test_list_plans_pages_and_owners(db: Database):
+def test_list_plan_versions_pages_and_owners(db: Database):
     with db.write() as session:
         key = store.create_api_key(session, "alice").record.id
         mine = [store.create_plan(session, REQUEST, owner_key_id=key).plan.id for _ in range(5)]
@@ -68,12 +68,12 @@ def test_list_plans_pages_and_owners(db: Database):
     seen, after = [], None
     with db.read() as session:
         while True:
-            page, after = store.list_plans(session, owner_key_id=key, after=after, limit=2)
-            seen += [plan.id for plan in page]
+            page, after = store.list_plan_versions(session, owner_key_id=key, after=after, limit=2)
+            seen += [plan_id for plan_id, _ in page]
             if after is None:
                 break
         assert seen == mine[::-1]
-        assert [plan.id for plan in store.list_plans(session)[0]] == [anonymous]
+        assert [plan_id for plan_id, _ in store.list_plan_versions(session)[0]] == [anonymous]
         assert store.get_plan(session, mine[0]) is None
         assert store.get_plan(session, anonymous, owner_key_id=key) is None
 

@@ -27,9 +27,9 @@ def anyio_backend() -> str:
 
 @pytest.fixture(scope="session")
 def controller_stage(tmp_path_factory):
-    """app.controller's real trajectory stage: the verified reference controller, simulated in its sandbox."""
-    from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache
+    """app.controller's real trajectory stage: the verified reference controller, simulated in its sandbox
+    (the scripts here answer no controller stage)."""
+    from app.controller import ControllerStage, FileControllerCache
+    from tests.utils.stage_scripts import ReferenceControllerStage
 
-    return ControllerStage(
-        FileControllerCache(tmp_path_factory.mktemp("controllers")), ControllerStageSettings(use_llm=False)
-    )
+    return ReferenceControllerStage(ControllerStage(FileControllerCache(tmp_path_factory.mktemp("controllers"))))

@@ -14,7 +14,7 @@ import pytest
 from app.cascade._prompts import conversation
 from app.contracts import AttemptRecorder, Feedback, MemorySink, PlanContext, TrajectoryResult
 from app.dialogue import estimate_tokens
-from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
+from app.controller import ControllerStage, FileControllerCache, SandboxSettings
 from app.domain import Budgets, Pose, PlanRequest, TimedWaypoint
 from app.evaluation import PlanRecord, is_reference_fallback
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
@@ -176,9 +176,7 @@ async def test_the_history_is_bounded_by_tokens_and_older_turns_are_summarised(h
 
 
 def controller_stage(tmp_path) -> ControllerStage:
-    return ControllerStage(
-        FileControllerCache(tmp_path / "controllers"), ControllerStageSettings(sandbox=SandboxSettings(wall_s=10))
-    )
+    return ControllerStage(FileControllerCache(tmp_path / "controllers"), SandboxSettings(wall_s=10))
 
 
 async def test_controller_source_is_reference_after_three_bad_controllers(household, llm_client, tmp_path):

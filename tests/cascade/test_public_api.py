@@ -24,8 +24,8 @@ def test_contracts_export_the_stage_contracts():
 
 def test_the_dialogue_exports_the_conversation_and_the_budgeted_request():
     assert sorted(dialogue.__all__) == [
-        "HISTORY_TOKENS", "StageReply", "Turn", "budget_spent", "conversation", "estimate_tokens", "first_line",
-        "quoted_reply", "request_within_budget",
+        "HISTORY_TOKENS", "StageReply", "Turn", "conversation", "estimate_tokens", "first_line", "quoted_reply",
+        "request_within_budget",
     ]
     assert all(hasattr(dialogue, name) for name in dialogue.__all__)
 

@@ -262,7 +262,7 @@ def test_a_matching_case_file_pins_the_library_and_no_match_falls_back_to_genera
 async def test_the_stage_plans_for_a_robot_and_map_no_case_file_was_written_for(warehouse, tmp_path, anyio_backend):
     """The issue's failure: a scenario whose robot has other limits had no case library, so no plan."""
     from app.contracts import AttemptRecorder, MemorySink, PlanContext
-    from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
+    from app.controller import ControllerStage, FileControllerCache, SandboxSettings
     from app.domain import Budgets, Pose, TimedWaypoint
 
     stl = "eventually[0, 12] in(Dock)"
@@ -271,10 +271,7 @@ async def test_the_stage_plans_for_a_robot_and_map_no_case_file_was_written_for(
         scenario=warehouse, instruction=None, stl=stl, spec=warehouse.spec(stl), start=Pose(x=1, y=1, theta=0),
         budgets=Budgets(), sink=AttemptRecorder(memory),
     )
-    stage = ControllerStage(
-        FileControllerCache(tmp_path / "controllers"),
-        ControllerStageSettings(sandbox=SandboxSettings(wall_s=10), use_llm=False, cases_folder=BUNDLED_CASES_FOLDER),
-    )
+    stage = ControllerStage(FileControllerCache(tmp_path / "controllers"), SandboxSettings(wall_s=10))
     waypoints = [TimedWaypoint(x=4, y=1.5, t=4), TimedWaypoint(x=12.75, y=1.75, t=11)]
     result = await stage.run(context, waypoints, asks_llm_for_controller=False)
     assert result.passed, result.reason or result.explanation

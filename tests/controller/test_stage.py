@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from app.contracts import AttemptRecorder, BudgetExhausted, MemorySink, PlanContext
-from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
+from app.contracts import AttemptRecorder, MemorySink, PlanContext
+from app.controller import ControllerStage, FileControllerCache, SandboxSettings
 from app.robot import reference_code
 from app.composition import make_planners
 from app.domain import Backend, Budgets, Pose, TimedWaypoint
@@ -45,8 +45,8 @@ def context(llm_client=None, server=None, **budgets) -> tuple[PlanContext, Memor
     return ctx, memory
 
 
-def stage(tmp_path, **settings) -> ControllerStage:
-    return ControllerStage(FileControllerCache(tmp_path / "controllers"), ControllerStageSettings(sandbox=SandboxSettings(wall_s=10), **settings))
+def stage(tmp_path) -> ControllerStage:
+    return ControllerStage(FileControllerCache(tmp_path / "controllers"), SandboxSettings(wall_s=10))
 
 
 def attempts(memory: MemorySink) -> list[tuple[str, str, str]]:
@@ -124,9 +124,11 @@ async def test_the_third_try_goes_on_with_every_earlier_reply_and_refusal(tmp_pa
     with ScriptedLlmServer(replies) as server:
         async with LlmClient() as client:
             ctx, memory = context(client, server)
-            result = await stage(tmp_path, fallback_to_reference=False).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
-    assert not result.passed
-    assert attempts(memory) == [("controller", "llm", "fail")] * 3
+            result = await stage(tmp_path).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
+    assert result.passed and result.controller_source == "reference"  # no LLM controller passed
+    assert attempts(memory) == [("controller", "llm", "fail")] * 3 + [
+        ("controller", "reference", "pass"), ("trajectory", "reference", "pass"),
+    ]
     third = server.requests[2]["messages"]
     assert [m["role"] for m in third] == ["system", "user", "assistant", "user", "assistant", "user"]
     assert third[2]["content"] == replies[0].strip()  # try 1's reasoning and code, whole
@@ -141,33 +143,30 @@ async def test_the_third_try_goes_on_with_every_earlier_reply_and_refusal(tmp_pa
     assert "REASONING-TRY-3" not in str(third)
 
 
-async def test_controller_tries_run_out_and_the_plan_fails_without_the_reference(tmp_path):
+async def test_controller_tries_run_out_and_the_verified_reference_drives_the_plan(tmp_path):
     wrong = fenced((CONTROLLERS / "ignores_deadlines.py").read_text())
     with ScriptedLlmServer([wrong, "I cannot write code today."]) as server:
         async with LlmClient() as client:
             ctx, memory = context(client, server, controller_tries=2)
-            result = await stage(tmp_path, fallback_to_reference=False).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
+            result = await stage(tmp_path).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
         assert len(server.requests) == 2
         assert "Case long_leg_full_speed (9 m straight" in server.requests[1]["messages"][-1]["content"]
-    assert not result.passed
-    assert result.reason.startswith("no LLM controller passed motional verification in 2 tries")
-    assert attempts(memory) == [("controller", "llm", "fail"), ("controller", "llm", "error")]
+    assert result.passed and result.controller_source == "reference"
+    assert attempts(memory) == [
+        ("controller", "llm", "fail"), ("controller", "llm", "error"),
+        ("controller", "reference", "pass"), ("trajectory", "reference", "pass"),
+    ]
     assert memory.attempts[1].parse_error == "the reply contained no ```python code block with a Controller class"
-    assert FileControllerCache(tmp_path / "controllers").folder.exists() is False  # nothing cached
+    assert FileControllerCache(tmp_path / "controllers").folder.exists() is False  # no LLM controller cached
 
 
-async def test_the_llm_call_budget_is_respected(tmp_path):
+async def test_the_llm_call_budget_is_respected_and_the_reference_takes_over(tmp_path):
     wrong = fenced((CONTROLLERS / "sign_error_w.py").read_text())
     with ScriptedLlmServer([wrong, wrong]) as server:
         async with LlmClient() as client:
-            ctx, _ = context(client, server, max_llm_calls=1)
-            with pytest.raises(BudgetExhausted, match="budget"):
-                await stage(tmp_path, fallback_to_reference=False).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
-            assert len(server.requests) == 1
-
             fallback, fallback_memory = context(client, server, max_llm_calls=1)
             result = await stage(tmp_path).run(fallback, WAYPOINTS, asks_llm_for_controller=True)
-        assert len(server.requests) == 2
+        assert len(server.requests) == 1
     assert result.passed
     assert attempts(fallback_memory) == [
         ("controller", "llm", "fail"), ("controller", "llm", "error"),
@@ -282,9 +281,7 @@ async def test_clipped_controls_are_flagged_and_the_clipped_trajectory_is_what_i
             ctx, memory = context(client, server)
             result = await stage(tmp_path).run(ctx, WAYPOINTS, asks_llm_for_controller=True)
     reference_ctx, _ = context()
-    reference = await stage(tmp_path / "reference", use_llm=False).run(
-        reference_ctx, WAYPOINTS, asks_llm_for_controller=True
-    )
+    reference = await stage(tmp_path / "reference").run(reference_ctx, WAYPOINTS, asks_llm_for_controller=False)
     assert attempts(memory) == [("controller", "llm", "pass"), ("trajectory", "llm", "pass")]
     # Our simulator clipped every request, so the robot did what the reference does: feasible, and judged as such.
     assert result.passed and result.rho == reference.rho

@@ -10,7 +10,7 @@ from app.llm import LlmSettings
 from app.llm.testing import ENGINES, ScriptedLlmServer
 from app.robot import reference_code
 from app.storage import FINAL_STATUSES
-from tests.storage.databases import add_plans, database_url, db  # noqa: F401  (fixtures)
+from tests.storage.databases import add_plans, database_url, db  # fixtures
 from tests.utils.stage_scripts import StageScript, times_reply, waypoints_reply
 from tests.utils.workers import FAST, finished_plans, run_worker
 from workers import Worker
@@ -19,7 +19,7 @@ SPEC = "eventually[0,10](in(LivingRoom)) and eventually[0,20](in(Kitchen)) and a
 
 
 @pytest.mark.timeout(120)
-def test_plans_of_one_worker_share_what_the_client_learned_about_the_endpoint(db, database_url):  # noqa: F811
+def test_plans_of_one_worker_share_what_the_client_learned_about_the_endpoint(db, database_url):
     script = StageScript(
         task=[waypoints_reply((3.5, 4.5), (0.5, 1.0))], time=[times_reply(3.0, 7.0)],
         controller=[f"```python\n{reference_code()}\n```"],
@@ -41,4 +41,4 @@ def test_plans_of_one_worker_share_what_the_client_learned_about_the_endpoint(db
     # (its controller is the cached one), none refused.
     assert (plans[first].llm_calls, plans[second].llm_calls) == (6, 2)
     assert len({peer for peer in server.peers}) == 1, "one keep-alive connection served both plans"
-    assert runner._llm_client is None  # noqa: SLF001 - closed and dropped when the worker stopped
+    assert runner._llm_client is None  # closed and dropped when the worker stopped

@@ -38,7 +38,7 @@ def test_connection_limit_is_a_setting_read_from_the_environment(monkeypatch):
     monkeypatch.setenv("T3_LLM_MAX_CONNECTIONS", "48")
     settings = LlmSettings()
     assert settings.max_connections == 48
-    assert LlmClient.from_settings(settings)._http.sizes == (24, 24)  # noqa: SLF001
+    assert LlmClient.from_settings(settings)._http.sizes == (24, 24)
     monkeypatch.setenv("T3_LLM_MAX_CONNECTIONS", "0")
     with pytest.raises(ValidationError, match="max_connections"):
         LlmSettings()

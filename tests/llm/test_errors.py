@@ -117,7 +117,7 @@ def test_public_names_are_stable():
     assert sorted(app.llm.__all__) == [
         "LlmClient", "LlmConfigError", "LlmError", "LlmReply", "LlmRequestError", "LlmSettings", "LlmStage",
         "LlmUnavailable", "ModelSettings", "ReplyProgress",
-        "StageOverrides", "StructuredOutputMode", "extract_points", "locate_answer", "parse_structured", "redact",
+        "StageOverrides", "StructuredOutputMode", "locate_answer", "parse_structured", "redact",
         "split_reasoning",
     ]
     for name in app.llm.__all__:

@@ -3,7 +3,7 @@
 import pytest
 from pydantic import BaseModel
 
-from app.llm import extract_points, locate_answer, parse_structured, split_reasoning
+from app.llm import locate_answer, parse_structured, split_reasoning
 
 
 class TaskPlan(BaseModel):
@@ -118,23 +118,3 @@ def test_parse_structured_error_is_short_for_a_huge_reply():
 
 def test_parse_structured_code_in_json():
     assert parse_structured('{"code": "def control(state):\\n    return 0, 0"}', Controller)[0].code.startswith("def")
-
-
-@pytest.mark.parametrize(
-    ("text", "dims", "points"),
-    [
-        ("Waypoints: [[1, 2], [3.5, -4]]", 2, [[1, 2], [3.5, -4]]),
-        ("Try [[0, 0], [1, 1]] ... no, better: [(1, 2), (3, 4), (5e-1, 6)]", 2, [[1, 2], [3, 4], [0.5, 6]]),
-        ('{"plan": {"timed": [[1, 2, 0], [3, 4, 2.5]]}, "note": "ok"}', 3, [[1, 2, 0], [3, 4, 2.5]]),
-        ('[{"x": 1, "y": 2, "t": 0}, {"x": 3, "y": 4, "t": 5}] end', 3, [[1, 2, 0], [3, 4, 5]]),
-        ("timed [[1, 2, 0], [3, 4, 1]] then xy [[1, 2], [3, 4]]", 3, [[1, 2, 0], [3, 4, 1]]),
-        ("single [[7, 8]]", 2, [[7, 8]]),
-    ],
-)
-def test_extract_points_finds_the_last_list(text, dims, points):
-    assert extract_points(text, dims) == points
-
-
-@pytest.mark.parametrize("text", ["no numbers here", "[1, 2, 3]", "[[1, 2, 3]]", ""])
-def test_extract_points_none_when_absent(text):
-    assert extract_points(text, 2) is None

@@ -3,13 +3,14 @@ maps and maps the project was not built for), and reach users through `t3 scenar
 tests/api/test_scenario_examples.py)."""
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from app.scenarios import example_formulas, load_scenario, load_scenario_file, nearest_region
+from app.scenarios import example_formulas, load_scenario, load_scenario_file
 from app.solver import solve, stage_acceptance
 from tests.utils.paths import REPO_ROOT
 
@@ -25,8 +26,7 @@ def _scenarios():
 def test_every_example_formula_plans_as_written(scenario):
     examples = example_formulas(scenario)
     assert len(examples) == 5 and len({e.stl for e in examples}) == 5
-    region = nearest_region(scenario)
-    assert f"in({region})" in examples[0].stl and "<" not in " ".join(e.stl for e in examples)
+    assert "<" not in " ".join(e.stl for e in examples)
     for example in examples:
         spec = scenario.spec(example.stl)  # parses over the scenario's regions, standing rules added
         start = scenario.robot.start
@@ -35,12 +35,16 @@ def test_every_example_formula_plans_as_written(scenario):
         assert result.tracked_rho is not None and result.tracked_rho >= 0
 
 
-def test_the_nearest_region_is_one_the_robot_may_enter_and_is_not_in():
+def _first_region(scenario) -> str:
+    return re.search(r"in\((\w+)\)", example_formulas(scenario)[0].stl)[1]
+
+
+def test_the_first_example_goes_to_the_nearest_region_the_robot_may_enter_and_is_not_in():
     chip = load_scenario("chip")
-    region = next(r for r in chip.regions if r.name == nearest_region(chip))
+    region = chip.region(_first_region(chip))
     assert region.kind not in ("wall", "obstacle", "door")
     household = load_scenario("household")
-    assert nearest_region(household) == "LivingRoom"  # the start (1, 3) lies in none; LivingRoom is the nearest
+    assert _first_region(household) == "LivingRoom"  # the start (1, 3) lies in none; LivingRoom is the nearest
 
 
 def test_t3_scenarios_name_prints_the_examples():

@@ -69,7 +69,7 @@ def test_chip_doors_keys_goals_and_walls_match_the_reference(reference):
         along = (float(lo), float(hi))
         box = (*across, *along) if axis == "x" else (*along, *across)
         expected.add(tuple(round(v, 9) for v in box))
-    walls = {tuple(round(v, 9) for v in r.box.as_list()) for r in chip.regions_of_kind("wall")}
+    walls = {tuple(round(v, 9) for v in r.box.as_list()) for r in chip.regions if r.kind == "wall"}
     assert len(lines) == 5 and walls == expected
     for i in range(1, 6):
         rule = re.search(rf"`(\(\(not in\(door_i\)\) until in\(key_i\)\) or always\(not in\(door_i\)\))`", text)[1]

@@ -28,9 +28,9 @@ def anyio_backend() -> str:
 
 @pytest.fixture(scope="module")
 def controller_stage(tmp_path_factory):
-    from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache
+    from app.controller import ControllerStage, FileControllerCache
 
-    return ControllerStage(FileControllerCache(tmp_path_factory.mktemp("controllers")), ControllerStageSettings(use_llm=False))
+    return ControllerStage(FileControllerCache(tmp_path_factory.mktemp("controllers")))
 
 
 async def test_a_chip_plan_succeeds_offline_with_solver_attempts(chip, controller_stage):

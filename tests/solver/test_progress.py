@@ -33,9 +33,9 @@ class ProgressKeepingSink(MemorySink):
 
 @pytest.fixture(scope="module")
 def controller_stage(tmp_path_factory):
-    from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache
+    from app.controller import ControllerStage, FileControllerCache
 
-    return ControllerStage(FileControllerCache(tmp_path_factory.mktemp("controllers")), ControllerStageSettings(use_llm=False))
+    return ControllerStage(FileControllerCache(tmp_path_factory.mktemp("controllers")))
 
 
 async def test_the_search_reports_its_effort_at_every_step_also_on_a_plateau(household):

@@ -219,5 +219,5 @@ def test_engine_imports_nothing_else_of_ours():
 
     code = "import sys, app.stl; print(sorted(m for m in sys.modules if m.startswith(('app.', 'workers'))))"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
-    modules = eval(result.stdout)  # noqa: S307 - our own subprocess's printed list
+    modules = eval(result.stdout)  # our own subprocess's printed list
     assert [m for m in modules if not m.startswith("app.stl")] == []

@@ -57,7 +57,7 @@ def _rows_rtamt_parses(rows):
         for field in ("STL", "TASK_STL"):
             try:
                 RtamtSpec(row[field], 1.0)
-            except Exception:  # noqa: BLE001 - rtamt raises assorted types for what it cannot read
+            except Exception:  # rtamt raises assorted types for what it cannot read
                 continue
             yield row["id"], field, row[field]
 
@@ -90,7 +90,7 @@ def test_rows_rtamt_cannot_parse_are_read_by_us(household_dev_rows):
         for field in ("STL", "TASK_STL"):
             try:
                 RtamtSpec(row[field], 0.1).robustness_signal(straight_line(0.1, 0.1))
-            except Exception:  # noqa: BLE001 - rtamt raises assorted types for what it cannot read
+            except Exception:  # rtamt raises assorted types for what it cannot read
                 failing.append((row["id"], field))
     assert sorted(failing) == [
         ("household-048", "STL"),  # always[45,inf]

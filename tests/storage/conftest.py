@@ -1,1 +1,1 @@
-from tests.storage.databases import database_url, db  # noqa: F401  (fixtures)
+from tests.storage.databases import database_url, db  # fixtures

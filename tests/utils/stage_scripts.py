@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from app.contracts import PlanContext, TrajectoryResult
+from app.contracts import PlanContext, TrajectoryResult, TrajectoryStage
 from app.domain import Attempt, KinematicFlags, TimedWaypoint, TrajectorySample
 from app.llm import ModelSettings
 from app.llm.testing import ScriptedLlmServer, ScriptedReply
@@ -86,6 +86,23 @@ class FastStageSettings:
         if model_override:
             fields["model"] = model_override
         return fast_settings(self.server, **fields)
+
+
+class ReferenceControllerStage:
+    """`app.controller`'s real stage for scripts that answer only the translation, task and time stages: it
+    is run as the solver backends' policy runs it (never asking the LLM for a controller: cache, then the
+    verified reference), whatever policy the plan's planners name."""
+
+    def __init__(self, stage: TrajectoryStage) -> None:
+        self.stage = stage
+
+    async def run(
+        self, context: PlanContext, timed_waypoints: Sequence[TimedWaypoint], *, asks_llm_for_controller: bool,
+        controller_failures: Sequence[str] = (),
+    ) -> TrajectoryResult:
+        return await self.stage.run(
+            context, timed_waypoints, asks_llm_for_controller=False, controller_failures=controller_failures
+        )
 
 
 class LinearTrajectoryStage:

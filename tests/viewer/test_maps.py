@@ -7,7 +7,8 @@ import pytest
 from app.scenarios import load_scenario
 from app.viewer import DatabasePlanSource, ViewerServer
 from app.viewer.replay import PATH_RAMP
-from app.viewer.scene import MAX_SOLID_LABELS, SOLID_KINDS, marker_scale, scale_length, span_of
+from app.scenarios import SOLID_KINDS
+from app.viewer.scene import MAX_SOLID_LABELS, marker_scale, scale_length, span_of
 from tests.utils.viewer_tab import ProtocolTab
 from tests.utils.waiting import wait_for
 from tests.viewer.plans import MAPS, simulate, store_solver_plan, store_trajectory_plan

@@ -19,7 +19,7 @@ from app.domain import PlanRequest
 from app.scenarios import load_scenario
 from app.storage import DatabaseSink, claim_next
 from app.viewer import DatabasePlanSource, ViewerServer
-from app.viewer.scene import SOLID_KINDS
+from app.scenarios import SOLID_KINDS
 from tests.utils.waiting import wait_for
 from tests.utils.viewer_tab import ProtocolTab
 from tests.viewer.plans import HOUSEHOLD_STL, MAPS, REFUSED_TASK, household_attempts, queue_plan
