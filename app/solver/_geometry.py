@@ -1,5 +1,8 @@
 """Shortest paths among box and polygon obstacles (a visibility graph on inflated corners) and deep points.
 
+`shortest_paths` is the solver's one shortest-path search (Dijkstra on a matrix of edge lengths):
+`PathPlanner` runs it on its visibility graph, the proofs (`app.solver._proofs`) on theirs.
+
 Obstacles are inflated by a clearance margin by the caller (boxes stay boxes, polygons are grown with
 mitred corners); the path's corners are corners of inflated obstacles, so the path keeps at least that
 clearance from every obstacle and stays inside the map shrunk by the same margin. An obstacle that
@@ -9,7 +12,6 @@ vectorised slab test, polygons with shapely on the segments.
 
 from __future__ import annotations
 
-import heapq
 import math
 
 import numpy as np
@@ -18,6 +20,32 @@ import shapely
 from app.solver._ir import Box, Poly, Shape, pole_of_inaccessibility
 
 Point = tuple[float, float]
+
+
+def shortest_paths(
+    lengths: np.ndarray, source: int = 0, target: int | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Dijkstra from node `source` over the graph whose edge i -> j is `lengths[i, j]` long (np.inf: no
+    edge): each node's distance (np.inf where unreachable) and its predecessor on a shortest path (-1 for
+    the source and for unreachable nodes). With a `target` it stops once the target's distance is final
+    (other nodes' may not be). Visibility graphs are dense, so each step relaxes a whole row at once; of
+    equally near nodes the lowest-numbered is settled first, and an equally short path never replaces
+    the one found first."""
+    n = len(lengths)
+    distance = np.full(n, np.inf)
+    distance[source] = 0.0
+    predecessor = np.full(n, -1)
+    settled = np.zeros(n, dtype=bool)
+    for _ in range(n):
+        node = int(np.argmin(np.where(settled, np.inf, distance)))
+        if settled[node] or not math.isfinite(distance[node]) or node == target:
+            break
+        settled[node] = True
+        through = distance[node] + lengths[node]
+        shorter = (through < distance - 1e-12) & ~settled
+        distance[shorter] = through[shorter]
+        predecessor[shorter] = node
+    return distance, predecessor
 
 
 def segments_hit(p: np.ndarray, q: np.ndarray, boxes: np.ndarray) -> np.ndarray:
@@ -97,7 +125,7 @@ class PathPlanner:
         inflated = [b.clip(bounds, pad=1.0) for b in obstacles if isinstance(b, Box)]
         self.boxes = np.array([[b.x_lo, b.x_hi, b.y_lo, b.y_hi] for b in inflated]) if inflated else np.zeros((0, 4))
         self.polygons = _Polygons([p for p in obstacles if isinstance(p, Poly) and not p.empty])
-        self._graphs: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._graphs: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     def _hit(self, p: np.ndarray, q: np.ndarray, boxes: np.ndarray, solid) -> np.ndarray:
         return segments_hit(p, q, boxes).any(axis=1) | polygons_hit(p, q, solid)
@@ -110,8 +138,9 @@ class PathPlanner:
         y = points[:, 1:2]
         return np.any((x > boxes[:, 0]) & (x < boxes[:, 1]) & (y > boxes[:, 2]) & (y < boxes[:, 3]), axis=1)
 
-    def _graph(self, keep: np.ndarray, keep_polys: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Corners of the kept obstacles, their mutual visibility and distances (cached per obstacle subset)."""
+    def _graph(self, keep: np.ndarray, keep_polys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Corners of the kept obstacles and the lengths of the free segments between them (np.inf where an
+        obstacle is in the way), cached per obstacle subset."""
         key = np.packbits(keep).tobytes() + bytes([len(keep) % 256]) + b"|" + np.packbits(keep_polys).tobytes()
         cached = self._graphs.get(key)
         if cached is not None:
@@ -138,14 +167,13 @@ class PathPlanner:
         if len(points) and solid is not None:
             points = points[~shapely.contains_xy(solid, points[:, 0], points[:, 1])]
         n = len(points)
-        edges = np.zeros((n, n), dtype=bool)
+        lengths = np.full((n, n), np.inf)
         if n > 1:
             ii, jj = np.triu_indices(n, 1)
-            hit = self._hit(points[ii], points[jj], boxes, solid)
-            edges[ii[~hit], jj[~hit]] = True
-            edges |= edges.T
-        distances = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2) if n else np.zeros((0, 0))
-        self._graphs[key] = (points, edges, distances)
+            free = ~self._hit(points[ii], points[jj], boxes, solid)
+            ii, jj = ii[free], jj[free]
+            lengths[ii, jj] = lengths[jj, ii] = np.linalg.norm(points[ii] - points[jj], axis=1)
+        self._graphs[key] = (points, lengths)
         return self._graphs[key]
 
     def path(self, start: Point, goal: Point) -> list[Point] | None:
@@ -165,52 +193,23 @@ class PathPlanner:
         solid = self.polygons.solid(keep_polys)
         if not self._hit(ends[0:1], ends[1:2], boxes, solid).any():
             return [start, goal]
-        corners, edges, d_corners = self._graph(keep, keep_polys)
+        corners, corner_lengths = self._graph(keep, keep_polys)
         n = len(corners)
         if n == 0:
             return None
         from_start = ~self._hit(np.repeat(ends[0:1], n, axis=0), corners, boxes, solid)
         to_goal = ~self._hit(corners, np.repeat(ends[1:2], n, axis=0), boxes, solid)
-        d_start = np.linalg.norm(corners - ends[0], axis=1)
-        d_goal = np.linalg.norm(corners - ends[1], axis=1)
-        # Dijkstra over: 0 = start, 1..n = corners, n+1 = goal
-        dist = np.full(n + 2, np.inf)
-        prev = np.full(n + 2, -1)
-        dist[0] = 0.0
-        heap = [(0.0, 0)]
-        done = np.zeros(n + 2, dtype=bool)
-        while heap:
-            d, u = heapq.heappop(heap)
-            if done[u]:
-                continue
-            done[u] = True
-            if u == n + 1:
-                break
-            if u == 0:
-                targets = np.nonzero(from_start)[0]
-                weights = d_start[targets]
-                targets = targets + 1
-            else:
-                c = u - 1
-                targets = np.nonzero(edges[c])[0]
-                weights = d_corners[c, targets]
-                targets = targets + 1
-                if to_goal[c]:
-                    targets = np.append(targets, n + 1)
-                    weights = np.append(weights, d_goal[c])
-            for v, w in zip(targets.tolist(), weights.tolist()):
-                nd = d + w
-                if nd < dist[v] - 1e-12:
-                    dist[v] = nd
-                    prev[v] = u
-                    heapq.heappush(heap, (nd, v))
-        if not math.isfinite(dist[n + 1]):
+        # nodes: 0 = start, 1..n = corners, n+1 = goal
+        lengths = np.full((n + 2, n + 2), np.inf)
+        lengths[1 : n + 1, 1 : n + 1] = corner_lengths
+        lengths[0, 1 : n + 1] = np.where(from_start, np.linalg.norm(corners - ends[0], axis=1), np.inf)
+        lengths[1 : n + 1, n + 1] = np.where(to_goal, np.linalg.norm(corners - ends[1], axis=1), np.inf)
+        distance, predecessor = shortest_paths(lengths, target=n + 1)
+        if not math.isfinite(distance[n + 1]):
             return None
-        order = []
-        v = n + 1
-        while v != -1:
-            order.append(v)
-            v = prev[v]
+        order = [n + 1]
+        while order[-1] != 0:
+            order.append(int(predecessor[order[-1]]))
         order.reverse()
         path: list[Point] = []
         for v in order:

@@ -46,12 +46,11 @@ import math
 
 import numpy as np
 from scipy import ndimage
-from scipy.sparse.csgraph import dijkstra
 
 from app.solver._analysis import SpecInfo
 import shapely
 
-from app.solver._geometry import SOLID_SHRINK, polygons_hit, segments_hit
+from app.solver._geometry import SOLID_SHRINK, polygons_hit, segments_hit, shortest_paths
 from app.solver._ir import Box, Node, Poly, Shape, conjuncts, is_state, shape_contains, shape_geometry, walk
 
 INF = math.inf
@@ -562,15 +561,14 @@ class _DistanceBound:
             solid = _solid(polygons, SOLID_SHRINK)
         nodes = np.array([info.start] + points, dtype=float)
         n = len(nodes)
-        weights = np.zeros((n, n))
+        lengths = np.full((n, n), np.inf)
         if n > 1:
             ii, jj = np.triu_indices(n, 1)
             free = ~segments_hit(nodes[ii], nodes[jj], _box_array(boxes)).any(axis=1)
             free &= ~polygons_hit(nodes[ii], nodes[jj], solid)
-            lengths = np.linalg.norm(nodes[ii] - nodes[jj], axis=1)
-            weights[ii[free], jj[free]] = np.maximum(lengths[free], 1e-12)
-            weights = weights + weights.T
-        distance = dijkstra(weights, directed=False, indices=0) if n > 1 else np.zeros(1)
+            ii, jj = ii[free], jj[free]
+            lengths[ii, jj] = lengths[jj, ii] = np.linalg.norm(nodes[ii] - nodes[jj], axis=1)
+        distance = shortest_paths(lengths)[0]
         reached = np.isfinite(distance)
         self.nodes, self.node_distance = nodes[reached], distance[reached]  # the start first, at 0
         # Seen from a bend, a cell centre within a cell of a point the bend sees is seen past the

@@ -106,6 +106,63 @@ def path_rho(spec: Formula, scenario: Scenario, path: list[tuple[float, float, f
     return judged_robustness(spec, timed_path_signal(scenario, path))
 
 
+@dataclass
+class _Search:
+    """What `solve` and `solve_times` share: the effort budget (with the caller's deadline and cancel
+    check), the start, the analysed spec, and the check of a candidate timed path with its last verdicts."""
+
+    spec: Formula
+    scenario: Scenario
+    start: Pose
+    accept: AcceptCheck | None
+    started: float
+    budget: Effort
+    info: SpecInfo
+    verdicts: dict[str, float | None] = field(default_factory=dict)
+
+    def planner(self, margin: float, *, timing_only: bool = False) -> Planner:
+        robot = self.scenario.robot
+        planner = Planner(
+            self.info, Objective(self.spec, region_shapes(self.scenario)), float(robot.v_max), float(robot.dt),
+            judged_paths(self.spec, self.scenario), timing_only=timing_only, w_max=float(robot.w_max),
+            heading=self.start.theta, tail_s=TRAJECTORY_TAIL_S,
+        )
+        planner.margin = margin
+        return planner
+
+    def satisfied(self, timed: Sequence[TimedWaypoint]) -> bool:
+        """Whether the timed path through `timed` satisfies the spec and the caller's `accept` (recorded in
+        `verdicts` as `rho` and `tracked`)."""
+        path = timed_path(self.start, timed)
+        rho = path_rho(self.spec, self.scenario, path)
+        tracked = self.accept(path) if self.accept is not None and rho >= 0 else None
+        self.verdicts.update(rho=rho, tracked=tracked)
+        return rho >= 0 and (tracked is None or tracked >= 0)
+
+    def stats(self, planner: Planner) -> dict:
+        return {
+            **_effort_stats(self.budget),
+            "evaluations": planner.stats.evaluations,
+            "steps": planner.stats.steps,
+            "kicks": planner.stats.kicks,
+        }
+
+    def elapsed_s(self) -> float:
+        return round(time.monotonic() - self.started, 4)
+
+
+def _start_search(
+    spec: Formula, scenario: Scenario, budget_s: float | None, effort: int, start: Pose | None,
+    accept: AcceptCheck | None, should_stop: Callable[[], bool] | None,
+) -> _Search:
+    started = time.monotonic()
+    start = start or scenario.robot.start
+    return _Search(
+        spec, scenario, start, accept, started, Effort(max(int(effort), 1), _deadline(started, budget_s), should_stop),
+        spec_view(spec, scenario, (start.x, start.y)),
+    )
+
+
 def solve(
     spec: Formula,
     scenario: Scenario,
@@ -129,14 +186,12 @@ def solve(
     refused (they are not returned again). `progress` gets {effort_used, effort_budget, best_rho} (the
     highest so far) at every search step.
     """
-    started = time.monotonic()
-    budget = Effort(max(int(effort), 1), _deadline(started, budget_s), should_stop)
-    start = start or scenario.robot.start
-    info = spec_view(spec, scenario, (start.x, start.y))
+    search = _start_search(spec, scenario, budget_s, effort, start, accept, should_stop)
+    info, start, budget = search.info, search.start, search.budget
     stats: dict = {"targets": len(info.targets) - 1, "gates": len(info.gates), "hard_obstacles": len(info.hard)}
 
     def finish(status: SolverStatus, **kw) -> SolverResult:
-        stats["time_s"] = round(time.monotonic() - started, 4)
+        stats["time_s"] = search.elapsed_s()
         return SolverResult(status, stats=stats, **kw)
 
     reason = unsatisfiable_reason(info, float(scenario.robot.v_max))
@@ -150,31 +205,18 @@ def solve(
     except StlError as exc:
         return finish("gave_up", reason=f"the solver cannot evaluate this spec on a path: {exc}")
 
-    planner = Planner(
-        info, Objective(spec, region_shapes(scenario)), float(scenario.robot.v_max), float(scenario.robot.dt),
-        judged_paths(spec, scenario), w_max=float(scenario.robot.w_max), heading=start.theta,
-        tail_s=TRAJECTORY_TAIL_S,
-    )
-    planner.margin = margin
+    planner = search.planner(margin)
     refused = {tuple((round(p.x, 6), round(p.y, 6), round(p.t, 6)) for p in answer) for answer in avoid}
-    verdicts: dict[str, float | None] = {}
 
     def check(evaluation: Evaluation) -> bool:
         timed = to_timed(evaluation, info)
         if tuple((round(p.x, 6), round(p.y, 6), round(p.t, 6)) for p in timed) in refused:
             return False
-        path = timed_path(start, timed)
-        rho = path_rho(spec, scenario, path)
-        tracked = accept(path) if accept is not None and rho >= 0 else None
-        verdicts.update(rho=rho, tracked=tracked)
-        return rho >= 0 and (tracked is None or tracked >= 0)
+        return search.satisfied(timed)
 
     accepted, best = local_search(planner, budget, random.Random(seed), accept=check, progress=progress)
-    stats.update(_effort_stats(budget))
+    stats.update(search.stats(planner))
     stats.update(
-        evaluations=planner.stats.evaluations,
-        steps=planner.stats.steps,
-        kicks=planner.stats.kicks,
         paths_planned=planner.stats.paths,
         candidates_checked=planner.stats.candidates_verified,
         final_margin=round(planner.margin, 3),
@@ -182,7 +224,9 @@ def solve(
     if accepted is not None:
         timed = to_timed(accepted, info)
         stats["visits"] = [info.targets[v.target].name for v in accepted.plan.visits]
-        return finish("solved", timed_waypoints=timed, rho=verdicts.get("rho"), tracked_rho=verdicts.get("tracked"))
+        return finish(
+            "solved", timed_waypoints=timed, rho=search.verdicts.get("rho"), tracked_rho=search.verdicts.get("tracked")
+        )
     best_timed = to_timed(best, info) if best.timeline.feasible else []
     best_rho, closest = None, ""
     if best_timed:
@@ -221,54 +265,33 @@ def solve_times(
 ) -> SolverResult:
     """One time per given waypoint (straight legs between them) so that the timed path satisfies `spec`
     (budgets as for `solve`)."""
-    started = time.monotonic()
-    budget = Effort(max(int(effort), 1), _deadline(started, budget_s), should_stop)
-    start = start or scenario.robot.start
-    info = spec_view(spec, scenario, (start.x, start.y))
-    info.targets = [
+    search = _start_search(spec, scenario, budget_s, effort, start, accept, should_stop)
+    search.info.targets = [
         Target(i, f"waypoint {i + 1}", Box(p.x, p.x, p.y, p.y), (p.x, p.y), 0.0) for i, p in enumerate(waypoints)
     ]
-    info.gates = []
-    planner = Planner(
-        info, Objective(spec, region_shapes(scenario)), float(scenario.robot.v_max), float(scenario.robot.dt),
-        judged_paths(spec, scenario), timing_only=True, w_max=float(scenario.robot.w_max),
-        heading=start.theta, tail_s=TRAJECTORY_TAIL_S,
-    )
-    planner.margin = margin
-    verdicts: dict[str, float | None] = {}
+    search.info.gates = []
+    planner = search.planner(margin, timing_only=True)
 
     def times_of(evaluation: Evaluation) -> list[TimedWaypoint]:
         arrivals = evaluation.timeline.arrivals
         return [TimedWaypoint(x=p.x, y=p.y, t=round(t, 6)) for p, t in zip(waypoints, arrivals)]
 
-    def check(evaluation: Evaluation) -> bool:
-        path = timed_path(start, times_of(evaluation))
-        rho = path_rho(spec, scenario, path)
-        tracked = accept(path) if accept is not None and rho >= 0 else None
-        verdicts.update(rho=rho, tracked=tracked)
-        return rho >= 0 and (tracked is None or tracked >= 0)
-
     initial = Plan(tuple(Visit(i) for i in range(len(waypoints))), hold=0.0)
     accepted, best = local_search(
-        planner, budget, random.Random(seed), accept=check, initial=[initial], progress=progress
+        planner, search.budget, random.Random(seed), accept=lambda evaluation: search.satisfied(times_of(evaluation)),
+        initial=[initial], progress=progress,
     )
-    stats = {
-        **_effort_stats(budget),
-        "evaluations": planner.stats.evaluations,
-        "steps": planner.stats.steps,
-        "kicks": planner.stats.kicks,
-        "time_s": round(time.monotonic() - started, 4),
-    }
+    stats = {**search.stats(planner), "time_s": search.elapsed_s()}
     if accepted is not None:
         return SolverResult(
-            "solved", timed_waypoints=times_of(accepted), rho=verdicts.get("rho"), tracked_rho=verdicts.get("tracked"),
-            stats=stats,
+            "solved", timed_waypoints=times_of(accepted), rho=search.verdicts.get("rho"),
+            tracked_rho=search.verdicts.get("tracked"), stats=stats,
         )
-    best_rho = path_rho(spec, scenario, timed_path(start, times_of(best))) if best.timeline.feasible else None
+    best_rho = path_rho(spec, scenario, timed_path(search.start, times_of(best))) if best.timeline.feasible else None
     return SolverResult(
         "gave_up",
         reason=(
-            f"no timing of these waypoints met the spec: {_stopped_text(budget, budget_s)}, after "
+            f"no timing of these waypoints met the spec: {_stopped_text(search.budget, budget_s)}, after "
             f"{planner.stats.evaluations} timings evaluated (best robustness {_fmt(best_rho)})"
         ),
         rho=best_rho,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from app.solver._analysis import Step, visit_sequences
-from app.solver._geometry import PathPlanner, segments_hit
+from app.solver._geometry import PathPlanner, segments_hit, shortest_paths
 from app.solver._ir import Box, to_ir
 from app.solver._score import Objective
 from app.stl import Signal, parse, robustness
@@ -23,6 +23,24 @@ def test_written_out_rooms_become_one_box_with_the_same_robustness():
     objective = Objective(formula)
     assert objective.rho(signal) == robustness(formula, signal)
     assert objective.shortfall(signal, 0.0) <= 0.0
+
+
+def test_shortest_paths_finds_the_shortest_route_and_its_predecessors():
+    inf = math.inf
+    lengths = np.array([  # 0 -> 1 -> 3 (3) beats 0 -> 3 (5) and 0 -> 2 -> 3 (4); node 4 is cut off
+        [inf, 1.0, 2.0, 5.0, inf],
+        [1.0, inf, inf, 2.0, inf],
+        [2.0, inf, inf, 2.0, inf],
+        [5.0, 2.0, 2.0, inf, inf],
+        [inf, inf, inf, inf, inf],
+    ])
+    distance, predecessor = shortest_paths(lengths)
+    assert distance.tolist() == [0.0, 1.0, 2.0, 3.0, inf]
+    assert predecessor.tolist() == [-1, 0, 0, 1, -1]
+    lengths[0, 2] = lengths[2, 0] = 1.0  # now 0 -> 2 -> 3 ties with 0 -> 1 -> 3: the first found is kept
+    distance, predecessor = shortest_paths(lengths, target=3)
+    assert distance[3] == 3.0 and predecessor[3] == 1
+    assert distance[4] == inf and predecessor[4] == -1
 
 
 def test_paths_keep_their_clearance_and_report_enclosed_goals():
