@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from app.stl import (
@@ -28,6 +28,7 @@ from app.stl import (
 )
 from app.stl._robustness import window_samples
 
+from tests.utils.properties import examples
 from .reference import held_value
 from .strategies import formulas
 
@@ -193,7 +194,7 @@ def _windows_hold_samples(formula, period: float) -> bool:
     return own and all(_windows_hold_samples(child, period) for child in formula.children)
 
 
-@settings(max_examples=300, deadline=None)
+@examples(300)
 @given(HELD_FORMULAS, HELD_SIGNALS, st.integers(0, 40))
 def test_held_verdict_is_the_same_for_any_further_holding(formula, signal, extra_samples):
     held = hold_to_horizon(formula, signal)
@@ -205,7 +206,7 @@ def test_held_verdict_is_the_same_for_any_further_holding(formula, signal, extra
         assert math.isfinite(rho)
 
 
-@settings(max_examples=300, deadline=None)
+@examples(300)
 @given(HELD_FORMULAS, HELD_SIGNALS)
 def test_held_robustness_equals_the_robot_standing_still_for_ever(formula, signal):
     expected = held_value(formula, signal, reach=len(signal) * signal.base_stride + _reach(formula, signal.period) * signal.base_stride)

@@ -3,7 +3,7 @@
 import math
 
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 import app.stl as stl
@@ -27,6 +27,7 @@ from app.stl import (
     to_text,
     untimed,
 )
+from tests.utils.properties import examples
 
 A = LinearPredicate((("a", 1.0),), ">", 0.0)
 B = LinearPredicate((("b", 1.0),), ">", 0.0)
@@ -194,7 +195,7 @@ _TOKENS = st.sampled_from(
 )
 
 
-@settings(max_examples=400, deadline=None)
+@examples(400)
 @given(st.lists(_TOKENS, max_size=30).map(" ".join))
 def test_fuzz_token_soup_raises_only_syntax_errors(text):
     try:
@@ -204,7 +205,7 @@ def test_fuzz_token_soup_raises_only_syntax_errors(text):
     assert parse(to_text(formula), REGIONS) == formula
 
 
-@settings(max_examples=300, deadline=None)
+@examples(300)
 @given(st.text(max_size=60))
 def test_fuzz_arbitrary_text_raises_only_syntax_errors(text):
     try:

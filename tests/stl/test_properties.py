@@ -2,28 +2,29 @@
 round trips through text, the window and until kernels against naive loops."""
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from app.stl import Not, parse, robustness, robustness_signal, to_text
 
+from tests.utils.properties import examples
 from .reference import value
 from .strategies import SIGNALS, formulas
 
-@settings(max_examples=500, deadline=None)
+@examples(500)
 @given(formulas(), SIGNALS)
 def test_vectorised_equals_literal_definitions(formula, signal):
     expected = [value(formula, signal, i) for i in range(len(signal))]
     assert robustness_signal(formula, signal).tolist() == expected
 
 
-@settings(max_examples=300, deadline=None)
+@examples(300)
 @given(formulas(), SIGNALS)
 def test_negation_flips_the_sign(formula, signal):
     assert robustness(Not(formula), signal) == -robustness(formula, signal)
 
 
-@settings(max_examples=300, deadline=None)
+@examples(300)
 @given(formulas())
 def test_to_text_round_trips(formula):
     assert parse(to_text(formula)) == formula
@@ -59,7 +60,7 @@ window_cases = st.tuples(
 )
 
 
-@settings(max_examples=150, deadline=None)
+@examples(150)
 @given(window_cases)
 def test_sliding_windows_both_methods_equal_naive(case):
     from app.stl._windows import sliding
@@ -71,7 +72,7 @@ def test_sliding_windows_both_methods_equal_naive(case):
     assert sliding(values, lo, hi, np.maximum).tolist() == _naive_window(values, lo, hi, max, -np.inf)
 
 
-@settings(max_examples=50, deadline=None)
+@examples(50)
 @given(window_cases.map(lambda c: (min(c[0], 160), c[1] % 40, None if c[2] is None else c[2] % 150, c[3])))
 def test_until_scan_equals_naive(case):
     from app.stl._windows import until_bounded, until_unbounded

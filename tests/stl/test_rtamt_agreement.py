@@ -4,10 +4,11 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import given
 
 from app.stl import Signal, StlSyntaxError, Until, parse, robustness, robustness_signal, to_text
 
+from tests.utils.properties import examples
 from .rtamt_oracle import RtamtSpec, assert_same
 from .strategies import SIGNALS, formulas
 from .trajectories import random_walk, room_tour, straight_line
@@ -181,7 +182,7 @@ def test_difference_uneven_time_stamps_are_resampled_not_ignored():
         Signal.from_samples([0.0, 1.0, 1.0], [0, 1, 2], [0, 1, 2])
 
 
-@settings(max_examples=300, deadline=None)
+@examples(300)
 @given(formulas(connectives=False), SIGNALS.filter(lambda s: len(s) >= 2))
 def test_random_formulas_agree_with_rtamt(formula, signal):
     # rtamt needs bounds that are multiples of the period and two samples at least; an open end

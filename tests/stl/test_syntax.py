@@ -1,6 +1,6 @@
 """The AST helpers tree walkers share: `children` and `map_children`."""
 
-from hypothesis import given, settings
+from hypothesis import given
 
 from app.stl import (
     Always,
@@ -16,6 +16,7 @@ from app.stl import (
     parse,
 )
 
+from tests.utils.properties import examples
 from .strategies import formulas
 
 A = LinearPredicate((("a", 1.0),), ">", 0.0)
@@ -44,7 +45,7 @@ def test_map_children_of_a_region_maps_its_body_and_keeps_the_name():
     assert mapped == InRegion("Kitchen", BoolConst(True))
 
 
-@settings(max_examples=200, deadline=None)
+@examples(200)
 @given(formulas())
 def test_map_children_with_identity_gives_an_equal_formula_whose_operands_are_the_children(formula):
     seen = []

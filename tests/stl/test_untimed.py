@@ -1,6 +1,6 @@
 """`untimed` (the authors' bound dropping) and `relax_untimed` (the sound relaxation, docs/stl.md)."""
 
-from hypothesis import given, settings
+from hypothesis import given
 
 from app.stl import (
     BoolConst,
@@ -13,6 +13,7 @@ from app.stl import (
     untimed,
 )
 
+from tests.utils.properties import examples
 from .strategies import formulas, timed_paths
 
 REGIONS = {
@@ -90,14 +91,14 @@ def test_relax_still_rejects_a_path_no_timing_can_save():
     assert robustness(relax_untimed(spec), around) < 0  # K spans y 0..10: every route crosses it
 
 
-@settings(max_examples=300, deadline=None)
+@examples(300)
 @given(formulas(connectives=False))
 def test_nnf_keeps_robustness_exactly(formula):
     signal = Signal.from_timed_waypoints([(0.0, 1.0, 2.0), (4.0, 9.0, 7.0), (7.0, 3.0, 5.0)], period=0.5)
     assert robustness_signal(to_nnf(formula), signal).tolist() == robustness_signal(formula, signal).tolist()
 
 
-@settings(max_examples=400, deadline=None)
+@examples(400)
 @given(formulas(), timed_paths)
 def test_relax_is_sound_timing_that_satisfies_implies_relaxed_path_holds(formula, rows):
     """If a timing of the path satisfies the formula (with a margin above the sampling step), the
