@@ -187,17 +187,19 @@ class LlmSettings(CallKnobs, BaseSettings):
             defaults["max_tokens"] = STAGE_MAX_TOKENS[stage]
         return {**{k: v for k, v in defaults.items() if v is not None}, **overrides}
 
-    def stage_configured(self, stage: LlmStage) -> bool:
+    def stage_configured(self, stage: str, model_override: str | None = None) -> bool:
+        """Whether the stage has an endpoint and a model (`model_override`, a plan request's, counts)."""
         fields = self._resolved(stage)
-        return bool(fields.get("base_url") and fields.get("model"))
+        return bool(fields.get("base_url") and (model_override or fields.get("model")))
 
     @property
     def configured(self) -> bool:
         """True when the default endpoint (base URL and model) is set."""
         return bool(self.base_url and self.model)
 
-    def for_stage(self, stage: LlmStage, model_override: str | None = None) -> ModelSettings:
-        """The settings one stage calls with; `model_override` is a plan request's choice of model."""
+    def for_stage(self, stage: str, model_override: str | None = None) -> ModelSettings:
+        """The settings one stage calls with; `model_override` is a plan request's choice of model. A name
+        that is not an LlmStage raises LlmConfigError naming the stages (stage names come from users)."""
         fields = {**self._resolved(stage), "stage": stage}
         if model_override:
             fields["model"] = model_override
