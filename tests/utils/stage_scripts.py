@@ -78,7 +78,7 @@ class FastStageSettings:
         self.server = server
         self.overrides = overrides
 
-    def stage_configured(self, stage: str) -> bool:
+    def stage_configured(self, stage: str, model_override: str | None = None) -> bool:
         return True
 
     def for_stage(self, stage: str, model_override: str | None = None) -> ModelSettings:
