@@ -4,7 +4,7 @@ the LLM backend's controller stage asks that model (admission already accepts su
 import pytest
 
 from app.contracts import AttemptRecorder, MemorySink, PlanContext
-from app.controller import ControllerStage, ControllerStageSettings, FileControllerCache, SandboxSettings
+from app.controller import ControllerStage, FileControllerCache, SandboxSettings
 from app.domain import Budgets, Pose, TimedWaypoint
 from app.llm import LlmClient, LlmSettings
 from app.llm.testing import ScriptedLlmServer
@@ -33,9 +33,7 @@ async def test_the_requests_model_lets_the_controller_stage_ask_the_llm(tmp_path
                 budgets=Budgets(), sink=AttemptRecorder(memory), llm_client=client, model=model,
                 llm_settings=LlmSettings(base_url=server.base_url, model=None, max_retries=0),
             )
-            stage = ControllerStage(
-                FileControllerCache(tmp_path / "controllers"), ControllerStageSettings(sandbox=SandboxSettings(wall_s=10))
-            )
+            stage = ControllerStage(FileControllerCache(tmp_path / "controllers"), SandboxSettings(wall_s=10))
             result = await stage.run(context, WAYPOINTS, asks_llm_for_controller=True)
     assert result.passed, result.explanation or result.reason
     if model is None:  # no model anywhere: the stage is not configured and the verified reference drives
