@@ -15,26 +15,24 @@ One asyncio process runs up to `concurrency` plans at once. Per plan:
 - LeaseLost (from the heartbeat, the sink or finish) means another worker owns the plan now: the
   runner is stopped and nothing more is written.
 - A runner crash fails the plan with the error as its reason; the worker goes on. An outcome whose
-  trajectory is over the operator's sample cap fails naming it (`app.contracts.admission`).
+  trajectory is over the operator's sample cap fails naming it (`app.admission`).
 - `stop()` (SIGTERM): claim nothing more; in-flight plans get until the grace period ends to finish,
   then they are released (re-queued, attempts kept) for another worker.
 - With the queue empty it claims again after a wait that doubles up to `idle_poll_max_seconds`, or at once
   when `wake()` says a plan was queued: on PostgreSQL at each NOTIFY of a queued plan
   (`app.storage.wakeups`), on SQLite when `t3 serve` writes a line to its workers' stdin at every POST.
 - Every worker also reaps: plans whose lease expired (their worker died) go back to the queue. At its
-  start it also ends the leases of dead worker processes of this host at once (`release_dead_local_leases`):
-  after a crash and restart their plans need not wait for the lease to expire.
+  start it also ends the leases of dead worker processes of this host at once (`workers.liveness` judges
+  which are gone): after a crash and restart their plans need not wait for the lease to expire.
 """
 
 import asyncio
 import functools
 import logging
-import os
-import secrets
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
-from app.contracts.admission import within_trajectory_cap
+from app.admission import within_trajectory_cap
 from app.core.config import Settings
 from app.domain import PlanOutcome
 from app.storage import (
@@ -44,12 +42,12 @@ from app.storage import (
     LeaseLost,
     cancels_requested,
     claim_next,
-    local_process_domain,
     reap_expired_leases,
-    release_dead_local_leases,
+    release_leases_of_gone_owners,
     renew_lease,
 )
 from app.storage.wakeups import QueuedPlanListener
+from workers.liveness import default_worker_id, local_process_domain, owner_gone
 from workers.runner import PlanRunner
 
 log = logging.getLogger(__name__)
@@ -57,13 +55,8 @@ log = logging.getLogger(__name__)
 IDLE_POLL_MIN_SECONDS = 0.05
 
 # Worker ids of this process's running workers: a lease of this pid owned by another id is an earlier
-# incarnation's (see release_dead_local_leases).
+# incarnation's (see `workers.liveness.owner_gone`).
 _RUNNING_HERE: set[str] = set()
-
-
-def default_worker_id() -> str:
-    """`<host and pid namespace>:<pid>:<random tag>`: the form `release_dead_local_leases` reads."""
-    return f"{local_process_domain()}:{os.getpid()}:{secrets.token_hex(3)}"
 
 
 def _wake_from_thread(loop: asyncio.AbstractEventLoop, worker: "Worker") -> None:
@@ -155,10 +148,12 @@ class Worker:
         log.info("worker %s stopped", self.worker_id)
 
     async def _release_dead_local_leases(self) -> None:
+        domain, live_owners = local_process_domain(), frozenset(_RUNNING_HERE)
         try:
             report = await self._db_call(
                 functools.partial(
-                    release_dead_local_leases, self.db, domain=local_process_domain(), live_owners=frozenset(_RUNNING_HERE),
+                    release_leases_of_gone_owners, self.db, owner_prefix=domain + ":",
+                    gone=functools.partial(owner_gone, domain=domain, live_owners=live_owners),
                     max_claims=self.settings.max_claims,
                 )
             )
@@ -224,10 +219,10 @@ class Worker:
         if plan.cancel_requested:
             self._cancel(run)
         self._runs[lease.plan_id] = run
-        run.runner_task = asyncio.create_task(self.runner(plan, sink=sink, cancel_event=run.cancel_event))
+        run.runner_task = runner_task = asyncio.create_task(self.runner(plan, sink=sink, cancel_event=run.cancel_event))
         heartbeat = asyncio.create_task(self._heartbeat(run))
         try:
-            outcome = await self._outcome(run)
+            outcome = await self._outcome(run, runner_task)
             if outcome is not None:
                 outcome = within_trajectory_cap(outcome, self.settings)
                 stored = await sink.finish(outcome)  # with the writes the sink still holds
@@ -242,11 +237,11 @@ class Worker:
             await asyncio.gather(heartbeat, return_exceptions=True)
             self._runs.pop(lease.plan_id, None)
 
-    async def _outcome(self, run: _Run) -> PlanOutcome | None:
+    async def _outcome(self, run: _Run, runner_task: asyncio.Task[PlanOutcome]) -> PlanOutcome | None:
         """The runner's outcome, or what to store instead; None when nothing may be stored."""
         lease = run.plan.lease
         try:
-            return await run.runner_task
+            return await runner_task
         except LeaseLost as lost:
             log.warning("%s", lost)
             return None
@@ -316,7 +311,8 @@ class Worker:
                 log.warning("%s", lost)
                 run.lease_lost = True
                 run.cancel_event.set()
-                run.runner_task.cancel()
+                if run.runner_task is not None:
+                    run.runner_task.cancel()
                 return
             except Exception:
                 log.exception("plan %s: heartbeat failed; retrying", lease.plan_id)

@@ -2,16 +2,17 @@
 
 Everything that can be known at submission is checked here, so a queued plan never fails for a reason
 the client could have been told at once: the scenario exists, there is something to plan from, the
-request passes `app.contracts.admission` (budgets, start, the STL parses over its regions, its horizon,
+request passes `app.admission` (budgets, start, the STL parses over its regions, its horizon,
 it depends on the robot), and a backend that can run it is configured.
 """
 
 from collections.abc import Callable
+from typing import Any
 
 from app.api.catalog import ScenarioCatalog
 from app.api.problems import Problem
 from app.contracts import PlanRefused
-from app.contracts.admission import Inadmissible, admit
+from app.admission import Inadmissible, admit
 from app.core.config import Settings
 from app.domain import Backend, PlanRequest
 from app.scenarios import UnknownScenario
@@ -24,7 +25,7 @@ def check_plan_request(
 ) -> ResolvedScenario:
     """The scenario the request plans on (a built-in, or the caller's own at its newest version), or a 422
     `Problem` naming what is wrong with the request (scenario, STL, start, budgets, a formula that does not
-    depend on the robot, nothing to plan): `app.contracts.admission`'s checks, which `t3 plan` runs too."""
+    depend on the robot, nothing to plan): `app.admission`'s checks, which `t3 plan` runs too."""
 
     if not (request.instruction or "").strip() and not (request.stl or "").strip():
         raise Problem(
@@ -51,10 +52,11 @@ def check_plan_request(
         ) from None
     except Inadmissible as refused:
         column = refused.extensions.get("column")
-        caret = {"caret": caret_text(request.stl, column)} if column is not None and request.stl else {}
+        extensions: dict[str, Any] = dict(refused.extensions)
+        if column is not None and request.stl:
+            extensions["caret"] = caret_text(request.stl, column)
         raise Problem(
-            refused.status, refused.code, refused.message, title=refused.title, field=refused.field,
-            **refused.extensions, **caret,
+            refused.status, refused.code, refused.message, title=refused.title, field=refused.field, **extensions
         ) from None
     return resolved
 
@@ -70,9 +72,14 @@ def resolve_backend(request: PlanRequest, choose_backend: Callable[[PlanRequest]
     try:
         return choose_backend(request)
     except PlanRefused as refused:
-        extra = {"stage": refused.stage} if refused.stage else {}
-        field = {"field": "stl"} if refused.code == "stl-required" else {}
-        raise Problem(refused.status, refused.code, refused.message, title=_REFUSAL_TITLES.get(refused.code), **field, **extra) from None
+        extensions: dict[str, Any] = {}
+        if refused.code == "stl-required":
+            extensions["field"] = "stl"
+        if refused.stage:
+            extensions["stage"] = refused.stage
+        raise Problem(
+            refused.status, refused.code, refused.message, title=_REFUSAL_TITLES.get(refused.code), **extensions
+        ) from None
 
 
 _REFUSAL_TITLES = {"stl-required": "STL formula required", "llm-not-configured": "LLM not configured"}

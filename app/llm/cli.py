@@ -7,7 +7,7 @@ root, because it also reports the sandbox the controller stage's generated code 
 import asyncio
 import json
 from collections.abc import Callable
-from typing import Optional, TypeVar
+from typing import Any, Optional, TypeVar
 
 import typer
 from pydantic import BaseModel, ValidationError
@@ -24,7 +24,7 @@ llm_cli = typer.Typer(help="The LLM endpoints the planners use (T3_LLM_* setting
 
 # The largest prompt each stage sends, in tokens at about three characters a token: its first prompt on the
 # largest built-in scenario (chip: translation 6,167 characters, task 9,443, time 7,025; the controller
-# 3,956) plus a full history of refused tries (app.contracts.conversation.HISTORY_TOKENS, 6,000).
+# 3,956) plus a full history of refused tries (app.dialogue.HISTORY_TOKENS, 6,000).
 PROBE_PROMPT_TOKENS: dict[str, int] = {"translation": 8100, "task": 9200, "time": 8400, "controller": 7400}
 _PROBE_CHARS_PER_TOKEN = 3
 _QUESTION = 'Reply with the JSON object {"ok": true} and nothing else.'
@@ -67,7 +67,7 @@ def resolved_stages(
         chosen = stages or [name for name in STAGES if settings.stage_configured(name) or not configured_only]
         if not chosen:
             raise LlmConfigError("no stage has an LLM endpoint: set T3_LLM_BASE_URL and T3_LLM_MODEL")
-        return {name: settings.for_stage(name, model) for name in chosen}  # type: ignore[arg-type]
+        return {name: settings.for_stage(name, model) for name in chosen}
 
     return read_or_exit(resolve)
 
@@ -96,8 +96,8 @@ def _configurations(resolved: dict[str, ModelSettings]) -> list[list[str]]:
     return list(groups.values())
 
 
-def _probe_result(reply: LlmReply, asked_tokens: int, asked_chars: int) -> dict:
-    result = dict(
+def _probe_result(reply: LlmReply, asked_tokens: int, asked_chars: int) -> dict[str, Any]:
+    result: dict[str, Any] = dict(
         ok=reply.parsed is not None, mode=reply.mode, parameters=reply.parameters, notes=reply.notes,
         latency_s=round(reply.latency_s, 3), prompt_tokens=reply.calls[-1].prompt_tokens,
         completion_tokens=reply.calls[-1].completion_tokens, http_calls=len(reply.calls),

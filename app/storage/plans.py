@@ -22,6 +22,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from app.domain import PlanRequest
+from app.storage.db import rows_changed
 from app.storage.models import ApiKey, Plan, PlanAttempt, PlanEvent, utcnow
 from app.storage.wakeups import announce_queued
 from app.storage.queue import announce, request_cancel
@@ -216,23 +217,6 @@ class PlanPosition:
     plan_id: str
 
 
-def list_plans(
-    session: Session,
-    *,
-    owner_key_id: str | None = None,
-    status: str | None = None,
-    scenario: str | None = None,
-    after: PlanPosition | None = None,
-    limit: int = 50,
-) -> tuple[list[Plan], PlanPosition | None]:
-    """One page of plans, newest first, and the position to continue from (None on the last page)."""
-    rows = list(session.scalars(_page_query(select(Plan), owner_key_id, status, scenario, after, limit)))
-    if len(rows) <= limit:
-        return rows, None
-    page = rows[:limit]
-    return page, PlanPosition(page[-1].created_at, page[-1].id)
-
-
 def list_plan_versions(
     session: Session,
     *,
@@ -242,7 +226,8 @@ def list_plan_versions(
     after: PlanPosition | None = None,
     limit: int = 50,
 ) -> tuple[list[tuple[str, PlanVersion]], PlanPosition | None]:
-    """`list_plans`' page as ids and versions only (no request or outcome JSON read), and its position."""
+    """One page of plans, newest first, as ids and versions only (no request or outcome JSON read), and the
+    position to continue from (None on the last page)."""
     filters = _Filters(owner_key_id is not None, status is not None, scenario is not None, after is not None)
     params = _filter_params(owner_key_id, status, scenario) | {"limit": limit + 1}
     if after is not None:
@@ -254,27 +239,6 @@ def list_plan_versions(
 
 def plans_by_id(session: Session, plan_ids: Collection[str]) -> dict[str, Plan]:
     return {plan.id: plan for plan in session.scalars(select(Plan).where(Plan.id.in_(list(plan_ids))))}
-
-
-def _page_query(query, owner_key_id: str | None, status: str | None, scenario: str | None, after: PlanPosition | None, limit: int):
-    query = query.where(*_plan_filters(owner_key_id, status, scenario))
-    if after is not None:
-        query = query.where(
-            or_(
-                Plan.created_at < after.created_at,
-                and_(Plan.created_at == after.created_at, Plan.id < after.plan_id),
-            )
-        )
-    return query.order_by(Plan.created_at.desc(), Plan.id.desc()).limit(limit + 1)
-
-
-def _plan_filters(owner_key_id: str | None, status: str | None, scenario: str | None) -> list:
-    filters = [_owned_by(owner_key_id)]
-    if status is not None:
-        filters.append(Plan.status == status)
-    if scenario is not None:
-        filters.append(Plan.scenario == scenario)
-    return filters
 
 
 @dataclass(frozen=True)
@@ -322,7 +286,7 @@ def _count_statement(filters: _Filters):
 def count_plans(
     session: Session, *, owner_key_id: str | None = None, status: str | None = None, scenario: str | None = None
 ) -> int:
-    """How many plans `list_plans` pages through with these filters (all pages)."""
+    """How many plans `list_plan_versions` pages through with these filters (all pages)."""
     filters = _Filters(owner_key_id is not None, status is not None, scenario is not None)
     statement = _count_statement(filters)
     return session.connection().execute(statement, _filter_params(owner_key_id, status, scenario)).scalar_one()
@@ -382,7 +346,7 @@ def count_attempts(session: Session, plan_id: str, *, stage: str | None = None) 
     query = select(func.count()).select_from(PlanAttempt).where(PlanAttempt.plan_id == plan_id)
     if stage is not None:
         query = query.where(PlanAttempt.stage == stage)
-    return session.scalar(query)
+    return session.scalar(query) or 0
 
 
 def events_after(session: Session, plan_id: str, after_id: int = 0, *, limit: int = 100) -> list[PlanEvent]:
@@ -502,4 +466,4 @@ def assign_unowned_plans(session: Session, key_id: str) -> int | None:
     session.execute(
         update(Plan).where(Plan.owner_key_id.is_(None), Plan.idempotency_key.in_(taken)).values(idempotency_key=None)
     )
-    return session.execute(update(Plan).where(Plan.owner_key_id.is_(None)).values(owner_key_id=key_id)).rowcount
+    return rows_changed(session, update(Plan).where(Plan.owner_key_id.is_(None)).values(owner_key_id=key_id))

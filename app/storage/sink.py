@@ -290,7 +290,7 @@ class DatabaseSink:
         async with self._lock:
             try:
                 await self._store_held()
-            except Exception as exc:  # noqa: BLE001 - LeaseLost or a database error: the run's next call raises it
+            except Exception as exc:  # LeaseLost or a database error: the run's next call raises it
                 self._failed = exc
 
     def _raise_failure(self) -> None:
