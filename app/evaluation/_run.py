@@ -27,10 +27,11 @@ from app.core.config import Settings
 from app.domain import Attempt, Budgets, PlanRequest
 from app.evaluation._dataset import EvalRow
 from app.evaluation._metrics import PlanRecord
-from app.evaluation._scenario import ScenarioPin, pin_scenario
+from app.evaluation._scenario import pin_scenario
 from app.scenarios import Scenario
 from app.storage import FINAL_STATUSES, Database, Plan, PlanAttempt, PlanEvent
 from app.storage.plans import IdempotencyConflict, create_plan
+from app.storage.scenarios import ScenarioPin
 from workers import PlanRunner, Worker
 
 EVAL_KEY_PREFIX = "eval:"
@@ -136,8 +137,7 @@ def enqueue_rows(
         for row in rows:
             try:
                 created = create_plan(
-                    session, plan_request(row, config), idempotency_key=idempotency_key(config.run, row.id),
-                    scenario_version_id=pin.version_id, scenario_version=pin.version, scenario_hash=pin.content_hash,
+                    session, plan_request(row, config), idempotency_key=idempotency_key(config.run, row.id), pin=pin,
                 )
             except IdempotencyConflict as conflict:
                 raise EvalError(

@@ -6,21 +6,10 @@ newest version, an edited one adds the next. Each plan records that version, so 
 and the replay page and any re-verification read the map the plan ran on, whatever the file holds later.
 """
 
-from dataclasses import dataclass
-
 from sqlalchemy.orm import Session
 
 from app.scenarios import Scenario, canonical_document, content_hash
-from app.storage.scenarios import add_version, create_scenario, get_scenario
-
-
-@dataclass(frozen=True)
-class ScenarioPin:
-    """What a plan records of its scenario: the content hash (None: nothing), and a user's map's stored version."""
-
-    content_hash: str | None = None
-    version_id: int | None = None
-    version: int | None = None
+from app.storage.scenarios import ScenarioPin, add_version, create_scenario, get_scenario
 
 
 def scenario_hash(scenario: Scenario) -> str:

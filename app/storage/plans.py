@@ -24,6 +24,7 @@ from sqlalchemy.orm import Session
 from app.domain import PlanRequest
 from app.storage.db import rows_changed
 from app.storage.models import ApiKey, Plan, PlanAttempt, PlanEvent, utcnow
+from app.storage.scenarios import ScenarioPin
 from app.storage.wakeups import announce_queued
 from app.storage.queue import announce, request_cancel
 
@@ -70,9 +71,7 @@ def create_plan(
     stored_request: PlanRequest | None = None,
     owner_key_id: str | None = None,
     idempotency_key: str | None = None,
-    scenario_version_id: int | None = None,
-    scenario_version: int | None = None,
-    scenario_hash: str | None = None,
+    pin: ScenarioPin = ScenarioPin(),
 ) -> CreatedPlan:
     """Queue a plan (and announce it), or return the one this owner made with this Idempotency-Key:
     `find_replay`, then `insert_plan`. Raises `IdempotencyConflict`."""
@@ -82,7 +81,7 @@ def create_plan(
             return replay
     return insert_plan(
         session, request, stored_request=stored_request, owner_key_id=owner_key_id, idempotency_key=idempotency_key,
-        scenario_version_id=scenario_version_id, scenario_version=scenario_version, scenario_hash=scenario_hash,
+        pin=pin,
     )
 
 
@@ -93,16 +92,14 @@ def insert_plan(
     stored_request: PlanRequest | None = None,
     owner_key_id: str | None = None,
     idempotency_key: str | None = None,
-    scenario_version_id: int | None = None,
-    scenario_version: int | None = None,
-    scenario_hash: str | None = None,
+    pin: ScenarioPin = ScenarioPin(),
 ) -> CreatedPlan:
     """Queue a plan and announce it, once `find_replay` found none for its Idempotency-Key (the API checks
     its quotas between the two).
 
     `request` is what the client sent (its hash decides replays); `stored_request` is what the worker
-    will run (e.g. with the backend resolved), `request` itself when None. `scenario_*` pin the scenario
-    version it plans on (`app.storage.scenarios.resolve_scenario`'s). Raises `IdempotencyConflict`.
+    will run (e.g. with the backend resolved), `request` itself when None. `pin` is the scenario version it
+    plans on (`app.storage.scenarios.resolve_scenario`'s `pin`). Raises `IdempotencyConflict`.
     """
     fingerprint = request_hash(request)
     to_run = stored_request or request
@@ -115,9 +112,9 @@ def insert_plan(
         instruction=to_run.instruction,
         stl=to_run.stl,
         request=json.loads(to_run.model_dump_json()),
-        scenario_version_id=scenario_version_id,
-        scenario_version=scenario_version,
-        scenario_hash=scenario_hash,
+        scenario_version_id=pin.version_id,
+        scenario_version=pin.version,
+        scenario_hash=pin.content_hash,
     )
     if idempotency_key is None:  # nothing unique to collide on
         session.add(plan)

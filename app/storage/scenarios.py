@@ -37,6 +37,16 @@ from app.storage.models import Plan, ScenarioVersion, UserScenario, utcnow
 
 
 @dataclass(frozen=True)
+class ScenarioPin:
+    """What a plan records of the scenario it plans on: the content hash (None: nothing), and a user's map's
+    stored version (its row id and number; None for a built-in)."""
+
+    content_hash: str | None = None
+    version_id: int | None = None
+    version: int | None = None
+
+
+@dataclass(frozen=True)
 class ResolvedScenario:
     """A scenario and which one it is: `version` and `version_id` are None for a built-in."""
 
@@ -49,6 +59,11 @@ class ResolvedScenario:
     @property
     def builtin(self) -> bool:
         return self.version is None
+
+    @property
+    def pin(self) -> ScenarioPin:
+        """What a plan on this scenario records of it."""
+        return ScenarioPin(self.content_hash, self.version_id, self.version)
 
 
 @dataclass(frozen=True)

@@ -39,8 +39,7 @@ def test_the_worker_plans_on_the_admitted_version_not_a_later_edit(db, database_
         pinned = store.resolve_scenario(session, "office", owner_key_id=key_id)
         plan = create_plan(
             session, PlanRequest(scenario="office", stl="eventually[0,20](in(Badge))", backend="solver"),
-            owner_key_id=key_id, scenario_version_id=pinned.version_id, scenario_version=pinned.version,
-            scenario_hash=pinned.content_hash,
+            owner_key_id=key_id, pin=pinned.pin,
         ).plan
         plan_id = plan.id
         store.add_version(session, validate_document(moved, limits=LIMITS), owner_key_id=key_id)

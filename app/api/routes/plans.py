@@ -105,9 +105,7 @@ def create_plan(
                     stored_request=plan_request.model_copy(update={"backend": backend}),
                     owner_key_id=caller.key_id,
                     idempotency_key=idempotency_key,
-                    scenario_version_id=scenario.version_id,
-                    scenario_version=scenario.version,
-                    scenario_hash=scenario.content_hash,
+                    pin=scenario.pin,
                 )
         except store.IdempotencyConflict as exc:
             raise Problem(
