@@ -13,23 +13,13 @@ import time
 
 import pytest
 
-from app.robot import RobotKinematics
-from app.controller import SandboxCase, SandboxSettings, SandboxUnavailable, bubblewrap_available, run_in_sandbox
+from app.controller import SandboxSettings, SandboxUnavailable, run_in_sandbox
 from app.controller import simulate, syntax_verification
 from app.controller.sandbox_process import warm_server_pids
 from app.domain import Pose
+from tests.controller.hostile import BUBBLEWRAP_MODES, CASE, REAL_IMPORT, ROBOT
 
-ROBOT = RobotKinematics(dt=0.1, v_max=3.0, w_max=5.0)
-CASE = SandboxCase("straight", (0.0, 0.0, 0.0), ((1.0, 0.0, 1.0),), 1.0)
-
-ESCAPE = '''
-def real_import(name):
-    for cls in ().__class__.__base__.__subclasses__():
-        found = getattr(cls.__init__, "__globals__", None)
-        if found and "__builtins__" in found:
-            builtins = found["__builtins__"]
-            return (builtins["__import__"] if isinstance(builtins, dict) else builtins.__import__)(name)
-
+ESCAPE = REAL_IMPORT + '''
 def hostile():
 {body}
 
@@ -40,11 +30,6 @@ class Controller:
     def control(self, state, t, waypoints):
         return 0.0, 0.0
 '''
-
-BUBBLEWRAP = [
-    "off",
-    pytest.param("require", marks=pytest.mark.skipif(not bubblewrap_available()[0], reason=f"bubblewrap: {bubblewrap_available()[1]}")),
-]
 
 
 @pytest.fixture(autouse=True, params=[True, False], ids=["warm", "fresh"])
@@ -77,14 +62,14 @@ def test_the_escape_really_bypasses_the_ast_filter_and_restricted_import():
     assert "hostile returned 3.14159" in error  # ... and without it the real import works
 
 
-@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_reading_etc_passwd_is_refused(bubblewrap):
     stopped, error = run(hostile("return open('/etc/passwd').read()"), bubblewrap)
     assert "PermissionError" in error and "/etc/passwd" in error
     assert "root:" not in error
 
 
-@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_the_environment_is_empty(bubblewrap, monkeypatch):
     monkeypatch.setenv("T3_LLM_API_KEY", "sk-secret-in-the-host")
     _, error = run(hostile("return dict(real_import('os').environ)"), bubblewrap)
@@ -93,7 +78,7 @@ def test_the_environment_is_empty(bubblewrap, monkeypatch):
     assert "T3_LLM_API_KEY" not in error and "PATH" not in error
 
 
-@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_writing_outside_its_directory_is_refused(bubblewrap, tmp_path):
     target = tmp_path / "written_by_controller.txt"
     victim = tmp_path / "victim.txt"
@@ -112,7 +97,7 @@ os.unlink({str(victim)!r})
     assert victim.read_text() == "keep me"
 
 
-@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_opening_a_socket_kills_the_controller(bubblewrap):
     listener = socket.socket()
     listener.bind(("127.0.0.1", 0))
@@ -133,13 +118,13 @@ return fd, {port}
         listener.close()
 
 
-@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_fork_is_refused(bubblewrap):
     stopped, _ = run(hostile("pid = real_import('os').fork()\nreturn pid"), bubblewrap)
     assert stopped.startswith("killed by the sandbox: the controller made a forbidden system call")
 
 
-@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_os_system_is_refused_and_runs_nothing(bubblewrap, tmp_path):
     marker = tmp_path / "ran"
     stopped, _ = run(hostile(f"return real_import('os').system('touch {marker}')"), bubblewrap)
@@ -147,7 +132,7 @@ def test_os_system_is_refused_and_runs_nothing(bubblewrap, tmp_path):
     assert not marker.exists()
 
 
-@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_ctypes_calling_libc_system_is_refused(bubblewrap, tmp_path):
     marker = tmp_path / "ran_ctypes"
     stopped, _ = run(hostile(f"return real_import('ctypes').CDLL(None).system(b'touch {marker}')"), bubblewrap)
@@ -187,7 +172,7 @@ def sandbox_processes() -> list[str]:
     ]
 
 
-@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_an_endless_loop_is_killed_at_the_wall_clock_limit_leaving_no_process(bubblewrap):
     stopped, _ = run(hostile("while True:\n    pass"), bubblewrap, wall_s=1.0, cpu_s=30)
     assert stopped == "timed out: the controller did not finish within the 1 s wall-clock limit (killed)"
@@ -202,7 +187,7 @@ def test_an_endless_loop_is_killed_at_the_cpu_limit():
     assert stopped == "killed: the controller used more than the 1 s CPU limit"
 
 
-@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_allocating_10_gb_fails_inside_the_sandbox(bubblewrap):
     stopped, error = run(hostile("block = bytearray(10 * 1024 ** 3)\nreturn len(block)"), bubblewrap)
     assert stopped == ""
@@ -243,7 +228,7 @@ def test_bubblewrap_require_refuses_to_run_without_it(monkeypatch):
         sandbox._probe_bubblewrap.cache_clear()
 
 
-@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_raising_its_own_memory_limit_is_refused(bubblewrap):
     body = """
 ctypes = real_import('ctypes')

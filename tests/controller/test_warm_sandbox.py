@@ -12,25 +12,11 @@ from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
-from app.controller import SandboxCase, SandboxSettings, bubblewrap_available, run_in_sandbox
+from app.controller import SandboxSettings, run_in_sandbox
 from app.controller.sandbox_process import warm_server_pids
-from app.robot import RobotKinematics, reference_code
+from app.robot import reference_code
+from tests.controller.hostile import BUBBLEWRAP_MODES, CASE, REAL_IMPORT, ROBOT
 
-ROBOT = RobotKinematics(dt=0.1, v_max=3.0, w_max=5.0)
-CASE = SandboxCase("straight", (0.0, 0.0, 0.0), ((1.0, 0.0, 1.0),), 1.0)
-WARM_MODES = [
-    "off",
-    pytest.param("require", marks=pytest.mark.skipif(not bubblewrap_available()[0], reason=f"bubblewrap: {bubblewrap_available()[1]}")),
-]
-
-REAL_IMPORT = '''
-def real_import(name):
-    for cls in ().__class__.__base__.__subclasses__():
-        found = getattr(cls.__init__, "__globals__", None)
-        if found and "__builtins__" in found:
-            builtins = found["__builtins__"]
-            return (builtins["__import__"] if isinstance(builtins, dict) else builtins.__import__)(name)
-'''
 
 
 def controller(init_body: str, control: str = "return 1.0, 0.0") -> str:
@@ -54,7 +40,7 @@ def error_of(result) -> str:
     return result.cases[0].error.message if result.cases[0].error else ""
 
 
-@pytest.mark.parametrize("bubblewrap", WARM_MODES)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_what_a_run_changes_in_the_modules_it_shares_is_gone_for_the_next(bubblewrap):
     tamper = controller("""
 math = real_import('math')
@@ -72,7 +58,7 @@ raise RuntimeError(repr((math.pi, len('abc'), sys.modules['json'].dumps is None,
     assert error_of(run(look, bubblewrap)) == repr((3.141592653589793, 3, False, False))
 
 
-@pytest.mark.parametrize("bubblewrap", WARM_MODES)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_a_run_finds_nothing_of_an_earlier_runs_code_in_its_memory(bubblewrap):
     secret = "t3-secret-of-plan-one-" + os.urandom(6).hex()
     first = controller(f"self.kept = {secret!r}", control=f"return (1.0 if {secret!r} else 0.0), 0.0")
@@ -95,7 +81,7 @@ raise RuntimeError('found ' + repr(found) + ' in ' + str(len(texts)))
     assert int(message.rsplit(" ", 1)[1]) > 1000  # it did look through the heap's strings
 
 
-@pytest.mark.parametrize("bubblewrap", WARM_MODES)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_signalling_its_supervisor_or_server_kills_the_run_and_the_server_serves_on(bubblewrap):
     run(reference_code(), bubblewrap)  # the server is up
     servers = warm_server_pids(bubblewrap != "off")
@@ -106,7 +92,7 @@ def test_signalling_its_supervisor_or_server_kills_the_run_and_the_server_serves
     assert run(reference_code(), bubblewrap).cases[0].error is None
 
 
-@pytest.mark.parametrize("bubblewrap", WARM_MODES)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_a_server_that_died_is_started_again_at_the_next_run(bubblewrap):
     run(reference_code(), bubblewrap)
     mode = bubblewrap != "off"
@@ -120,7 +106,7 @@ def test_a_server_that_died_is_started_again_at_the_next_run(bubblewrap):
     assert warm_server_pids(mode) and not set(before) & set(warm_server_pids(mode))
 
 
-@pytest.mark.parametrize("bubblewrap", WARM_MODES)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_runs_at_once_each_get_their_own_results(bubblewrap):
     def speed(index: int) -> tuple[float, float]:
         code = controller("import math", control=f"return {index / 10}, 0.0")
@@ -132,7 +118,7 @@ def test_runs_at_once_each_get_their_own_results(bubblewrap):
         assert list(pool.map(speed, range(16))) == [(index / 10, 0.0) for index in range(16)]
 
 
-@pytest.mark.parametrize("bubblewrap", WARM_MODES)
+@pytest.mark.parametrize("bubblewrap", BUBBLEWRAP_MODES)
 def test_a_hung_run_is_killed_at_its_deadline_while_another_finishes(bubblewrap):
     with ThreadPoolExecutor(2) as pool:
         hung = pool.submit(run, controller("while True:\n    pass"), bubblewrap, wall_s=1.0, cpu_s=30)
