@@ -7,9 +7,9 @@ A built-in file is parsed again only when it changed; a stored version is parsed
 
 from pathlib import Path
 
-from app.core.config import Settings
 from sqlalchemy.orm import Session
 
+from app.core.config import Settings
 from app.scenarios import ScenarioLimits, scenario_names
 from app.storage.db import Database
 from app.storage.scenarios import ResolvedScenario, builtin_resolved, resolve_scenario

@@ -5,11 +5,10 @@ from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response
+from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from app.api.catalog import ScenarioCatalog
-from sqlalchemy.orm import Session
-
 from app.api.deps import ApiKeyDep, Caller, DatabaseDep, ReaderDep, ScenariosDep
 from app.api.problems import Problem, problem_responses
 from app.api.schemas import ScenarioPublic, ScenariosPublic
